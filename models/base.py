@@ -1,0 +1,212 @@
+"""The model interface: what a model declares and the pure functions it hands the engine.
+
+A model is a small object with
+  - `name`: the registered name study files use (`model = "..."`),
+  - `params`: a tuple of `Param` (name, unit, default, bounds, static or traced),
+  - `metrics`: a tuple of `Metric` (scalar outputs per configuration, one parquet column each),
+  - `traces`: a tuple of `Metric` (time-series channels; may be empty),
+  - `status_codes`: code -> label for the `status` column (0 must be "ok"),
+  - `check(table)`: cross-field validation over the whole configuration table, raising `ParamError`,
+  - `build(static) -> Program`: the compiled structure for one set of static parameters.
+
+`Program.evaluate(traced) -> Output` is a pure function of ONE configuration's traced parameters
+(a dict of scalars or fixed-shape arrays); the engine wraps it in `jax.jit(jax.vmap(...))`.
+Static parameters (structure: link counts, integrators, model variants) pick the program; traced ones
+(numbers) flow through `vmap`. The engine never looks inside a model.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, NamedTuple, Protocol, Sequence
+
+import numpy as np
+
+
+class ParamError(ValueError):
+    """Bad input, reported before any compute: names the field, the value and what is allowed."""
+
+    def __init__(self, field_name: str, value: Any, allowed: str, where: str = ""):
+        self.field_name, self.value, self.allowed, self.where = field_name, value, allowed, where
+        loc = f" ({where})" if where else ""
+        super().__init__(f"{field_name} = {value!r}{loc}: {allowed}")
+
+
+KINDS = ("float", "int", "bool", "str", "array")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One model parameter.
+
+    kind: "float" | "int" | "bool" | "str" | "array" (a nested list of numbers of any fixed shape;
+    its shape is structural, its values are traced).
+    static: True if the value changes the structure/compiled program (str params are always static).
+    low/high: inclusive bounds unless low_open/high_open; None means unbounded on that side.
+    choices: allowed values for str (or any) params.
+    """
+
+    name: str
+    unit: str
+    default: Any
+    doc: str = ""
+    kind: str = "float"
+    static: bool = False
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple | None = None
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise TypeError(f"Param {self.name}: kind must be one of {KINDS}")
+        if self.kind == "str" and not self.static:
+            object.__setattr__(self, "static", True)
+
+    def allowed(self) -> str:
+        """Human-readable description of the allowed values."""
+        unit = f" [{self.unit}]" if self.unit and self.unit != "-" else ""
+        if self.choices is not None:
+            return f"{self.name}{unit} must be one of {list(self.choices)}"
+        if self.kind == "array":
+            return f"{self.name}{unit} must be a list of numbers ({self.doc})" if self.doc else \
+                f"{self.name}{unit} must be a list of numbers"
+        if self.kind == "bool":
+            return f"{self.name} must be true or false"
+        lo = "-inf" if self.low is None else repr(self.low)
+        hi = "inf" if self.high is None else repr(self.high)
+        lb = "(" if (self.low_open or self.low is None) else "["
+        rb = ")" if (self.high_open or self.high is None) else "]"
+        what = "an integer" if self.kind == "int" else "a number"
+        return f"{self.name}{unit} must be {what} in {lb}{lo}, {hi}{rb}"
+
+    def coerce(self, value: Any, where: str = "") -> Any:
+        """Check type, bounds and choices of one value; return it in canonical Python form."""
+        bad = lambda: ParamError(self.name, value, self.allowed(), where)  # noqa: E731
+        if self.kind == "bool":
+            if not isinstance(value, (bool, np.bool_)):
+                raise bad()
+            return bool(value)
+        if self.kind == "str":
+            if not isinstance(value, str):
+                raise bad()
+        elif self.kind == "array":
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise bad() from None
+            if arr.ndim == 0 or arr.size == 0 or not np.isfinite(arr).all():
+                raise bad()
+            return arr.tolist()
+        elif self.kind == "int":
+            if isinstance(value, (bool, np.bool_)):
+                raise bad()
+            if isinstance(value, (float, np.floating)) and float(value).is_integer():
+                value = int(value)
+            if not isinstance(value, (int, np.integer)):
+                raise bad()
+            value = int(value)
+        else:  # float
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise bad()
+            value = float(value)
+            if not math.isfinite(value):
+                raise bad()
+        if self.choices is not None and value not in self.choices:
+            raise bad()
+        if self.kind in ("int", "float"):
+            if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
+                raise bad()
+            if self.high is not None and (value > self.high or (self.high_open and value == self.high)):
+                raise bad()
+        return value
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One output column (scalar metric or trace channel). nan_ok: NaN is a legitimate value
+    (e.g. a settling time that never happens) and does not by itself mark the row diverged."""
+
+    name: str
+    unit: str
+    doc: str = ""
+    nan_ok: bool = False
+    dtype: str = "float"  # "float" | "int" | "bool"
+
+
+class Output(NamedTuple):
+    """What `Program.evaluate` returns for one configuration (a pytree; vmapped by the engine).
+
+    metrics: {name: scalar} for every declared metric.
+    status: int32 scalar code from `Model.status_codes` (0 = ok), or None to let the engine decide
+            (ok unless a metric that is not nan_ok is non-finite, then "diverged").
+    traces: {name: array[T]} for every declared trace channel (same T for all), or None.
+    """
+
+    metrics: dict
+    status: Any = None
+    traces: dict | None = None
+
+
+@dataclass(frozen=True)
+class Program:
+    """The compiled structure for one set of static parameters.
+
+    evaluate: pure function traced-params dict -> Output, for ONE configuration.
+    bytes_per_config: rough device-memory need of one configuration while evaluating (for chunk sizing).
+    """
+
+    evaluate: Callable[[Mapping[str, Any]], Output]
+    bytes_per_config: int = 1 << 16
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+class Model(Protocol):
+    name: str
+    description: str
+    params: Sequence[Param]
+    metrics: Sequence[Metric]
+    traces: Sequence[Metric]
+    status_codes: Mapping[int, str]
+
+    def check(self, table) -> None:
+        """Cross-field checks over the resolved configuration table (a pandas DataFrame with one
+        column per parameter). Raise ParamError naming field, value and allowed range."""
+
+    def build(self, static: Mapping[str, Any]) -> Program:
+        """Build the program for one combination of static parameters."""
+
+
+DEFAULT_STATUS = {0: "ok", 1: "diverged"}
+
+
+class ModelBase:
+    """Convenience base: defaults for the optional parts of the interface."""
+
+    name = ""
+    description = ""
+    params: Sequence[Param] = ()
+    metrics: Sequence[Metric] = ()
+    traces: Sequence[Metric] = ()
+    status_codes: Mapping[int, str] = DEFAULT_STATUS
+
+    def check(self, table) -> None:  # noqa: D401 - default: nothing to cross-check
+        return None
+
+    def build(self, static: Mapping[str, Any]) -> Program:
+        raise NotImplementedError
+
+    def param(self, name: str) -> Param:
+        for p in self.params:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    @property
+    def static_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.params if p.static)
+
+    @property
+    def traced_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.params if not p.static)
