@@ -155,10 +155,17 @@ class Program:
 
     evaluate: pure function traced-params dict -> Output, for ONE configuration.
     bytes_per_config: rough device-memory need of one configuration while evaluating (for chunk sizing).
+    shared / prepare (optional): work that depends only on the traced parameters named in `shared`
+        (e.g. robot posture) is done once per distinct combination in a chunk instead of once per row:
+        the engine calls `prepare({name: value for name in shared}) -> pytree` on the distinct
+        combinations (vmapped), gathers the result back to the rows, and calls
+        `evaluate(traced, prepared)` with the row's slice of that pytree.
     """
 
-    evaluate: Callable[[Mapping[str, Any]], Output]
+    evaluate: Callable[..., Output]
     bytes_per_config: int = 1 << 16
+    shared: tuple[str, ...] = ()
+    prepare: Callable[[Mapping[str, Any]], Any] | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
 
 
