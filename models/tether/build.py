@@ -1,0 +1,254 @@
+"""MJCF generator for the slung-load tether (tether.md), and the index tables the rollout needs.
+
+Geometry (world z up, x the flight axis; all link bodies are world-aligned at rest, so an antenna at rest has
+the identity orientation = zero pitch/roll/yaw):
+
+  drone   body at (0, 0, 0), slide joint(s) along x (and y, z for attach_axes = "xyz"), mass drone_mass_kg
+  main    n_links rigid links of length tether_length_m / n_links hanging straight down from the drone,
+          each with a ball joint at its upper end
+  split   the lower end of the last main link, at z = -tether_length_m
+  branch  n_branches chains of branch_links links (branch_length_m in all), from the split point to the
+          attachment points on the antenna top, at radius attach_radius_m, azimuths pi/n + 2 pi j / n
+          (so the bridle is mirror-symmetric about the x-z plane)
+  antenna annulus (mass antenna_mass_kg, radii 1.1/1.2 m, height 0.1 m), hung from branch 0 by a ball joint
+          (the kinematic tree), and held at the other n_branches-1 attachment points by `connect` equalities
+          (3 constraint rows each): the bridle closes with 3(n_branches-1) rows and the antenna needs no
+          free joint. The tail fin is aerodynamic only (massless, see aero.py).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+G = 9.81
+
+
+@dataclass(frozen=True)
+class Geometry:
+    n_links: int = 28
+    branch_links: int = 2
+    n_branches: int = 4
+    attach_radius_m: float = 0.6
+    tether_length_m: float = 5.0
+    branch_length_m: float = 1.0
+    tether_diameter_m: float = 0.003
+    tether_mass_per_m: float = 0.01
+    antenna_mass_kg: float = 2.4
+    antenna_r_out_m: float = 1.2
+    antenna_r_in_m: float = 1.1
+    antenna_height_m: float = 0.1
+    drone_mass_kg: float = 5.0
+    attach_axes: str = "x"          # "x" | "xyz"
+    integrator: str = "implicitfast"
+    dt_s: float = 0.001
+    solver: str = "Newton"          # "Newton" | "CG"
+    solver_iterations: int = 4
+    ls_iterations: int = 4
+    eq_timeconst_s: float = 0.02    # connect solref time constant
+
+    # ---- derived ----
+    @property
+    def main_link_len(self) -> float:
+        return self.tether_length_m / self.n_links
+
+    @property
+    def branch_link_len(self) -> float:
+        return self.branch_length_m / self.branch_links
+
+    @property
+    def branch_drop_m(self) -> float:
+        return math.sqrt(max(self.branch_length_m**2 - self.attach_radius_m**2, 0.0))
+
+    def azimuths(self) -> np.ndarray:
+        n = self.n_branches
+        return np.pi / n + 2 * np.pi * np.arange(n) / n
+
+    def attach_points_local(self) -> np.ndarray:
+        """Attachment points in the antenna frame (origin at the ring centre): on the top face."""
+        az = self.azimuths()
+        r = self.attach_radius_m
+        return np.stack([r * np.cos(az), r * np.sin(az), np.full_like(az, self.antenna_height_m / 2)], 1)
+
+    def branch_dirs(self) -> np.ndarray:
+        """Unit vectors from the split point to each attachment point (at rest)."""
+        az = self.azimuths()
+        r, h, L = self.attach_radius_m, self.branch_drop_m, self.branch_length_m
+        return np.stack([r * np.cos(az) / L, r * np.sin(az) / L, np.full_like(az, -h / L)], 1)
+
+    def antenna_center0(self) -> np.ndarray:
+        return np.array([0.0, 0.0, -self.tether_length_m - self.branch_drop_m - self.antenna_height_m / 2])
+
+    def antenna_inertia(self) -> np.ndarray:
+        m, ro, ri, h = self.antenna_mass_kg, self.antenna_r_out_m, self.antenna_r_in_m, self.antenna_height_m
+        izz = 0.5 * m * (ro**2 + ri**2)
+        ixx = m * ((ro**2 + ri**2) / 4 + h**2 / 12)
+        return np.array([ixx, ixx, izz])
+
+    def feasible(self) -> str | None:
+        """None if the bridle geometry can be built, else a reason."""
+        if self.n_branches < 2:
+            return "n_branches must be >= 2 (one branch cannot hold the antenna level)"
+        if not (0 < self.attach_radius_m < self.branch_length_m):
+            return (f"attach_radius_m must be in (0, branch_length_m = {self.branch_length_m}) so that a branch "
+                    f"reaches its attachment point")
+        if self.attach_radius_m > self.antenna_r_out_m:
+            return f"attach_radius_m must be <= antenna outer radius {self.antenna_r_out_m}"
+        return None
+
+
+def _f(x) -> str:
+    return " ".join(f"{float(v):.9g}" for v in np.atleast_1d(x))
+
+
+def _rod_inertial(m: float, L: float, d: float, u: np.ndarray) -> str:
+    """Inertial of a thin uniform rod from the body origin along unit u, length L, given as fullinertia
+    about its centre in the (world-aligned) body frame."""
+    r = d / 2
+    i_ax = 0.5 * m * r**2
+    i_tr = m * (3 * r**2 + L**2) / 12
+    u = np.asarray(u, float)
+    I = i_tr * np.eye(3) + (i_ax - i_tr) * np.outer(u, u)
+    full = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+    return f'<inertial pos="{_f(u * L / 2)}" mass="{m:.9g}" fullinertia="{_f(full)}"/>'
+
+
+@dataclass
+class Built:
+    geom: Geometry
+    xml: str
+    mj: object                       # mujoco.MjModel
+    link_body: np.ndarray            # body ids of all tether links (main then branches)
+    link_axis_local: np.ndarray      # [n_link_bodies, 3] unit axis in the body frame (upper end -> lower end)
+    link_len: np.ndarray             # [n_link_bodies]
+    n_main: int
+    antenna_body: int
+    drone_body: int
+    slide_dofs: np.ndarray           # dof addresses of the slide joints (x[, y, z])
+    ball_dofs: np.ndarray            # dof addresses of every ball joint (3 per ball)
+    ball_jnts: np.ndarray            # joint ids of every ball joint
+    top_ball_qpos: int               # qpos address of the top ball joint quaternion
+    branch_end_body: np.ndarray      # last link body of each branch
+    branch_end_local: np.ndarray     # [n_branches, 3] lower end of that link, in its body frame
+    attach_local: np.ndarray         # [n_branches, 3] antenna-frame attachment points
+    subtree_mass: float              # tether + antenna mass (everything below the drone)
+    info: dict = field(default_factory=dict)
+
+
+def make_xml(g: Geometry) -> str:
+    why = g.feasible()
+    if why:
+        raise ValueError(why)
+    d = g.tether_diameter_m
+    Lm, Lb = g.main_link_len, g.branch_link_len
+    mm, mb = g.tether_mass_per_m * Lm, g.tether_mass_per_m * Lb
+    down = np.array([0.0, 0.0, -1.0])
+    lines = []
+    ind = "  "
+
+    def link(name, pos, u, L, m, depth):
+        p = ind * depth
+        lines.append(f'{p}<body name="{name}" pos="{_f(pos)}">')
+        lines.append(f'{p}  <joint name="j_{name}" type="ball"/>')
+        lines.append(f'{p}  {_rod_inertial(m, L, d, u)}')
+        lines.append(f'{p}  <geom type="capsule" size="{d / 2:.6g}" fromto="0 0 0 {_f(u * L)}" rgba="0.2 0.2 0.2 1"/>')
+
+    depth = 2
+    # main tether
+    for i in range(g.n_links):
+        link(f"m{i}", np.zeros(3) if i == 0 else down * Lm, down, Lm, mm, depth + i)
+    depth_split = depth + g.n_links
+    dirs = g.branch_dirs()
+    att = g.attach_points_local()
+    branch_xml = []
+    eqs = []
+    for j in range(g.n_branches):
+        u = dirs[j]
+        start = len(lines)
+        for k in range(g.branch_links):
+            link(f"b{j}_{k}", down * Lm if k == 0 else u * Lb, u, Lb, mb, depth_split + k)
+        last = f"b{j}_{g.branch_links - 1}"
+        if j == 0:
+            p = ind * (depth_split + g.branch_links)
+            ia = g.antenna_inertia()
+            lines.append(f'{p}<body name="antenna" pos="{_f(u * Lb - att[0])}">')
+            lines.append(f'{p}  <joint name="j_antenna" type="ball" pos="{_f(att[0])}"/>')
+            lines.append(f'{p}  <inertial pos="0 0 0" mass="{g.antenna_mass_kg:.9g}" diaginertia="{_f(ia)}"/>')
+            lines.append(f'{p}  <geom type="cylinder" size="{g.antenna_r_out_m} {g.antenna_height_m / 2}" '
+                         f'rgba="0.8 0.5 0.1 0.4" mass="0"/>')
+            lines.append(f'{p}  <geom type="box" size="0.15 0.005 0.1" pos="{-g.antenna_r_out_m - 0.15} 0 0" '
+                         f'rgba="0.1 0.5 0.8 1" mass="0"/>')
+            lines.append(f"{p}</body>")
+        else:
+            eqs.append(f'    <connect body1="{last}" body2="antenna" anchor="{_f(u * Lb)}" '
+                       f'solref="{g.eq_timeconst_s} 1"/>')
+        for k in reversed(range(g.branch_links)):
+            lines.append(ind * (depth_split + k) + "</body>")
+        branch_xml.append(lines[start:])
+        del lines[start:]
+    # assemble: main chain opened, branches inside the last main link, then close the main chain
+    body_lines = lines
+    inner = [ln for b in branch_xml for ln in b]
+    closes = [ind * (depth + i) + "</body>" for i in reversed(range(g.n_links))]
+    slides = {"x": ["1 0 0"], "xyz": ["1 0 0", "0 1 0", "0 0 1"]}[g.attach_axes]
+    slide_xml = "\n".join(f'      <joint name="slide{i}" type="slide" axis="{a}"/>' for i, a in enumerate(slides))
+    integ = {"implicitfast": "implicitfast", "euler": "Euler", "Euler": "Euler", "RK4": "RK4", "rk4": "RK4"}[g.integrator]
+    xml = f"""<mujoco model="tether">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{g.dt_s:.9g}" integrator="{integ}" gravity="0 0 {-G}" solver="{g.solver}"
+          iterations="{g.solver_iterations}" ls_iterations="{g.ls_iterations}" cone="pyramidal">
+    <flag contact="disable" frictionloss="disable"/>
+  </option>
+  <default><geom contype="0" conaffinity="0" density="0"/></default>
+  <worldbody>
+    <body name="drone" pos="0 0 0">
+{slide_xml}
+      <inertial pos="0 0 0" mass="{g.drone_mass_kg:.9g}" diaginertia="0.1 0.1 0.1"/>
+      <geom type="box" size="0.2 0.2 0.05" rgba="0.3 0.3 0.3 1"/>
+{chr(10).join(body_lines)}
+{chr(10).join(inner)}
+{chr(10).join(closes)}
+    </body>
+  </worldbody>
+  <equality>
+{chr(10).join(eqs)}
+  </equality>
+</mujoco>
+"""
+    return xml
+
+
+def build(g: Geometry) -> Built:
+    import mujoco
+
+    xml = make_xml(g)
+    mj = mujoco.MjModel.from_xml_string(xml)
+    bid = lambda n: mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
+    jid = lambda n: mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
+    names = [f"m{i}" for i in range(g.n_links)] + [f"b{j}_{k}" for j in range(g.n_branches)
+                                                     for k in range(g.branch_links)]
+    dirs = g.branch_dirs()
+    axes = [np.array([0.0, 0.0, -1.0])] * g.n_links + [dirs[j] for j in range(g.n_branches)
+                                                        for _ in range(g.branch_links)]
+    lens = [g.main_link_len] * g.n_links + [g.branch_link_len] * (g.n_branches * g.branch_links)
+    ball_names = [f"j_{n}" for n in names] + ["j_antenna"]
+    ball_jnts = np.array([jid(n) for n in ball_names])
+    ball_dofs = np.concatenate([mj.jnt_dofadr[j] + np.arange(3) for j in ball_jnts])
+    n_sl = len({"x": [0], "xyz": [0, 1, 2]}[g.attach_axes])
+    slide_dofs = np.array([mj.jnt_dofadr[jid(f"slide{i}")] for i in range(n_sl)])
+    ends = [bid(f"b{j}_{g.branch_links - 1}") for j in range(g.n_branches)]
+    drone = bid("drone")
+    return Built(
+        geom=g, xml=xml, mj=mj,
+        link_body=np.array([bid(n) for n in names]),
+        link_axis_local=np.array(axes), link_len=np.array(lens), n_main=g.n_links,
+        antenna_body=bid("antenna"), drone_body=drone,
+        slide_dofs=slide_dofs, ball_dofs=ball_dofs, ball_jnts=ball_jnts,
+        top_ball_qpos=int(mj.jnt_qposadr[jid("j_m0")]),
+        branch_end_body=np.array(ends),
+        branch_end_local=np.array([dirs[j] * g.branch_link_len for j in range(g.n_branches)]),
+        attach_local=g.attach_points_local(),
+        subtree_mass=float(mj.body_subtreemass[drone] - mj.body_mass[drone]),
+        info={"nq": mj.nq, "nv": mj.nv, "nbody": mj.nbody, "neq": mj.neq},
+    )

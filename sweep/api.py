@@ -1,0 +1,163 @@
+"""`sweep.run(study)`: plan, execute and store a study; returns the metrics table."""
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from . import devices as dev
+from .errors import InputError
+from .plan import chunk_name, choose_chunk_size, make_buckets
+from .space import DEFAULT_MAX_ROWS, expand
+from .store import FORMAT, Store, git_commit, now, table_hash
+from .study import Study, load_study
+
+
+def default_out(study: Study) -> Path:
+    return Path("results") / study.name
+
+
+def trace_rows(study: Study, n: int) -> set[int]:
+    if study.traces is True:
+        return set(range(n))
+    if study.traces is False:
+        return set()
+    return set(range(min(int(study.traces), n)))
+
+
+def prepare(study_path, out=None, *, force=False, max_rows=DEFAULT_MAX_ROWS):
+    """Everything that can fail on bad input, before any compute or write."""
+    study = load_study(study_path)
+    if max_rows is not None and (not isinstance(max_rows, int) or max_rows < 1):
+        raise InputError(f"max_rows = {max_rows!r} must be a positive integer")
+    table = expand(study, max_rows=max_rows or DEFAULT_MAX_ROWS)
+    out = Path(out) if out is not None else default_out(study)
+    previous = Store.check(out, study.sha256, table_hash(table["config_id"]), force)
+    return study, table, out, previous
+
+
+def run(study_path, out=None, *, resume: bool | None = None, force: bool = False, chunk: int | None = None,
+        device: str | None = None, max_rows: int | None = DEFAULT_MAX_ROWS, progress: bool = True,
+        figures: bool = True) -> pd.DataFrame:
+    """Run a study file; write <out>/metrics, traces, manifest.json, figures; return the metrics table
+    (one row per configuration, in table order). A matching earlier run in <out> is resumed (resume=None
+    or True); resume=False with an existing matching run is refused unless force=True."""
+    t_start = time.perf_counter()
+    if chunk is not None and (not isinstance(chunk, int) or chunk < 1):
+        raise InputError(f"chunk = {chunk!r} must be a positive integer (configurations per chunk)")
+    study, table, out, previous = prepare(study_path, out, force=force, max_rows=max_rows)
+    if previous is not None and resume is False:
+        raise InputError(f"output directory {str(out)!r} holds an earlier run of this study; resume it "
+                         f"(--resume), choose another --out, or pass --force to start afresh")
+    dev.configure(device, study.precision)
+    devices = dev.select_devices(device)
+
+    from .runner import BucketRunner  # imports jax: after configure()
+
+    store = Store(out)
+    if force:
+        store.reset()
+    model = study.model
+    buckets = make_buckets(model, table)
+    runners = [BucketRunner(model, b, devices) for b in buckets]
+    prev_sizes = {int(k): v for k, v in (previous or {}).get("chunk_sizes", {}).items()}
+    budget = dev.memory_budget_bytes(devices)
+    for b, r in zip(buckets, runners):
+        b.chunk_size = prev_sizes.get(b.index) or choose_chunk_size(
+            len(b.rows), r.program.bytes_per_config, budget, len(devices), chunk)
+
+    manifest = {
+        "format": FORMAT, "kind": "sweep",
+        "study": {"path": str(study.path), "name": study.name, "sha256": study.sha256, "text": study.text},
+        "model": model.name, "n_rows": len(table), "table_hash": table_hash(table["config_id"]),
+        "versions": dev.versions(), "git_commit": git_commit(Path(__file__).resolve().parent),
+        "device": dev.describe(devices), "jax_flags": dev.jax_flags(),
+        "started_at": (previous or {}).get("started_at", now()), "resumed_at": now() if previous else None,
+        "finished_at": None,
+        "chunk_sizes": {str(b.index): b.chunk_size for b in buckets},
+        "buckets": [{"index": b.index, "static": b.static, "rows": len(b.rows), "chunk_size": b.chunk_size,
+                     "chunks": b.n_chunks} for b in buckets],
+        "columns": column_docs(model),
+        "chunks": (previous or {}).get("chunks", {}),
+    }
+    for b in buckets:
+        for c in range(b.n_chunks):
+            manifest["chunks"].setdefault(chunk_name(b.index, c), {"bucket": b.index, "rows": len(b.chunk_rows(c)),
+                                                                  "state": "pending"})
+    store.begin(manifest)
+
+    tr = trace_rows(study, len(table))
+    totals = {"rows_new": 0, "rows_resumed": 0, "compile_s": 0.0, "run_s": 0.0}
+    for b, runner in zip(buckets, runners):
+        _run_bucket(store, table, b, runner, tr, totals, progress, len(buckets))
+    manifest["finished_at"] = now()
+    manifest["timing"] = {**totals, "wall_s": round(time.perf_counter() - t_start, 3)}
+    store.save_manifest()
+    df = store.load_metrics()
+    if figures and study.figures:
+        make_figures(study.figures, store)
+    summary(df, totals, time.perf_counter() - t_start, devices, out)
+    return df
+
+
+def _run_bucket(store, table, b, runner, trace_set, totals, progress, n_buckets) -> None:
+    from tqdm import tqdm
+
+    todo = [c for c in range(b.n_chunks) if not store.is_done(chunk_name(b.index, c))]
+    done_rows = sum(len(b.chunk_rows(c)) for c in range(b.n_chunks)) - sum(len(b.chunk_rows(c)) for c in todo)
+    totals["rows_resumed"] += done_rows
+    bar = tqdm(total=len(b.rows), initial=done_rows, unit="cfg", disable=not progress, file=sys.stderr,
+               desc=f"bucket {b.index + 1}/{n_buckets} [{b.label()}]", dynamic_ncols=True, leave=True)
+    with bar:
+        for c in todo:
+            if runner.compile_s == 0 and not runner._compiled:
+                bar.set_postfix_str("compiling")
+            rows = b.chunk_rows(c)
+            res = runner.run_chunk(table, rows, b.chunk_size, trace_set)
+            store.write_chunk(chunk_name(b.index, c), res.metrics, res.traces,
+                              {"compile_s": round(res.compile_s, 3), "run_s": round(res.run_s, 4),
+                               "diverged": int((res.metrics["status"] != "ok").sum())})
+            totals["compile_s"] += res.compile_s
+            totals["run_s"] += res.run_s
+            totals["rows_new"] += len(rows)
+            bar.set_postfix_str(f"compile {runner.compile_s:.1f}s")
+            bar.update(len(rows))
+
+
+def column_docs(model) -> dict:
+    """Unit and meaning of every output column, by role."""
+    doc = lambda x: {"name": x.name, "unit": x.unit, "doc": x.doc}  # noqa: E731
+    return {"params": [{**doc(p), "static": p.static, "kind": p.kind} for p in model.params],
+            "metrics": [doc(m) for m in model.metrics],
+            "traces": [doc(m) for m in model.traces],
+            "status": {str(k): v for k, v in model.status_codes.items()} | {"diverged": "non-finite metric"}}
+
+
+def make_figures(spec: str, store: Store) -> list[Path]:
+    mod_name, fn_name = spec.split(":", 1)
+    try:
+        fn = getattr(importlib.import_module(mod_name), fn_name)
+    except (ImportError, AttributeError) as e:
+        raise InputError(f"figures = {spec!r}: cannot import it ({e})") from None
+    store.figures_dir.mkdir(exist_ok=True)
+    return list(fn(store.out, store.load_metrics(), store.load_traces()) or [])
+
+
+def summary(df: pd.DataFrame, totals: dict, wall_s: float, devices, out: Path) -> None:
+    d = dev.describe(devices)
+    bad = int((df["status"] != "ok").sum()) if len(df) else 0
+    print(f"sweep: {len(df):,} rows ({totals['rows_new']:,} new, {totals['rows_resumed']:,} resumed, "
+          f"{bad:,} not ok) in {wall_s:.1f} s: compile {totals['compile_s']:.1f} s, run {totals['run_s']:.1f} s "
+          f"on {d['count']}x {d['platform']} ({d['kind']}) -> {out}", file=sys.stderr)
+
+
+def load(out) -> pd.DataFrame:
+    """The metrics table of a finished or partial run."""
+    return Store(Path(out)).load_metrics()
+
+
+def load_traces(out) -> pd.DataFrame | None:
+    return Store(Path(out)).load_traces()

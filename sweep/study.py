@@ -1,0 +1,228 @@
+"""Read a TOML study file into a validated `Study` (data only; nothing in it is executed)."""
+from __future__ import annotations
+
+import difflib
+import hashlib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import models
+from models.base import ParamError
+
+from .errors import InputError
+
+TOP_KEYS = {"model", "name", "description", "fixed", "grid", "cases", "sample", "output", "figures",
+            "precision"}
+SAMPLE_KEYS = {"method", "n", "seed", "ranges"}
+SAMPLE_METHODS = ("random", "sobol", "lhs")
+OUTPUT_KEYS = {"traces"}
+CASE_LABEL = "case"
+
+
+@dataclass(frozen=True)
+class Range:
+    low: float | None = None
+    high: float | None = None
+    log: bool = False
+    choices: tuple | None = None
+
+
+@dataclass(frozen=True)
+class Sample:
+    method: str
+    n: int
+    seed: int
+    ranges: dict[str, Range]
+
+
+@dataclass
+class Study:
+    path: Path
+    text: str
+    model: Any
+    name: str
+    description: str = ""
+    fixed: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, list] = field(default_factory=dict)
+    cases: list[dict[str, Any]] = field(default_factory=list)
+    sample: Sample | None = None
+    traces: bool | int = False
+    figures: str | None = None
+    precision: str = "float32"
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+
+def _suggest(name: str, options) -> str:
+    close = difflib.get_close_matches(name, list(options), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _check_keys(table: dict, allowed: set, where: str) -> None:
+    for key in table:
+        if key not in allowed:
+            raise InputError(f"{where}: unknown key {key!r}{_suggest(key, allowed)}; "
+                             f"allowed keys are {sorted(allowed)}")
+
+
+def _param(model, name: str, where: str):
+    names = [p.name for p in model.params]
+    if name not in names:
+        raise InputError(f"{where}: {name!r} is not a parameter of model {model.name!r}"
+                         f"{_suggest(name, names)}; its parameters are {names}")
+    return model.param(name)
+
+
+def _coerce(model, name: str, value: Any, where: str) -> Any:
+    p = _param(model, name, where)
+    try:
+        return p.coerce(value)
+    except ParamError as e:
+        raise InputError(f"{where}: {e}") from None
+
+
+def load_study(path: str | Path) -> Study:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputError(f"study file {str(path)!r} does not exist") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as e:
+        raise InputError(f"study file {str(path)!r} cannot be read ({e.__class__.__name__}: {e})") from None
+    return parse_study(text, path)
+
+
+def parse_study(text: str, path: Path = Path("<string>")) -> Study:
+    src = str(path)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{src} is not valid TOML: {e}") from None
+    _check_keys(raw, TOP_KEYS, src)
+    if "model" not in raw:
+        raise InputError(f"{src}: the key `model` is required; available models are {models.available()}")
+    try:
+        model = models.get_model(raw["model"])
+    except ParamError as e:
+        raise InputError(f"{src}: {e}") from None
+
+    study = Study(path=path, text=text, model=model, name=str(raw.get("name", path.stem)),
+                  description=str(raw.get("description", "")))
+    seen: dict[str, str] = {}
+
+    def claim(name: str, section: str) -> None:
+        if name in seen and seen[name] != section:
+            raise InputError(f"{src}: parameter {name!r} appears in both [{seen[name]}] and [{section}]; "
+                             f"give each parameter in one place only")
+        seen[name] = section
+
+    fixed = raw.get("fixed", {})
+    if not isinstance(fixed, dict):
+        raise InputError(f"{src}: [fixed] must be a table of parameter = value")
+    for k, v in fixed.items():
+        study.fixed[k] = _coerce(model, k, v, f"{src} [fixed]")
+        claim(k, "fixed")
+
+    grid = raw.get("grid", {})
+    if not isinstance(grid, dict):
+        raise InputError(f"{src}: [grid] must be a table of parameter = [values]")
+    for k, vals in grid.items():
+        _param(model, k, f"{src} [grid]")
+        if not isinstance(vals, list):
+            raise InputError(f"{src} [grid]: {k} = {vals!r} must be a list of values to sweep")
+        if not vals:
+            raise InputError(f"{src} [grid]: {k} = [] is empty, so the sweep would have no rows; "
+                             f"give at least one value")
+        study.grid[k] = [_coerce(model, k, v, f"{src} [grid]") for v in vals]
+        claim(k, "grid")
+
+    cases = raw.get("cases", [])
+    if not isinstance(cases, list) or not all(isinstance(c, dict) for c in cases):
+        raise InputError(f"{src}: cases must be given as [[cases]] tables")
+    for i, case in enumerate(cases):
+        where = f"{src} [[cases]] #{i + 1}"
+        row = {}
+        for k, v in case.items():
+            if k == CASE_LABEL:
+                if not isinstance(v, str):
+                    raise InputError(f"{where}: case = {v!r} must be a string label")
+                row[k] = v
+                continue
+            row[k] = _coerce(model, k, v, where)
+            claim(k, "cases")
+        study.cases.append(row)
+
+    if "sample" in raw:
+        study.sample = _parse_sample(model, raw["sample"], src, claim)
+
+    out = raw.get("output", {})
+    if not isinstance(out, dict):
+        raise InputError(f"{src}: [output] must be a table")
+    _check_keys(out, OUTPUT_KEYS, f"{src} [output]")
+    traces = out.get("traces", False)
+    if isinstance(traces, bool) or (isinstance(traces, int) and traces >= 0):
+        study.traces = traces
+    else:
+        raise InputError(f"{src} [output]: traces = {traces!r} must be true, false or a number of rows >= 0")
+
+    figures = raw.get("figures")
+    if figures is not None and (not isinstance(figures, str) or ":" not in figures):
+        raise InputError(f"{src}: figures = {figures!r} must be a string 'package.module:function'")
+    study.figures = figures
+    precision = raw.get("precision", "float32")
+    if precision not in ("float32", "float64"):
+        raise InputError(f"{src}: precision = {precision!r} must be 'float32' or 'float64'")
+    study.precision = precision
+    return study
+
+
+def _parse_sample(model, sample, src: str, claim) -> Sample:
+    where = f"{src} [sample]"
+    if not isinstance(sample, dict):
+        raise InputError(f"{where} must be a table")
+    _check_keys(sample, SAMPLE_KEYS, where)
+    method = sample.get("method", "random")
+    if method not in SAMPLE_METHODS:
+        raise InputError(f"{where}: method = {method!r} must be one of {list(SAMPLE_METHODS)}")
+    n = sample.get("n")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise InputError(f"{where}: n = {n!r} must be an integer >= 1 (the number of sampled rows)")
+    seed = sample.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise InputError(f"{where}: seed = {seed!r} must be an integer >= 0")
+    ranges_raw = sample.get("ranges", {})
+    if not isinstance(ranges_raw, dict) or not ranges_raw:
+        raise InputError(f"{where}: [sample.ranges] must name at least one parameter, "
+                         f"e.g. damping = [1.0, 40.0] or damping = {{ low = 1.0, high = 40.0, log = true }}")
+    ranges = {}
+    for k, spec in ranges_raw.items():
+        w = f"{src} [sample.ranges]"
+        p = _param(model, k, w)
+        claim(k, "sample")
+        if isinstance(spec, dict) and "choices" in spec:
+            choices = spec["choices"]
+            if not isinstance(choices, list) or not choices:
+                raise InputError(f"{w}: {k}.choices = {choices!r} must be a non-empty list")
+            ranges[k] = Range(choices=tuple(_coerce(model, k, c, w) for c in choices))
+            continue
+        if p.kind not in ("float", "int"):
+            raise InputError(f"{w}: {k} is a {p.kind} parameter; sample it with {{ choices = [...] }}")
+        if isinstance(spec, list) and len(spec) == 2:
+            lo, hi, log = spec[0], spec[1], False
+        elif isinstance(spec, dict) and {"low", "high"} <= set(spec) and set(spec) <= {"low", "high", "log"}:
+            lo, hi, log = spec["low"], spec["high"], spec.get("log", False)
+        else:
+            raise InputError(f"{w}: {k} = {spec!r} must be [low, high] or {{ low = ., high = ., log = true }}")
+        lo, hi = _coerce(model, k, lo, w), _coerce(model, k, hi, w)
+        if not lo <= hi:
+            raise InputError(f"{w}: {k} = [{lo!r}, {hi!r}]: low must not exceed high")
+        if not isinstance(log, bool):
+            raise InputError(f"{w}: {k}.log = {log!r} must be true or false")
+        if log and lo <= 0:
+            raise InputError(f"{w}: {k} low = {lo!r} must be > 0 for a log-scale range")
+        ranges[k] = Range(low=lo, high=hi, log=log)
+    return Sample(method=method, n=n, seed=seed, ranges=ranges)
