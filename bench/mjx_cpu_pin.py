@@ -46,6 +46,7 @@ def main() -> None:
     for _ in range(20):
         jax.block_until_ready(kin(mx, d0))
     kin_ms = (time.perf_counter() - t) / 20 * 1e3
+    print(json.dumps({"jax": jax.__version__, "kinematics_ms": round(kin_ms, 3)}), flush=True)
 
     @jax.jit
     def roll(d):

@@ -96,9 +96,10 @@ def expand(study: Study, max_rows: int = DEFAULT_MAX_ROWS) -> pd.DataFrame:
     model = study.model
     n = table_size(study)
     if n > max_rows:
-        shape = " x ".join([f"{len(study.cases)} cases"] * bool(study.cases)
-                           + [f"{len(v)} {k}" for k, v in study.grid.items()]
-                           + [f"{study.sample.n} samples"] * (study.sample is not None))
+        parts = [f"{len(study.cases)} cases"] if study.cases else []
+        parts += [f"{len(v)} {k}" for k, v in study.grid.items()]
+        parts += [f"{study.sample.n} samples"] if study.sample is not None else []
+        shape = " x ".join(parts)
         raise InputError(f"{study.path}: the sweep has {n:,} rows ({shape}), more than the limit of "
                          f"{max_rows:,}; shrink it or confirm with --max-rows {n}")
     nc = max(1, len(study.cases))

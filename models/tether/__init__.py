@@ -1,0 +1,206 @@
+"""Slung-load tether model (tether.md): a drone-towed ring antenna on a lumped-parameter tether, MJX.
+
+See models/tether/README.md for the geometry, the parameters, the metrics and the conditioning choices.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..base import Metric, ModelBase, Output, Param, ParamError, Program
+from .build import Geometry
+
+TRACES = (
+    Metric("t_s", "s", "time of the sample"),
+    Metric("pitch_deg", "deg", "antenna pitch (ZYX, about y; > 0 tips the +x edge down)"),
+    Metric("roll_deg", "deg", "antenna roll (ZYX, about x)"),
+    Metric("yaw_deg", "deg", "antenna yaw (ZYX, about z)"),
+    Metric("attach_speed_m_s", "m/s", "attachment-point (drone) velocity along x"),
+    Metric("flight_ref_m_s", "m/s", "reference flight speed of the PID loop (flight_speed + schedule)"),
+    Metric("wind_m_s", "m/s", "wind: air velocity along +x (wind_speed + schedule)"),
+    Metric("offset_x_m", "m", "antenna centre x minus attachment x"),
+    Metric("offset_y_m", "m", "antenna centre y minus attachment y"),
+    Metric("tension_n", "N", "magnitude of the force of the attachment on the tether (momentum balance)"),
+    Metric("top_angle_deg", "deg", "angle of the top link from the vertical in the x-z plane (> 0 toward +x)"),
+    Metric("energy_j", "J", "mechanical energy (kinetic + gravitational, all bodies, armature included)"),
+    Metric("bridle_gap_mm", "mm", "largest gap of the connect equalities (bridle closure error)"),
+)
+
+METRICS = (
+    Metric("pitch_final_deg", "deg", "mean pitch over the final window (last 5 s)"),
+    Metric("roll_final_deg", "deg", "mean roll over the final window"),
+    Metric("yaw_final_deg", "deg", "mean yaw over the final window"),
+    Metric("pitch_overshoot_deg", "deg", "largest excursion of pitch past its final value, in the direction of "
+           "travel from the initial pitch"),
+    Metric("settling_time_s", "s", "time after which pitch stays within 0.5 deg of its final value; NaN if never",
+           nan_ok=True),
+    Metric("trail_offset_m", "m", "attachment x minus antenna x over the final window (> 0: antenna behind a "
+           "drone flying along +x)"),
+    Metric("lateral_offset_m", "m", "antenna y minus attachment y over the final window"),
+    Metric("tension_top_n", "N", "tension at the attachment point, mean over the final window"),
+    Metric("top_angle_deg", "deg", "top-link angle from vertical (x-z plane), mean over the final window"),
+    Metric("pitch_std_final_deg", "deg", "standard deviation of pitch over the final window"),
+    Metric("bridle_gap_max_mm", "mm", "largest bridle closure error over the run"),
+    Metric("antenna_x_m", "m", "final antenna centre relative to the attachment point, x"),
+    Metric("antenna_y_m", "m", "final antenna centre relative to the attachment point, y"),
+    Metric("antenna_z_m", "m", "final antenna centre relative to the attachment point, z"),
+) + tuple(Metric(f"shape_{c}{i:02d}_m", "m", f"final main-tether point {i}/10 of its length, {c}, relative to "
+                 "the attachment point") for i in range(11) for c in "xyz")
+
+P = Param
+PARAMS = (
+    # ---- structure (static) ----
+    P("n_links", "-", 28, "rigid links of the main tether", kind="int", static=True, low=1, high=200),
+    P("branch_links", "-", 2, "rigid links per bridle branch", kind="int", static=True, low=1, high=50),
+    P("n_branches", "-", 4, "bridle branches (>= 2)", kind="int", static=True, low=2, high=12),
+    P("attach_radius_m", "m", 0.6, "radius of the branch attachment points on the antenna", static=True,
+      low=0.0, low_open=True, high=1.2),
+    P("tether_length_m", "m", 5.0, "main tether length", static=True, low=0.0, low_open=True, high=100.0),
+    P("branch_length_m", "m", 1.0, "length of each bridle branch", static=True, low=0.0, low_open=True, high=20.0),
+    P("tether_diameter_m", "m", 0.003, "tether diameter", static=True, low=0.0, low_open=True, high=0.1),
+    P("tether_mass_per_m", "kg/m", 0.01, "tether mass per metre", static=True, low=0.0, low_open=True, high=10.0),
+    P("antenna_mass_kg", "kg", 2.4, "antenna (ring) mass", static=True, low=0.0, low_open=True, high=1000.0),
+    P("drone_mass_kg", "kg", 5.0, "mass of the attachment body on the slide joint(s)", static=True,
+      low=0.0, low_open=True, high=1000.0),
+    P("attach_axes", "-", "x", "slide joints of the attachment point: 'x' or 'xyz'", kind="str",
+      choices=("x", "xyz")),
+    P("integrator", "-", "implicitfast", "MuJoCo integrator", kind="str", choices=("implicitfast", "Euler", "RK4")),
+    P("solver", "-", "Newton", "constraint solver", kind="str", choices=("Newton", "CG")),
+    P("solver_iterations", "-", 4, "constraint solver iterations (1 for reverse-mode gradients)", kind="int",
+      static=True, low=1, high=100),
+    P("ls_iterations", "-", 4, "line-search iterations", kind="int", static=True, low=1, high=100),
+    P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
+      choices=("paper", "crossflow")),
+    P("dt_s", "s", 0.001, "time step", static=True, low=0.0, low_open=True, high=0.05),
+    P("duration_s", "s", 60.0, "simulated time", static=True, low=0.0, low_open=True, high=1e5),
+    P("record_dt_s", "s", 0.05, "interval of the recorded samples (a multiple of dt_s)", static=True,
+      low=0.0, low_open=True, high=100.0),
+    P("final_window_s", "s", 5.0, "window at the end over which final values are averaged", static=True,
+      low=0.0, low_open=True, high=1e5),
+    P("ext_force_pos", "-", 0.5, "where ext_force_n acts: fraction of the main tether from the top (link index "
+      "floor(pos n_links))", static=True, low=0.0, high=1.0),
+    # ---- traced ----
+    P("damping", "N·m·s/rad", 20.0, "joint damping of every ball joint", low=0.0, high=1e4),
+    P("stiffness", "N·m/rad", 0.0, "joint stiffness of every ball joint", low=0.0, high=1e5),
+    P("armature", "kg·m²", 1e-4, "armature of every ball joint (float32 conditioning, see README)", low=0.0,
+      high=1.0),
+    P("wind_speed", "m/s", 0.0, "air velocity along +x (a headwind for forward flight is negative)",
+      low=-100.0, high=100.0),
+    P("flight_speed", "m/s", 0.0, "reference attachment velocity along +x", low=-100.0, high=100.0),
+    P("schedule", "-", [[0.0, 0.0, 0.0]], "rows [t_s, flight_speed, wind_speed], sorted in t; piecewise-constant "
+      "offsets ADDED to flight_speed and wind_speed from t_s on (zero before the first row)", kind="array"),
+    P("init_pitch_deg", "deg", 5.0, "initial tilt of the whole hang about +y at the top joint (untrimmed)",
+      low=-60.0, high=60.0),
+    P("cd_tether", "-", 0.0, "fixed tether Cd (0: cylinder curve of Re)", low=0.0, high=10.0),
+    P("cd_antenna", "-", 0.0, "fixed antenna Cd (0: cylinder curve of Re)", low=0.0, high=10.0),
+    P("cf_tether", "-", 0.01, "tangential skin-friction coefficient (crossflow model)", low=0.0, high=1.0),
+    P("tether_drag_scale", "-", 1.0, "multiplier of the tether drag (0 switches it off)", low=0.0, high=100.0),
+    P("fin_area_m2", "m²", 0.06, "tail-fin area (flat vertical plate behind the ring; aerodynamic only)",
+      low=0.0, high=10.0),
+    P("fin_arm_m", "m", 1.35, "distance of the fin centre of pressure behind the ring centre", low=0.0, high=10.0),
+    P("fin_lift_slope", "1/rad", 2.7, "fin normal-force slope at small incidence (2 pi / (1 + 2/AR), AR 1.5)",
+      low=0.0, high=10.0),
+    P("cd_fin", "-", 1.2, "fin cross-flow drag coefficient", low=0.0, high=5.0),
+    P("air_density", "kg/m³", 1.225, "air density", low=0.0, high=10.0),
+    P("air_viscosity", "m²/s", 1.5e-5, "kinematic viscosity of air", low=0.0, low_open=True, high=1.0),
+    P("pid_kp", "N·s/m", 200.0, "PID proportional gain (velocity loop)", low=0.0, high=1e6),
+    P("pid_ki", "N/m", 100.0, "PID integral gain", low=0.0, high=1e6),
+    P("pid_kd", "N·s²/m", 0.0, "PID derivative gain (on the measured velocity)", low=0.0, high=1e4),
+    P("pid_force_max_n", "N", 500.0, "PID force limit per axis", low=0.0, low_open=True, high=1e6),
+    P("ext_force_n", "N", [0.0, 0.0, 0.0], "external force [fx, fy, fz] on the link at ext_force_pos",
+      kind="array"),
+    P("ext_force_t_s", "s", 0.0, "time from which ext_force_n acts", low=0.0),
+)
+
+STATIC_GEOM = ("n_links", "branch_links", "n_branches", "attach_radius_m", "tether_length_m", "branch_length_m",
+               "tether_diameter_m", "tether_mass_per_m", "antenna_mass_kg", "drone_mass_kg", "attach_axes",
+               "integrator", "dt_s", "solver", "solver_iterations", "ls_iterations")
+
+
+def geometry(static) -> Geometry:
+    return Geometry(**{k: static[k] for k in STATIC_GEOM})
+
+
+def steps(static) -> tuple[int, int]:
+    """(n_samples, decim) for duration_s, record_dt_s, dt_s."""
+    dt, rec, dur = float(static["dt_s"]), float(static["record_dt_s"]), float(static["duration_s"])
+    decim = max(1, int(round(rec / dt)))
+    n_samples = max(1, int(math.ceil(dur / (decim * dt) - 1e-9)))
+    return n_samples, decim
+
+
+class Tether(ModelBase):
+    name = "tether"
+    description = "drone slung-load: ring antenna on a lumped-parameter tether with bridle, MJX"
+    params = PARAMS
+    metrics = METRICS
+    traces = TRACES
+    status_codes = {0: "ok", 1: "diverged"}
+
+    def defaults(self) -> dict:
+        return {p.name: p.default for p in self.params}
+
+    def check(self, table) -> None:
+        cols = set(table.columns)
+        get = lambda r, k: (table.at[r, k] if k in cols else self.param(k).default)  # noqa: E731
+        for r in table.index:
+            where = f"row {r}"
+            for k in ("n_links", "dt_s", "duration_s"):
+                v = get(r, k)
+                if not v > 0:
+                    raise ParamError(k, v, f"{k} must be > 0", where)
+            if get(r, "damping") < 0:
+                raise ParamError("damping", get(r, "damping"), "damping must be >= 0", where)
+            ar, bl = float(get(r, "attach_radius_m")), float(get(r, "branch_length_m"))
+            if not (0 < ar < bl):
+                raise ParamError("attach_radius_m", ar, f"attach_radius_m must be in (0, branch_length_m = {bl}): "
+                                 "a branch cannot reach a point farther than its length", where)
+            dt, rec = float(get(r, "dt_s")), float(get(r, "record_dt_s"))
+            if rec < dt - 1e-12 or abs(rec / dt - round(rec / dt)) > 1e-6:
+                raise ParamError("record_dt_s", rec, f"record_dt_s must be a multiple of dt_s = {dt}", where)
+            s = np.asarray(get(r, "schedule"), dtype=float)
+            if s.ndim != 2 or s.shape[1] != 3:
+                raise ParamError("schedule", get(r, "schedule"), "schedule must be a list of [t_s, flight_speed, "
+                                 "wind_speed] rows", where)
+            if np.any(np.diff(s[:, 0]) < 0):
+                raise ParamError("schedule", s.tolist(), "schedule rows must be sorted by t_s", where)
+            if np.any(s[:, 0] < 0):
+                raise ParamError("schedule", s.tolist(), "schedule times must be >= 0", where)
+            f = np.asarray(get(r, "ext_force_n"), dtype=float)
+            if f.shape != (3,):
+                raise ParamError("ext_force_n", f.tolist(), "ext_force_n must be [fx, fy, fz]", where)
+
+    def build(self, static) -> Program:
+        import jax.numpy as jnp  # noqa: F401  (jax imported lazily: model import stays cheap)
+
+        from .build import build
+        from .rollout import make_rollout
+
+        static = {**{p.name: p.default for p in self.params if p.static}, **dict(static)}
+        g = geometry(static)
+        why = g.feasible()
+        if why:
+            raise ParamError("attach_radius_m", g.attach_radius_m, why)
+        b = build(g)
+        n_samples, decim = steps(static)
+        ext_link = min(int(math.floor(float(static["ext_force_pos"]) * g.n_links)), g.n_links - 1)
+        evaluate_raw, mx = make_rollout(b, n_samples=n_samples, decim=decim, drag_model=static["drag_model"],
+                                        ext_link=ext_link, final_window_s=float(static["final_window_s"]))
+        traced = self.traced_names
+        defaults = self.defaults()
+
+        def evaluate(traced_params):
+            p = {k: traced_params.get(k, defaults[k]) for k in traced}
+            metrics, status, tr = evaluate_raw(p)
+            return Output(metrics=metrics, status=status, traces=tr)
+
+        import jax
+        data_bytes = sum(int(np.prod(x.shape)) * 4 for x in jax.tree_util.tree_leaves(
+            jax.eval_shape(lambda: __import__("mujoco.mjx", fromlist=["mjx"]).make_data(mx))))
+        trace_bytes = n_samples * len(TRACES) * 4
+        return Program(evaluate=evaluate, bytes_per_config=int(12 * data_bytes + 2 * trace_bytes + 65536),
+                       info={**b.info, "n_samples": n_samples, "decim": decim, "xml": b.xml})
+
+
+MODEL = Tether()

@@ -1,0 +1,83 @@
+"""Aerodynamics of tether.md: Reynolds number, a smooth cylinder drag curve, and the drag laws.
+
+All functions are pure JAX and differentiable (smooth |v| with a small epsilon; no branches on data).
+
+Eq. 1   D = 1/2 rho Cd S |V| V        V = air velocity relative to the element (wind - element velocity)
+Eq. 2   Re = |V| d / nu
+Eq. 3-4 paper model: F_i = xi_i D, xi_i = |cos theta_i|, theta_i the angle between element i and the world
+        vertical (a vertical element in a horizontal flow feels the full drag, a horizontal one none)
+crossflow model: only the velocity component normal to the element makes pressure drag (Cd from Re of the
+        normal component); the tangential component gives skin friction 1/2 rho cf (pi d L) |V_t| V_t.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+EPS_V2 = 1e-8   # (m/s)^2 added under the square root of |V|^2: smooth, differentiable at V = 0
+
+# Cylinder curve: White's correlation Cd = 1 + 10 Re^(-2/3) (sub-critical, 1 < Re < 2e5), blended smoothly
+# (logistic in ln Re, centre 3e5, width 0.1) into the post-crisis value 0.35. Values: Re 1e3 -> 1.10,
+# Re 1e4 -> 1.02, Re 1e5 -> 1.00, Re 3e5 -> 0.68, Re 4e5 -> 0.39 (paper read 1.4 at 1e3 and 0.4 at 4e5).
+RE_CRIT = 3.0e5
+RE_WIDTH = 0.1
+CD_POST = 0.35
+
+
+def vnorm(v):
+    return jnp.sqrt(jnp.sum(v * v, axis=-1) + EPS_V2)
+
+
+def reynolds(speed, d, nu):
+    return speed * d / nu
+
+
+def cd_cylinder(re):
+    re = jnp.maximum(re, 1.0)
+    sub = 1.0 + 10.0 * re ** (-2.0 / 3.0)
+    s = 1.0 / (1.0 + jnp.exp(-(jnp.log(re) - jnp.log(RE_CRIT)) / RE_WIDTH))
+    return sub * (1.0 - s) + CD_POST * s
+
+
+def cd_or_override(re, override):
+    """Cd from the curve, unless the override is > 0 (fixed Cd)."""
+    return jnp.where(override > 0, override, cd_cylinder(re))
+
+
+def tether_drag(v_rel, axis, length, d, rho, nu, cd_override, cf, model: str):
+    """Drag force on straight tether elements. v_rel [..., 3] air velocity relative to the element centre,
+    axis [..., 3] unit element axis, length [...]. Returns [..., 3] forces (N)."""
+    if model == "paper":
+        speed = vnorm(v_rel)
+        cd = cd_or_override(reynolds(speed, d, nu), cd_override)
+        xi = jnp.abs(axis[..., 2])                      # |cos(angle to the world vertical)|
+        return (0.5 * rho * d * length * cd * xi * speed)[..., None] * v_rel
+    if model == "crossflow":
+        vt_s = jnp.sum(v_rel * axis, axis=-1)
+        vt = vt_s[..., None] * axis
+        vn = v_rel - vt
+        sn = vnorm(vn)
+        cd = cd_or_override(reynolds(sn, d, nu), cd_override)
+        fn = (0.5 * rho * d * length * cd * sn)[..., None] * vn
+        ft = (0.5 * rho * jnp.pi * d * length * cf * jnp.sqrt(vt_s**2 + EPS_V2))[..., None] * vt
+        return fn + ft
+    raise ValueError(f"drag_model must be 'paper' or 'crossflow', not {model!r}")
+
+
+def antenna_drag(v_rel, normal, a_edge, a_face, ref_len, rho, nu, cd_override):
+    """Drag on the ring: projected area seen by the flow, A = a_edge sqrt(1-c^2) + a_face |c|, c the cosine
+    between the flow and the ring normal; force along the flow at the ring centre (no moment)."""
+    speed = vnorm(v_rel)
+    c = jnp.sum(v_rel * normal, axis=-1) / speed
+    area = a_edge * jnp.sqrt(jnp.maximum(1.0 - c * c, 0.0) + 1e-12) + a_face * jnp.sqrt(c * c + 1e-12)
+    cd = cd_or_override(reynolds(speed, ref_len, nu), cd_override)
+    return (0.5 * rho * cd * area * speed)[..., None] * v_rel
+
+
+def fin_force(v_rel, normal, area, lift_slope, cd_plate, rho):
+    """Normal force on a flat plate (the tail fin): linear lift slope at small incidence plus cross-flow
+    drag at large incidence, F = 1/2 rho S (a |V_t| V_n + cd |V_n| V_n) n, V_n = V.n."""
+    vn = jnp.sum(v_rel * normal, axis=-1)
+    vt = v_rel - vn[..., None] * normal
+    st = vnorm(vt)
+    f = 0.5 * rho * area * (lift_slope * st * vn + cd_plate * jnp.sqrt(vn * vn + EPS_V2) * vn)
+    return f[..., None] * normal
