@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -39,12 +40,30 @@ def prepare(study_path, out=None, *, force=False, max_rows=DEFAULT_MAX_ROWS):
     return study, table, out, previous
 
 
-def run(study_path, out=None, *, resume: bool | None = None, force: bool = False, chunk: int | None = None,
-        device: str | None = None, max_rows: int | None = DEFAULT_MAX_ROWS, progress: bool = True,
-        figures: bool = True) -> pd.DataFrame:
-    """Run a study file; write <out>/metrics, traces, manifest.json, figures; return the metrics table
-    (one row per configuration, in table order). A matching earlier run in <out> is resumed (resume=None
-    or True); resume=False with an existing matching run is refused unless force=True."""
+@dataclass
+class RunContext:
+    """A planned run: validated study and table, the store (manifest written), buckets with chunk sizes."""
+
+    study: Study
+    table: pd.DataFrame
+    store: Store
+    buckets: list
+    devices: list
+    trace_rows: set
+    programs: list
+    t_start: float
+    totals: dict = field(default_factory=lambda: {"rows_new": 0, "rows_resumed": 0, "compile_s": 0.0,
+                                                   "run_s": 0.0})
+
+    def pending(self) -> list[tuple]:
+        """(bucket, chunk index) of every chunk whose metrics part is not written yet."""
+        return [(b, c) for b in self.buckets for c in range(b.n_chunks)
+                if not self.store.is_done(chunk_name(b.index, c))]
+
+
+def start(study_path, out=None, *, resume: bool | None = None, force: bool = False, chunk: int | None = None,
+          device: str | None = None, max_rows: int | None = DEFAULT_MAX_ROWS) -> RunContext:
+    """Validate everything, choose chunk sizes, write the manifest. Nothing is computed yet."""
     t_start = time.perf_counter()
     if chunk is not None and (not isinstance(chunk, int) or chunk < 1):
         raise InputError(f"chunk = {chunk!r} must be a positive integer (configurations per chunk)")
@@ -54,20 +73,17 @@ def run(study_path, out=None, *, resume: bool | None = None, force: bool = False
                          f"(--resume), choose another --out, or pass --force to start afresh")
     dev.configure(device, study.precision)
     devices = dev.select_devices(device)
-
-    from .runner import BucketRunner  # imports jax: after configure()
-
     store = Store(out)
     if force:
         store.reset()
     model = study.model
     buckets = make_buckets(model, table)
-    runners = [BucketRunner(model, b, devices) for b in buckets]
+    programs = [model.build(dict(b.static)) for b in buckets]
     prev_sizes = {int(k): v for k, v in (previous or {}).get("chunk_sizes", {}).items()}
     budget = dev.memory_budget_bytes(devices)
-    for b, r in zip(buckets, runners):
+    for b, prog in zip(buckets, programs):
         b.chunk_size = prev_sizes.get(b.index) or choose_chunk_size(
-            len(b.rows), r.program.bytes_per_config, budget, len(devices), chunk)
+            len(b.rows), prog.bytes_per_config, budget, len(devices), chunk)
 
     manifest = {
         "format": FORMAT, "kind": "sweep",
@@ -88,43 +104,67 @@ def run(study_path, out=None, *, resume: bool | None = None, force: bool = False
             manifest["chunks"].setdefault(chunk_name(b.index, c), {"bucket": b.index, "rows": len(b.chunk_rows(c)),
                                                                   "state": "pending"})
     store.begin(manifest)
+    ctx = RunContext(study, table, store, buckets, devices, trace_rows(study, len(table)), programs, t_start)
+    ctx.totals["rows_resumed"] = len(table) - sum(len(b.chunk_rows(c)) for b, c in ctx.pending())
+    return ctx
 
-    tr = trace_rows(study, len(table))
-    totals = {"rows_new": 0, "rows_resumed": 0, "compile_s": 0.0, "run_s": 0.0}
-    for b, runner in zip(buckets, runners):
-        _run_bucket(store, table, b, runner, tr, totals, progress, len(buckets))
-    manifest["finished_at"] = now()
-    manifest["timing"] = {**totals, "wall_s": round(time.perf_counter() - t_start, 3)}
-    store.save_manifest()
-    df = store.load_metrics()
-    if figures and study.figures:
-        make_figures(study.figures, store)
-    summary(df, totals, time.perf_counter() - t_start, devices, out)
+
+def finish(ctx: RunContext, figures: bool = True) -> pd.DataFrame:
+    m = ctx.store.manifest
+    m["finished_at"] = now()
+    m["timing"] = {**ctx.totals, "wall_s": round(time.perf_counter() - ctx.t_start, 3)}
+    ctx.store.save_manifest()
+    df = ctx.store.load_metrics()
+    if figures and ctx.study.figures:
+        make_figures(ctx.study.figures, ctx.store)
+    summary(df, ctx.totals, time.perf_counter() - ctx.t_start, ctx.devices, ctx.store.out)
     return df
 
 
-def _run_bucket(store, table, b, runner, trace_set, totals, progress, n_buckets) -> None:
+def run(study_path, out=None, *, resume: bool | None = None, force: bool = False, chunk: int | None = None,
+        device: str | None = None, max_rows: int | None = DEFAULT_MAX_ROWS, progress: bool = True,
+        figures: bool = True) -> pd.DataFrame:
+    """Run a study file; write <out>/metrics, traces, manifest.json, figures; return the metrics table
+    (one row per configuration, in table order). A matching earlier run in <out> is resumed (resume=None
+    or True); resume=False with an existing matching run is refused unless force=True."""
+    ctx = start(study_path, out, resume=resume, force=force, chunk=chunk, device=device, max_rows=max_rows)
+    from .runner import BucketRunner  # imports jax: after configure()
+
+    pending = ctx.pending()
+    for b, prog in zip(ctx.buckets, ctx.programs):
+        todo = [c for bb, c in pending if bb is b]
+        runner = BucketRunner(ctx.study.model, b, ctx.devices, program=prog)
+        _run_bucket(ctx, b, runner, todo, progress)
+    return finish(ctx, figures)
+
+
+def _run_bucket(ctx: RunContext, b, runner, todo: list[int], progress: bool) -> None:
     from tqdm import tqdm
 
-    todo = [c for c in range(b.n_chunks) if not store.is_done(chunk_name(b.index, c))]
-    done_rows = sum(len(b.chunk_rows(c)) for c in range(b.n_chunks)) - sum(len(b.chunk_rows(c)) for c in todo)
-    totals["rows_resumed"] += done_rows
+    done_rows = len(b.rows) - sum(len(b.chunk_rows(c)) for c in todo)
     bar = tqdm(total=len(b.rows), initial=done_rows, unit="cfg", disable=not progress, file=sys.stderr,
-               desc=f"bucket {b.index + 1}/{n_buckets} [{b.label()}]", dynamic_ncols=True, leave=True)
+               desc=f"bucket {b.index + 1}/{len(ctx.buckets)} [{b.label()}]", dynamic_ncols=True)
     with bar:
         for c in todo:
-            if runner.compile_s == 0 and not runner._compiled:
+            if not runner._compiled:
                 bar.set_postfix_str("compiling")
             rows = b.chunk_rows(c)
-            res = runner.run_chunk(table, rows, b.chunk_size, trace_set)
-            store.write_chunk(chunk_name(b.index, c), res.metrics, res.traces,
-                              {"compile_s": round(res.compile_s, 3), "run_s": round(res.run_s, 4),
-                               "diverged": int((res.metrics["status"] != "ok").sum())})
-            totals["compile_s"] += res.compile_s
-            totals["run_s"] += res.run_s
-            totals["rows_new"] += len(rows)
+            res = runner.run_chunk(ctx.table, rows, b.chunk_size, ctx.trace_rows)
+            record_chunk(ctx, chunk_name(b.index, c), res, len(rows))
             bar.set_postfix_str(f"compile {runner.compile_s:.1f}s")
             bar.update(len(rows))
+
+
+def record_chunk(ctx: RunContext, name: str, res, n_rows: int) -> None:
+    ctx.store.write_chunk(name, res.metrics, res.traces, chunk_info(res))
+    ctx.totals["compile_s"] += res.compile_s
+    ctx.totals["run_s"] += res.run_s
+    ctx.totals["rows_new"] += n_rows
+
+
+def chunk_info(res) -> dict:
+    return {"compile_s": round(res.compile_s, 3), "run_s": round(res.run_s, 4),
+            "not_ok": int((res.metrics["status"] != "ok").sum())}
 
 
 def column_docs(model) -> dict:

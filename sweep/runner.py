@@ -125,7 +125,8 @@ class BucketRunner:
         metrics = self._metrics_frame(table.iloc[rows], out, n)
         traces = None
         if trace_rows and out.traces:
-            lanes = np.array([i for i, r in enumerate(rows) if int(r) in trace_rows], dtype=np.int64)
+            row_ids = table["row"].to_numpy()[rows]
+            lanes = np.array([i for i, r in enumerate(row_ids) if int(r) in trace_rows], dtype=np.int64)
             if len(lanes):
                 traces = self._traces_frame(table.iloc[rows[lanes]], out.traces, lanes)
         return ChunkResult(metrics, traces, compile_s, run_s)

@@ -3,11 +3,17 @@
 Row i of M x'' + C x' + (K - B(phi)) x = 0 with x = A e^{pt} gives a_i p^2 + b_i p + c_i = 0,
 a_i = (M A)_i, b_i = (C A)_i, c_i = (K A)_i - (B(phi) A)_i. Eq. 12 is c_i > 0 "with a_i, b_i > 0".
 
-Deformation ratio coefficients A (unit vector; the spec leaves their definition open):
-  "deflection" (default): A = K^-1 f / |K^-1 f|, the direction of the static tool-tip deflection under the
-      tooth-period-mean cutting force f. Independent of the axial depth (f scales with Z').
-  "mode": the lowest structural mode shape (K v = w^2 M v, smallest w), signed so that A . f >= 0.
-Both are independent of Z', so c is affine in Z' and the critical depth has a closed form.
+Deformation ratio coefficients A (unit vector, signed so that A . f >= 0; the spec leaves them open),
+f = the tooth-period-mean cutting force direction:
+  "mode" (default): the dominant structural mode under the cut: of the three mode shapes v_k of
+      K v = w^2 M v (M-normalised), the one with the largest share (v_k . f)^2 / w_k^2 of the static
+      compliance along f. Being a mode shape, every row of Eq. 12 gives the same p^2 = -w_k^2 at zero
+      depth, so the rows are consistent (c_i = w_k^2 a_i) and the margins start positive.
+  "deflection": A = K^-1 f / |K^-1 f|, the direction of the static tool-tip deflection under f. Not a mode
+      shape: with cross stiffness, a row can read unstable at zero depth (c_i and a_i of opposite sign).
+  "lowest_mode": the lowest-frequency structural mode shape.
+All three are independent of the axial depth Z' (f scales with Z'), so c is affine in Z' and the
+critical depth has a closed form. (A dominant mode of the *coupled* system would depend on Z'.)
 
 Sign convention (static `eq12_sign`): A and -A describe the same vibration but flip the sign of a_i, b_i
 and c_i together. "premise" (default) multiplies row i by sign(a_i), i.e. picks the sign of A that makes
@@ -27,23 +33,32 @@ def _unit(v):
     return v / jnp.where(n > 0, n, 1.0)
 
 
-def lowest_mode(K, M):
-    """Mode shape of the smallest generalised eigenvalue of (K, M), M-orthonormal then unit length."""
+DEFORMATIONS = ("mode", "deflection", "lowest_mode")
+
+
+def structural_modes(K, M):
+    """Squared natural frequencies w^2 [3] (ascending) and M-orthonormal mode shapes (columns) of (K, M)."""
     L = jnp.linalg.cholesky(M)
     Linv = jnp.linalg.inv(L)
     S = Linv @ K @ Linv.T
-    _, U = jnp.linalg.eigh(0.5 * (S + S.T))
-    return Linv.T @ U[:, 0]
+    w2, U = jnp.linalg.eigh(0.5 * (S + S.T))
+    return w2, Linv.T @ U
 
 
 def deformation_ratio(K, M, f, kind: str):
     if kind == "deflection":
         Kinv, _ = sym_inv3(K)
         return _unit(Kinv @ f)
-    if kind == "mode":
-        v = _unit(lowest_mode(K, M))
+    if kind in ("mode", "lowest_mode"):
+        w2, V = structural_modes(K, M)
+        if kind == "lowest_mode":
+            v = V[:, 0]
+        else:
+            share = (f @ V) ** 2 / w2
+            v = V @ (jnp.arange(3) == jnp.argmax(share)).astype(V.dtype)
+        v = _unit(v)
         return jnp.where(jnp.dot(v, f) >= 0, v, -v)
-    raise ValueError(f"deformation must be 'deflection' or 'mode', not {kind!r}")
+    raise ValueError(f"deformation must be one of {DEFORMATIONS}, not {kind!r}")
 
 
 def row_signs(M, A, convention: str):

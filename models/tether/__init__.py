@@ -70,6 +70,10 @@ PARAMS = (
     P("solver_iterations", "-", 4, "constraint solver iterations (1 for reverse-mode gradients)", kind="int",
       static=True, low=1, high=100),
     P("ls_iterations", "-", 4, "line-search iterations", kind="int", static=True, low=1, high=100),
+    P("eq_timeconst_s", "s", 0.005, "solref time constant of the bridle connect equalities (MuJoCo clamps it "
+      "to >= 2 dt_s)", static=True, low=0.0, low_open=True, high=1.0),
+    P("eq_dmax", "-", 0.99, "solimp impedance of the bridle connects (dmin = dmax)", static=True, low=0.0,
+      low_open=True, high=0.9999),
     P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
       choices=("paper", "crossflow")),
     P("dt_s", "s", 0.001, "time step", static=True, low=0.0, low_open=True, high=0.05),
@@ -115,7 +119,8 @@ PARAMS = (
 
 STATIC_GEOM = ("n_links", "branch_links", "n_branches", "attach_radius_m", "tether_length_m", "branch_length_m",
                "tether_diameter_m", "tether_mass_per_m", "antenna_mass_kg", "drone_mass_kg", "attach_axes",
-               "integrator", "dt_s", "solver", "solver_iterations", "ls_iterations")
+               "integrator", "dt_s", "solver", "solver_iterations", "ls_iterations",
+               "eq_timeconst_s", "eq_dmax")
 
 
 def geometry(static) -> Geometry:

@@ -47,6 +47,7 @@ class Geometry:
     solver_iterations: int = 4
     ls_iterations: int = 4
     eq_timeconst_s: float = 0.02    # connect solref time constant
+    eq_dmax: float = 0.95           # connect solimp impedance (dmin = dmax)
 
     # ---- derived ----
     @property
@@ -182,7 +183,7 @@ def make_xml(g: Geometry) -> str:
             lines.append(f"{p}</body>")
         else:
             eqs.append(f'    <connect body1="{last}" body2="antenna" anchor="{_f(u * Lb)}" '
-                       f'solref="{g.eq_timeconst_s} 1"/>')
+                       f'solref="{g.eq_timeconst_s} 1" solimp="{g.eq_dmax} {g.eq_dmax} 0.001 0.5 2"/>')
         for k in reversed(range(g.branch_links)):
             lines.append(ind * (depth_split + k) + "</body>")
         branch_xml.append(lines[start:])

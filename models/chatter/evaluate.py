@@ -1,0 +1,186 @@
+"""One configuration = posture (prepared once) x cutting parameters (x tooth angles inside).
+
+`posture(...)`  -> Posture: tool-tip K, M, C in the workpiece frame + status (FK/IK/Jacobian work).
+`cutting(...)`  -> Cut: B0, B1 at the sampled tooth angles, their exact means and the mean force.
+`combine(...)`  -> metrics for one posture and one cut: rotate into the feed (cutting) frame, deformation
+                   ratios, Eq. 12 margins (worst over phi and mean), critical depth, rigorous 6x6 check.
+The engine calls posture() in Program.prepare and cutting()+combine() per row; bench_chatter.py vmaps
+combine over posture[P] x cutting[C] with cutting() done once per C.
+
+Workpiece frame (robot modes): z_w = -tool axis (out of the workpiece), x_w = base x projected on the
+plane normal to z_w (base y if the tool axis is nearly along base x), y_w = z_w x x_w. The feed direction
+is the angle feed_dir_deg from x_w about z_w; the cutting frame is (feed, z x feed, z).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import criterion, cutting as cut_mod, ik, modal
+from .robot import Robot, cartesian, frames
+
+SINGULAR_CONDITIONING = 1e-5  # 27 det/trace^3 of the compliance; ~27 lambda_min/lambda_max
+
+OK, UNREACHABLE, SINGULAR, NOT_SPD, NON_FINITE = 0, 1, 2, 3, 4
+STATUS_CODES = {OK: "ok", UNREACHABLE: "unreachable", SINGULAR: "singular",
+                NOT_SPD: "not_positive_definite", NON_FINITE: "non_finite"}
+
+
+class Posture(NamedTuple):
+    K: jnp.ndarray      # [3,3] N/m, workpiece frame
+    M: jnp.ndarray      # [3,3] kg
+    C: jnp.ndarray      # [3,3] N s/m
+    status: jnp.ndarray  # int32
+    q_deg: jnp.ndarray  # [6] joint angles (NaN in matrix mode)
+    tip_m: jnp.ndarray  # [3] tool tip in the base frame (NaN in matrix mode)
+
+
+class Cut(NamedTuple):
+    B0: jnp.ndarray     # [T,3,3] N/m^2·m = N/m (Z feedback)
+    B1: jnp.ndarray     # [T,3,3] N/m^2 (X, Y feedback per unit depth)
+    B0m: jnp.ndarray    # [3,3] tooth-period mean of B0
+    B1m: jnp.ndarray    # [3,3]
+    f: jnp.ndarray      # [3] mean static force per unit depth [N/m]
+
+
+def _unit(v):
+    n = jnp.sqrt(jnp.sum(v * v))
+    return v / jnp.where(n > 0, n, 1.0)
+
+
+def workpiece_frame(axis):
+    """Columns x_w, y_w, z_w in base coordinates for a tool axis (spindle -> tip)."""
+    z = -_unit(axis)
+    ex = jnp.array([1.0, 0.0, 0.0], z.dtype)
+    ey = jnp.array([0.0, 1.0, 0.0], z.dtype)
+    ref = jnp.where(jnp.abs(z[0]) > 0.99, ey, ex)
+    x = _unit(ref - jnp.dot(ref, z) * z)
+    return jnp.stack([x, jnp.cross(z, x), z], axis=1)
+
+
+def _spd3(A):
+    """Sylvester's criterion for a symmetric 3x3 (strict)."""
+    m1 = A[0, 0]
+    m2 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return (m1 > 0) & (m2 > 0) & (jnp.linalg.det(A) > 0)
+
+
+def posture_robot(robot: Robot, q_rad, tool_length_m, status):
+    K, M, C, axis, tip, cond = cartesian(robot, q_rad, tool_length_m)
+    W = workpiece_frame(axis)
+    rot = lambda X: W.T @ X @ W  # noqa: E731
+    status = jnp.where(status != OK, status, jnp.where(cond > SINGULAR_CONDITIONING, OK, SINGULAR))
+    return Posture(rot(K), rot(M), rot(C), status.astype(jnp.int32), jnp.rad2deg(q_rad), tip)
+
+
+def posture_joints(robot: Robot, p):
+    q = jnp.stack([p[f"q{i}_deg"] for i in range(1, 7)]) * (math.pi / 180)
+    return posture_robot(robot, q, p["tool_length_m"], jnp.int32(OK))
+
+
+def posture_tcp(robot: Robot, p, iters: int, flip_x: bool):
+    tip = jnp.stack([p["tcp_x_m"], p["tcp_y_m"], p["tcp_z_m"]])
+    axis = jnp.stack([p["axis_x"], p["axis_y"], p["axis_z"]])
+    q, ok = ik.solve(robot, tip, axis, p["tool_angle_deg"] * (math.pi / 180), p["tool_length_m"], iters, flip_x)
+    post = posture_robot(robot, q, p["tool_length_m"], jnp.where(ok, OK, UNREACHABLE).astype(jnp.int32))
+    return post
+
+
+MATRIX_KEYS = ("xx", "xy", "xz", "yy", "yz", "zz")
+
+
+def _sym_from(p, prefix):
+    xx, xy, xz, yy, yz, zz = (p[f"{prefix}_{k}"] for k in MATRIX_KEYS)
+    return jnp.stack([jnp.stack([xx, xy, xz]), jnp.stack([xy, yy, yz]), jnp.stack([xz, yz, zz])])
+
+
+def posture_matrix(p):
+    K, M, C = _sym_from(p, "k"), _sym_from(p, "m"), _sym_from(p, "c")
+    ok = _spd3(K) & _spd3(M) & _spd3(C)
+    nan = jnp.full((6,), jnp.nan, K.dtype)
+    return Posture(K, M, C, jnp.where(ok, OK, NOT_SPD).astype(jnp.int32), nan, nan[:3])
+
+
+def cutting(p, n_phi: int, up: bool) -> Cut:
+    """Tooth-angle feedback matrices for one set of cutting parameters (SI inside)."""
+    teeth = p["teeth"].astype(p["immersion"].dtype)
+    kt, kr, ka = p["k_tc"] * 1e6, p["k_rc"] * 1e6, p["k_ac"] * 1e6   # N/mm^2 -> N/m^2
+    fz = p["feed_per_tooth_mm"] * 1e-3
+    entry, exit_ = cut_mod.engagement(p["immersion"], up)
+    phis = cut_mod.tooth_angles(teeth, entry, exit_, n_phi)
+    B0, B1 = jax.vmap(lambda ph: cut_mod.feedback_matrices(ph, teeth, entry, exit_, kt, kr, ka, fz))(phis)
+    B0m, B1m, f = cut_mod.mean_matrices(teeth, entry, exit_, kt, kr, ka, fz)
+    return Cut(B0, B1, B0m, B1m, f)
+
+
+def feed_rotation(feed_dir_deg):
+    t = feed_dir_deg * (math.pi / 180)
+    c, s = jnp.cos(t), jnp.sin(t)
+    z, o = jnp.zeros_like(t), jnp.ones_like(t)
+    return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
+
+
+def combine(post: Posture, cut: Cut, depth_mm, feed_dir_deg, min_amplitude=0.1, *, deformation="mode",
+            eq12_sign="premise", eig_cut="mean", full=True):
+    """Metrics of one posture x one cut. full=False returns only the criterion (for the bench)."""
+    R = feed_rotation(feed_dir_deg)
+    K, M, C = (R.T @ X @ R for X in (post.K, post.M, post.C))
+    depth = depth_mm * 1e-3
+    A = criterion.deformation_ratio(K, M, cut.f, deformation)
+    s = criterion.row_signs(M, A, eq12_sign)
+    alpha, beta = criterion.margin_terms(K, A, s, cut.B0, cut.B1)          # [T,3]
+    c = alpha - depth * beta
+    worst = jnp.min(c, axis=0)
+    am, bm = criterion.margin_terms(K, A, s, cut.B0m, cut.B1m)
+    mean = am - depth * bm
+    active = jnp.abs(A) >= min_amplitude            # rows whose amplitude carries information
+    big = jnp.asarray(jnp.inf, c.dtype)
+    lim_mm = criterion.depth_limit(jnp.where(active, alpha, big), jnp.where(active, beta, 0.0)) * 1e3
+    worst_active = jnp.where(active, worst, big)
+    out = {
+        "margin_x": worst[0], "margin_y": worst[1], "margin_z": worst[2],
+        "margin_x_mean": mean[0], "margin_y_mean": mean[1], "margin_z_mean": mean[2],
+        "stable_eq12": jnp.min(worst_active) > 0, "depth_lim_mm": lim_mm,
+        "limiting_row": jnp.argmin(worst_active).astype(jnp.int32),
+    }
+    if not full:
+        return out
+    if eig_cut == "mean":
+        stable, mre = modal.check(M, C, K - (cut.B0m + depth * cut.B1m), K)
+    elif eig_cut == "worst":
+        st_t, mre_t = jax.vmap(lambda b0, b1: modal.check(M, C, K - (b0 + depth * b1), K))(cut.B0, cut.B1)
+        stable, mre = jnp.all(st_t), jnp.max(mre_t)
+    else:
+        raise ValueError(f"eig_cut must be 'mean' or 'worst', not {eig_cut!r}")
+    out.update({
+        "a_x": A[0], "a_y": A[1], "a_z": A[2],
+        "k_xx": K[0, 0], "k_xy": K[0, 1], "k_xz": K[0, 2], "k_yy": K[1, 1], "k_yz": K[1, 2], "k_zz": K[2, 2],
+        "eq12_premise": criterion.premise(M, C, A, s),
+        "stable_eig": stable, "max_real_eig": mre,
+    })
+    return out
+
+
+def mask_status(out: dict, status, bool_names, nan_ok_inf=("depth_lim_mm",)):
+    """NaN for every float metric of a row whose status is not ok; status NON_FINITE if an ok row
+    still produced a non-finite number (inf is legitimate only in depth_lim_mm)."""
+    bad = jnp.zeros((), bool)
+    for k, v in out.items():
+        if k in bool_names or v.dtype == jnp.int32:
+            continue
+        fin = jnp.isfinite(v) | (jnp.isposinf(v) & (k in nan_ok_inf))
+        bad = bad | ~fin
+    status = jnp.where((status == OK) & bad, NON_FINITE, status).astype(jnp.int32)
+    ok = status == OK
+    masked = {}
+    for k, v in out.items():
+        if k in bool_names:
+            masked[k] = ok & v
+        elif v.dtype == jnp.int32:
+            masked[k] = jnp.where(ok, v, -1)
+        else:
+            masked[k] = jnp.where(ok, v, jnp.nan)
+    return masked, status

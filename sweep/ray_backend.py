@@ -1,0 +1,92 @@
+"""`sweep run ... --backend ray [--address ...]`: chunks become Ray tasks (one GPU each where the cluster
+has GPUs), each writing its parquet parts into the shared output directory; the driver keeps the
+manifest. Resume is the local runner's: chunks whose metrics part exists are skipped. A task whose
+worker dies is retried by Ray (max_retries), and the atomic part writes make a retry harmless."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+from .api import RunContext, chunk_info, finish, start
+from .errors import InputError
+from .plan import chunk_name
+
+_RUNNERS: dict = {}  # per worker process: (model, static, precision) -> BucketRunner
+FAULT_ENV = "SWEEP_FAULT_KILL_ONCE"  # fault injection for tests: "<chunk name>" dies once in its worker
+
+
+def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: str, sub_table,
+                chunk_size: int, trace_rows: list[int]):
+    from pathlib import Path
+
+    import numpy as np
+
+    from . import devices as dev
+    from .store import Store, atomic_write_parquet
+
+    dev.configure(None, precision)
+    from .runner import BucketRunner
+    from .plan import Bucket
+    import jax
+    import models
+
+    fault = os.environ.get(FAULT_ENV)
+    if fault == name:
+        marker = Path(out) / f".fault-{name}"
+        if not marker.exists():
+            marker.write_text("killed once")
+            os._exit(1)
+    key = (model_name, json.dumps(static, sort_keys=True), precision)
+    runner = _RUNNERS.get(key)
+    if runner is None:
+        model = models.get_model(model_name)
+        bucket = Bucket(-1, static, np.arange(len(sub_table)), chunk_size)
+        runner = _RUNNERS[key] = BucketRunner(model, bucket, list(jax.local_devices()))
+    res = runner.run_chunk(sub_table, np.arange(len(sub_table)), chunk_size,
+                           set(trace_rows))
+    store = Store(Path(out))
+    if res.traces is not None and len(res.traces):
+        atomic_write_parquet(store.part("traces", name), res.traces)
+    atomic_write_parquet(store.part("metrics", name), res.metrics)
+    return name, chunk_info(res), res.compile_s, res.run_s, len(sub_table)
+
+
+def run_ray(study_path, out=None, *, address: str | None = None, force: bool = False, chunk: int | None = None,
+            max_rows=None, progress: bool = True, figures: bool = True, num_cpus: int | None = None,
+            max_retries: int = 3):
+    try:
+        import ray
+    except ImportError:
+        raise InputError("backend = 'ray' needs Ray: pip install -e '.[ray]'") from None
+    kwargs = {"max_rows": max_rows} if max_rows else {}
+    ctx: RunContext = start(study_path, out, force=force, chunk=chunk, device="cpu", **kwargs)
+    if not ray.is_initialized():
+        env = {k: v for k, v in os.environ.items() if k.startswith(("SWEEP_", "XLA_", "JAX_"))}
+        ray.init(address=address, num_cpus=num_cpus, runtime_env={"env_vars": env}, log_to_driver=False,
+                 include_dashboard=False)
+    gpus = ray.cluster_resources().get("GPU", 0)
+    task = ray.remote(_chunk_task).options(num_gpus=1 if gpus else 0, num_cpus=1, max_retries=max_retries)
+    model, out_dir = ctx.study.model, str(ctx.store.out)
+    refs = []
+    for b, c in ctx.pending():
+        rows = b.chunk_rows(c)
+        sub = ctx.table.iloc[rows].reset_index(drop=True)
+        trace_rows = [int(r) for r in rows if int(r) in ctx.trace_rows]
+        refs.append(task.remote(model.name, b.static, ctx.study.precision, out_dir, chunk_name(b.index, c), sub,
+                                b.chunk_size, trace_rows))
+    from tqdm import tqdm
+
+    with tqdm(total=len(ctx.table), initial=ctx.totals["rows_resumed"], unit="cfg", disable=not progress,
+              file=sys.stderr, desc=f"ray ({int(gpus)} GPU)" if gpus else "ray (CPU)") as bar:
+        while refs:
+            ready, refs = ray.wait(refs, num_returns=1)
+            name, info, compile_s, run_s, n = ray.get(ready[0])
+            ctx.store.manifest["chunks"][name].update(state="done", **info)
+            ctx.store.save_manifest()
+            ctx.totals["compile_s"] += compile_s
+            ctx.totals["run_s"] += run_s
+            ctx.totals["rows_new"] += n
+            bar.update(n)
+    ctx.store.manifest["backend"] = {"name": "ray", "address": address, "gpus": gpus}
+    return finish(ctx, figures)

@@ -1,0 +1,48 @@
+"""The Ray backend on a local 2-CPU cluster: the local run's table, a killed worker's chunk re-run,
+no duplicate rows, resume."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+import sweep
+
+ray = pytest.importorskip("ray")
+ROOT = Path(__file__).resolve().parents[1]
+STUDY = """
+model = "oscillator"
+[fixed]
+duration_s = 2.0
+[grid]
+omega_rad_s = [1.0, 2.0, 3.0]
+zeta = [0.0, 0.2, 0.9, 1.5]
+n_steps = [100, 120]
+[output]
+traces = 5
+"""
+
+
+def test_ray_backend_matches_local_and_survives_a_killed_worker(write_study, tmp_path):
+    path = write_study(STUDY)
+    local = sweep.run(path, out=tmp_path / "local", chunk=4, progress=False)
+    script = (f"import sweep.ray_backend as r, ray; ray.init(num_cpus=2, include_dashboard=False, "
+              f"log_to_driver=False, runtime_env={{'env_vars': {{'SWEEP_FAULT_KILL_ONCE': 'b001-c00001'}}}}); "
+              f"r.run_ray({str(path)!r}, {str(tmp_path / 'ray')!r}, chunk=4, progress=False)")
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    p = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert (tmp_path / "ray" / ".fault-b001-c00001").exists(), "the fault was injected"
+    remote = pd.read_parquet(tmp_path / "ray" / "metrics").sort_values("row").reset_index(drop=True)
+    assert remote["row"].is_unique and len(remote) == 24
+    pd.testing.assert_frame_equal(remote, local)
+    pd.testing.assert_frame_equal(sweep.load_traces(tmp_path / "ray"), sweep.load_traces(tmp_path / "local"))
+    # a second ray run of the finished study resumes: nothing to do, same table
+    p = subprocess.run([sys.executable, "-m", "sweep.cli", "run", str(path), "--out", str(tmp_path / "ray"),
+                        "--backend", "ray", "--chunk", "4", "--no-progress"], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "0 new, 24 resumed" in p.stderr

@@ -1,0 +1,84 @@
+"""Bad input to the tether model: clear ParamErrors before any compute (no compile in this file)."""
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from models.base import ParamError
+from models.tether import MODEL
+
+
+def table(**over):
+    row = {p.name: p.default for p in MODEL.params}
+    row.update(over)
+    return pd.DataFrame([row])
+
+
+@pytest.mark.parametrize("name,value", [("n_links", 0), ("n_links", -3), ("dt_s", 0.0), ("dt_s", -1e-3),
+                                        ("duration_s", 0.0), ("duration_s", -5.0), ("damping", -1.0),
+                                        ("n_links", 2.5), ("drag_model", "stokes"), ("integrator", "leapfrog")])
+def test_param_bounds(name, value):
+    with pytest.raises(ParamError) as e:
+        MODEL.param(name).coerce(value)
+    assert e.value.field_name == name
+
+
+@pytest.mark.parametrize("name,value", [("n_links", 0), ("dt_s", 0.0), ("duration_s", -1.0), ("damping", -0.5)])
+def test_check_rejects_nonpositive(name, value):
+    with pytest.raises(ParamError) as e:
+        MODEL.check(table(**{name: value}))
+    assert e.value.field_name == name
+
+
+@pytest.mark.parametrize("r", [1.0, 1.5, 0.0])
+def test_infeasible_bridle(r):
+    with pytest.raises(ParamError) as e:
+        MODEL.check(table(attach_radius_m=r))
+    assert e.value.field_name == "attach_radius_m"
+    assert "branch" in str(e.value)
+
+
+def test_infeasible_bridle_at_build():
+    s = {p.name: p.default for p in MODEL.params if p.static}
+    s.update(attach_radius_m=1.1, n_links=3, branch_links=1)
+    with pytest.raises(ParamError):
+        MODEL.build(s)
+
+
+def test_longer_branch_makes_radius_feasible():
+    MODEL.check(table(attach_radius_m=1.0, branch_length_m=1.5))
+
+
+def test_unsorted_schedule():
+    with pytest.raises(ParamError) as e:
+        MODEL.check(table(schedule=[[0.0, 1.0, 0.0], [20.0, 2.0, 0.0], [10.0, 3.0, 0.0]]))
+    assert e.value.field_name == "schedule"
+    assert "sorted" in str(e.value)
+
+
+def test_schedule_shape():
+    with pytest.raises(ParamError):
+        MODEL.check(table(schedule=[[0.0, 1.0], [2.0, 3.0]]))
+
+
+def test_record_dt_not_multiple():
+    with pytest.raises(ParamError) as e:
+        MODEL.check(table(dt_s=0.002, record_dt_s=0.005))
+    assert e.value.field_name == "record_dt_s"
+
+
+def test_good_defaults_pass():
+    MODEL.check(table())
+    MODEL.check(table(schedule=[[0.0, 0.0, 0.0], [10.0, 2.0, 0.0], [10.0, 3.0, 0.0]]))
+
+
+def test_declarations_complete():
+    names = [p.name for p in MODEL.params]
+    assert len(names) == len(set(names))
+    for n in ("n_links", "branch_links", "n_branches", "attach_radius_m", "damping", "stiffness", "wind_speed",
+              "flight_speed", "duration_s", "dt_s", "drag_model", "cd_tether", "cd_antenna", "schedule"):
+        assert n in names
+    for p in MODEL.params:
+        p.coerce(p.default)
+    assert MODEL.status_codes[0] == "ok"
+    assert [m.name for m in MODEL.metrics if m.nan_ok] == ["settling_time_s"]
