@@ -14,7 +14,7 @@ from models.base import ParamError
 from .errors import InputError
 
 TOP_KEYS = {"model", "name", "description", "fixed", "grid", "cases", "sample", "output", "figures",
-            "precision"}
+            "precision", "tune"}
 SAMPLE_KEYS = {"method", "n", "seed", "ranges"}
 SAMPLE_METHODS = ("random", "sobol", "lhs")
 OUTPUT_KEYS = {"traces"}
@@ -51,6 +51,7 @@ class Study:
     traces: bool | int = False
     figures: str | None = None
     precision: str = "float32"
+    tune: dict | None = None  # the raw [tune] table, validated by sweep.tune
 
     @property
     def sha256(self) -> str:
@@ -177,6 +178,10 @@ def parse_study(text: str, path: Path = Path("<string>")) -> Study:
     if precision not in ("float32", "float64"):
         raise InputError(f"{src}: precision = {precision!r} must be 'float32' or 'float64'")
     study.precision = precision
+    if "tune" in raw:
+        if not isinstance(raw["tune"], dict):
+            raise InputError(f"{src}: [tune] must be a table")
+        study.tune = raw["tune"]
     return study
 
 

@@ -99,7 +99,7 @@ def test_critical_depth_gives_zero_margin(deformation):
     at = [dict(r, depth_mm=float(l)) for r, l, s in zip(rows, lim, sel) if s]
     res = evaluate_rows(at, deformation=deformation)
     worst = res[["margin_x", "margin_y", "margin_z"]].min(axis=1).to_numpy()
-    kscale = res[["k_xx", "k_yy", "k_zz"]].abs().max(axis=1).to_numpy()
+    kscale = res[["kc_xx", "kc_yy", "kc_zz"]].abs().max(axis=1).to_numpy()
     np.testing.assert_allclose(worst / kscale, 0.0, atol=1e-4)
     below = evaluate_rows([dict(r, depth_mm=0.99 * r["depth_mm"]) for r in at], deformation=deformation)
     assert below.stable_eq12.all()
@@ -121,7 +121,7 @@ def test_mode_ratios_make_zero_depth_rows_consistent():
     """With a mode shape as A, c_i = w^2 a_i at zero depth and no cut, so every margin is > 0 there."""
     rows = [dict(r, depth_mm=0.0, feed_per_tooth_mm=1e-6) for r in _random_rows(16, 4)]
     res = evaluate_rows(rows, deformation="mode")
-    assert (res[["margin_x", "margin_y", "margin_z"]].to_numpy() >= -1e-3 * res.k_xx.abs().to_numpy()[:, None]).all()
+    assert (res[["margin_x", "margin_y", "margin_z"]].to_numpy() >= -1e-3 * res.kc_xx.abs().to_numpy()[:, None]).all()
 
 
 def test_premise_sign_flips_rows_with_negative_inertia_term():

@@ -15,7 +15,7 @@ import pytest
 from models.tether import MODEL
 from models.tether.build import G, Geometry
 
-STATIC = dict(n_links=4, branch_links=1, n_branches=3, dt_s=0.002, duration_s=16.0, record_dt_s=0.02)
+STATIC = dict(n_links=4, branch_links=1, n_branches=3, dt_s=0.002, duration_s=20.0, record_dt_s=0.02)
 B = 4
 
 
@@ -52,7 +52,7 @@ def run4(prog):
 
 # ---- the four physics runs share one batch ---------------------------------------------------------------
 PEND = dict(damping=0.05, stiffness=0.0, pid_ki=0.0, init_pitch_deg=2.0)
-TRAIL = dict(damping=150.0, wind_speed=6.0, init_pitch_deg=0.0, tether_drag_scale=0.0, cd_antenna=0.4)
+TRAIL = dict(damping=60.0, wind_speed=-6.0, init_pitch_deg=0.0, tether_drag_scale=0.0, cd_antenna=0.4)
 ENERGY = dict(damping=20.0, pid_ki=0.0, init_pitch_deg=5.0)
 SYM = dict(damping=20.0, flight_speed=5.0, wind_speed=-5.0, init_pitch_deg=0.0)
 
@@ -120,7 +120,8 @@ def test_trailing_angle_force_balance(physics):
     drag = 0.5 * 1.225 * 0.4 * (a_edge * abs(math.cos(pitch)) + a_face * abs(math.sin(pitch))) * U**2
     weight = (g.antenna_mass_kg + g.tether_mass_per_m * (g.tether_length_m + 3 * g.branch_length_m)) * G
     expected = math.degrees(math.atan(drag / weight))
-    assert m["top_angle_deg"] == pytest.approx(expected, rel=0.02), (m["top_angle_deg"], expected)
+    # air along -x (a headwind for a drone facing +x): the antenna trails toward -x, the fin downstream
+    assert m["top_angle_deg"] == pytest.approx(-expected, rel=0.02), (m["top_angle_deg"], expected)
     assert m["tension_top_n"] == pytest.approx(math.hypot(drag, weight), rel=0.02)
     assert m["pitch_std_final_deg"] < 0.05
 

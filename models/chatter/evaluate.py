@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from . import criterion, cutting as cut_mod, ik, modal
 from .robot import Robot, cartesian, frames
 
-SINGULAR_CONDITIONING = 1e-5  # 27 det/trace^3 of the compliance; ~27 lambda_min/lambda_max
+SINGULAR_CONDITIONING = 1e-4  # 27 det/trace^3 of the compliance ~ 27 lambda_min/lambda_max; float32 keeps ~1e-7
 
 OK, UNREACHABLE, SINGULAR, NOT_SPD, NON_FINITE = 0, 1, 2, 3, 4
 STATUS_CODES = {OK: "ok", UNREACHABLE: "unreachable", SINGULAR: "singular",
@@ -157,7 +157,8 @@ def combine(post: Posture, cut: Cut, depth_mm, feed_dir_deg, min_amplitude=0.1, 
         raise ValueError(f"eig_cut must be 'mean' or 'worst', not {eig_cut!r}")
     out.update({
         "a_x": A[0], "a_y": A[1], "a_z": A[2],
-        "k_xx": K[0, 0], "k_xy": K[0, 1], "k_xz": K[0, 2], "k_yy": K[1, 1], "k_yz": K[1, 2], "k_zz": K[2, 2],
+        "kc_xx": K[0, 0], "kc_xy": K[0, 1], "kc_xz": K[0, 2], "kc_yy": K[1, 1], "kc_yz": K[1, 2],
+        "kc_zz": K[2, 2],
         "eq12_premise": criterion.premise(M, C, A, s),
         "stable_eig": stable, "max_real_eig": mre,
     })

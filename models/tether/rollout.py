@@ -108,6 +108,7 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
         t = k.astype(jnp.float32) * dt
         vref, wind = inputs(t, p)
         xfrc, _ = forces(d, p, wind)
+        xfrc = jnp.where(k > 0, xfrc, 0.0)
         ext_on = (t >= p["ext_force_t_s"]).astype(xfrc.dtype)
         xfrc = xfrc.at[ext_body, :3].add(p["ext_force_n"] * ext_on)
         # PID velocity loop on the slide dof(s)
@@ -182,10 +183,11 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
         qpos0 = qpos0.at[top_q:top_q + 4].set(jnp.stack([jnp.cos(a / 2), 0.0 * a, jnp.sin(a / 2), 0.0 * a]))
         d = mjx.make_data(m)
         d = d.replace(qpos=qpos0)
-        d = mjx.forward(m, d)
+        # no mjx.forward here (it would double the compiled graph): the first step sees the zeroed kinematic
+        # fields of make_data, so its aero forces are masked to zero (k == 0), and its momentum is zero.
         integ = jnp.zeros(n_sl, dtype=jnp.float32)
         v0 = jnp.zeros(n_sl, dtype=jnp.float32)
-        carry = (d, integ, v0, jnp.int32(0), momentum(d), jnp.array(True), jnp.float32(0.0))
+        carry = (d, integ, v0, jnp.int32(0), jnp.zeros(3, jnp.float32), jnp.array(True), jnp.float32(0.0))
         carry, tr = jax.lax.scan(partial(sample, p, m), carry, None, length=n_samples)
         d_end, ok, gap_max = carry[0], carry[5], carry[6]
         t = tr["t_s"]

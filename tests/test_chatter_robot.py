@@ -1,0 +1,118 @@
+"""Kinematics, Jacobian, Cartesian stiffness and the batched IK."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from models.chatter import ik, robot as rb
+from models.chatter.direct import evaluate_rows
+
+R = rb.KR500
+
+
+def _random_q(n, seed):
+    rng = np.random.default_rng(seed)
+    lo = np.array([-90, -10, -20, -90, 15, -180.0])
+    hi = np.array([90, 50, 60, 90, 110, 180.0])
+    return np.deg2rad(rng.uniform(lo, hi, (n, 6))).astype(np.float32)
+
+
+def test_jacobian_matches_autodiff():
+    q = jnp.asarray(_random_q(16, 0))
+    jv = jax.vmap(lambda x: rb.jacobian(R, x, 0.2)[0])(q)
+    ad = jax.vmap(jax.jacfwd(lambda x: rb.fk(R, x, 0.2)[0]))(q)
+    np.testing.assert_allclose(np.asarray(jv), np.asarray(ad), atol=1e-5)
+
+
+def test_stiffness_spd_and_equals_compliance_inverse():
+    q = jnp.asarray(_random_q(64, 1))
+    K, M, C, axis, tip, cond = jax.vmap(lambda x: rb.cartesian(R, x, 0.1))(q)
+    K, M, C = (np.asarray(x, np.float64) for x in (K, M, C))
+    ok = np.asarray(cond) > 1e-4
+    assert ok.sum() > 50
+    for X in (K, M, C):
+        np.testing.assert_allclose(X, X.transpose(0, 2, 1), rtol=1e-6, atol=1e-6 * np.abs(X).max())
+        assert (np.linalg.eigvalsh(X[ok])[:, 0] > 0).all()
+    Jv = np.asarray(jax.vmap(lambda x: rb.jacobian(R, x, 0.1)[0])(q), np.float64)
+    G = Jv @ np.diag(1 / np.array(R.k_theta)) @ Jv.transpose(0, 2, 1)
+    np.testing.assert_allclose(K[ok] @ G[ok], np.broadcast_to(np.eye(3), G[ok].shape), atol=2e-3)
+
+
+def test_ik_round_trip_and_unreachable():
+    q = _random_q(48, 2)
+    tip, R6 = jax.vmap(lambda x: rb.fk(R, x, 0.15))(jnp.asarray(q))
+    axis = R6[:, :, 2]
+    # recover the tool angle of the sampled posture relative to the IK reference
+    Rt0 = jax.vmap(lambda t, a: ik.target_rotation(t, a, 0.0, False))(tip, axis)
+    ang = jnp.arctan2(jnp.sum(R6[:, :, 0] * Rt0[:, :, 1], 1), jnp.sum(R6[:, :, 0] * Rt0[:, :, 0], 1))
+    qs, ok = jax.jit(jax.vmap(lambda t, a, g: ik.solve(R, t, a, g, 0.15, 60)))(tip, axis, ang)
+    assert np.asarray(ok).mean() > 0.8
+    tip2, R62 = jax.vmap(lambda x: rb.fk(R, x, 0.15))(qs)
+    good = np.asarray(ok)
+    np.testing.assert_allclose(np.asarray(tip2)[good], np.asarray(tip)[good], atol=2e-4)
+    np.testing.assert_allclose(np.asarray(R62)[good], np.asarray(R6)[good], atol=3e-3)
+    far = jnp.array([[6.0, 0.0, 0.5]])
+    _, ok_far = jax.vmap(lambda t: ik.solve(R, t, jnp.array([0.0, 0.0, -1.0]), 0.0, 0.0))(far)
+    assert not bool(ok_far[0])
+
+
+def test_tcp_mode_through_the_model():
+    xs, ys = np.linspace(1.2, 3.6, 5), np.linspace(-0.6, 0.6, 3)
+    rows = [dict(tcp_x_m=x, tcp_y_m=y, tcp_z_m=0.6, tool_angle_deg=a) for x in xs for y in ys for a in (0, 90)]
+    res = evaluate_rows(rows, posture_mode="tcp")
+    reach = res.reachable.to_numpy()
+    assert reach.any() and not reach.all()          # 3.6 m is out of reach
+    assert (res.status[~reach] == 1).all() and res.margin_x[~reach].isna().all()
+    assert not res.stable_eq12[~reach].any()
+    ok = res.status == 0
+    got = res.loc[ok, ["tip_x_m", "tip_y_m"]].to_numpy()
+    want = np.array([[r["tcp_x_m"], r["tcp_y_m"]] for r, o in zip(rows, ok) if o])
+    np.testing.assert_allclose(got, want, atol=2e-4)
+    K = np.stack([res.loc[ok, ["kc_xx", "kc_xy", "kc_xz"]].to_numpy(), res.loc[ok, ["kc_xy", "kc_yy", "kc_yz"]].to_numpy(),
+                  res.loc[ok, ["kc_xz", "kc_yz", "kc_zz"]].to_numpy()], 1)
+    assert (np.linalg.eigvalsh(K)[:, 0] > 0).all()
+    # the redundant rotation changes the stiffness seen by the cut
+    a0 = res[ok & (np.array([r["tool_angle_deg"] for r in rows]) == 0)]
+    a90 = res[ok & (np.array([r["tool_angle_deg"] for r in rows]) == 90)]
+    assert np.abs(a0.kc_xx.to_numpy()[:3] - a90.kc_xx.to_numpy()[:3]).max() > 1e3
+
+
+def test_singular_posture_is_flagged(tmp_path):
+    """A wrist-centre tool point (d6 = 0) with the elbow stretched has a rank-2 translational Jacobian."""
+    path = tmp_path / "spherical.toml"
+    path.write_text("""[robot]
+name = "kr500-wrist-centre"
+d = [0.479, 0, 0, -1.025, 0, 0.0]
+a = [0.5, 1.3, 0.055, 0, 0, 0]
+alpha_deg = [-90, 0, -90, 90, -90, 180]
+offset_deg = [0, -90, 180, 0, 0, 180]
+k_theta = [2.3e6, 8.6e6, 2.8e6, 3.0e6, 0.2e6, 0.9e6]
+c_theta = [1.9e3, 1.4e3, 0.6e3, 1.9e3, 1.4e3, 1.4e3]
+mass = [558, 485, 311, 86, 48, 7]
+""")
+    stretched = -90 - math.degrees(math.atan2(0.055, 1.025))
+    rows = [dict(q2_deg=10.0, q3_deg=stretched, q5_deg=30.0), dict(q2_deg=10.0, q3_deg=20.0, q5_deg=30.0)]
+    res = evaluate_rows(rows, robot=str(path))
+    assert list(res.status) == [2, 0]
+    assert res.margin_x.isna().iloc[0] and np.isfinite(res.margin_x.iloc[1])
+    assert bool(res.reachable.iloc[0])
+
+
+def test_user_robot_toml_equals_builtin(tmp_path):
+    path = tmp_path / "kr500.toml"
+    path.write_text(f"""[robot]
+d = {list(R.d)}
+a = {list(R.a)}
+alpha_deg = {[math.degrees(x) for x in R.alpha]}
+offset_deg = {[math.degrees(x) for x in R.offset]}
+k_theta = {list(R.k_theta)}
+c_theta = {list(R.c_theta)}
+mass = {list(R.mass)}
+home_deg = {list(R.home_deg)}
+""")
+    rows = [dict(q1_deg=float(a), depth_mm=3.0) for a in (0, 30, 60)]
+    a = evaluate_rows(rows)
+    b = evaluate_rows(rows, robot=str(path))
+    cols = ["margin_x", "margin_y", "margin_z", "kc_xx", "max_real_eig"]
+    np.testing.assert_allclose(a[cols].to_numpy(), b[cols].to_numpy(), rtol=1e-5)
