@@ -59,7 +59,9 @@ def test_ik_round_trip_and_unreachable():
 
 def test_tcp_mode_through_the_model():
     xs, ys = np.linspace(1.2, 3.6, 5), np.linspace(-0.6, 0.6, 3)
-    rows = [dict(tcp_x_m=x, tcp_y_m=y, tcp_z_m=0.6, tool_angle_deg=a) for x in xs for y in ys for a in (0, 90)]
+    tool = dict(spindle_tilt_deg=90.0, tool_offset_m=0.15, tool_length_m=0.25)
+    rows = [dict(tcp_x_m=x, tcp_y_m=y, tcp_z_m=0.6, tool_angle_deg=a, **tool)
+            for x in xs for y in ys for a in (0, 90)]
     res = evaluate_rows(rows, posture_mode="tcp")
     reach = res.reachable.to_numpy()
     assert reach.any() and not reach.all()          # 3.6 m is out of reach
@@ -73,9 +75,7 @@ def test_tcp_mode_through_the_model():
                   res.loc[ok, ["kc_xz", "kc_yz", "kc_zz"]].to_numpy()], 1)
     assert (np.linalg.eigvalsh(K)[:, 0] > 0).all()
     # the redundant rotation changes the stiffness seen by the cut
-    a0 = res[ok & (np.array([r["tool_angle_deg"] for r in rows]) == 0)]
-    a90 = res[ok & (np.array([r["tool_angle_deg"] for r in rows]) == 90)]
-    assert np.abs(a0.kc_xx.to_numpy()[:3] - a90.kc_xx.to_numpy()[:3]).max() > 1e3
+    assert np.abs(res.kc_xx[0] - res.kc_xx[1]) > 1e4 and res.status[0] == 0 and res.status[1] == 0
 
 
 def test_singular_posture_is_flagged(tmp_path):

@@ -30,7 +30,8 @@ from . import ik
 from .robot import BUILTIN, KR500, resolve_robot
 
 JOINT_NAMES = tuple(f"q{i}_deg" for i in range(1, 7))
-TCP_NAMES = ("tcp_x_m", "tcp_y_m", "tcp_z_m", "axis_x", "axis_y", "axis_z", "tool_angle_deg", "tool_length_m")
+TOOL_NAMES = ("tool_length_m", "tool_offset_m", "spindle_tilt_deg")
+TCP_NAMES = ("tcp_x_m", "tcp_y_m", "tcp_z_m", "axis_x", "axis_y", "axis_z", "tool_angle_deg") + TOOL_NAMES
 MATRIX_NAMES = tuple(f"{p}_{k}" for p in ("k", "m", "c") for k in ev.MATRIX_KEYS)
 
 # KR500 at its home posture, in the workpiece frame, rounded: the defaults of the matrix mode.
@@ -76,7 +77,10 @@ def _params():
         Param("axis_z", "-", -1.0, "tool axis z component", low=-1, high=1),
         Param("tool_angle_deg", "deg", 0.0, "rotation of the flange about the tool axis (the redundant DOF)",
               low=-720, high=720),
-        Param("tool_length_m", "m", 0.0, "tool tip beyond the flange along z6", low=0, high=3),
+        Param("tool_length_m", "m", 0.0, "tool tip beyond the spindle mount along the tool axis", low=0, high=3),
+        Param("tool_offset_m", "m", 0.0, "spindle axis beyond the flange along z6", low=-3, high=3),
+        Param("spindle_tilt_deg", "deg", 0.0, "tool axis tilt from z6 about y6 (90: spindle across the flange)",
+              low=-180, high=180),
     ]
     for pre in ("k", "m", "c"):
         for k in ev.MATRIX_KEYS:
@@ -193,7 +197,7 @@ class Chatter(ModelBase):
             shared = MATRIX_NAMES
             prepare = ev.posture_matrix
         elif mode == "joints":
-            shared = JOINT_NAMES + ("tool_length_m",)
+            shared = JOINT_NAMES + TOOL_NAMES
             prepare = lambda p: ev.posture_joints(robot, p)  # noqa: E731
         elif mode == "tcp":
             shared = TCP_NAMES

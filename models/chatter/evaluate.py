@@ -68,8 +68,12 @@ def _spd3(A):
     return (m1 > 0) & (m2 > 0) & (jnp.linalg.det(A) > 0)
 
 
-def posture_robot(robot: Robot, q_rad, tool_length_m, status):
-    K, M, C, axis, tip, cond = cartesian(robot, q_rad, tool_length_m)
+def tool_of(p):
+    return (p["tool_length_m"], p["tool_offset_m"], p["spindle_tilt_deg"] * (math.pi / 180))
+
+
+def posture_robot(robot: Robot, q_rad, tool, status):
+    K, M, C, axis, tip, cond = cartesian(robot, q_rad, *tool)
     W = workpiece_frame(axis)
     rot = lambda X: W.T @ X @ W  # noqa: E731
     status = jnp.where(status != OK, status, jnp.where(cond > SINGULAR_CONDITIONING, OK, SINGULAR))
@@ -78,14 +82,14 @@ def posture_robot(robot: Robot, q_rad, tool_length_m, status):
 
 def posture_joints(robot: Robot, p):
     q = jnp.stack([p[f"q{i}_deg"] for i in range(1, 7)]) * (math.pi / 180)
-    return posture_robot(robot, q, p["tool_length_m"], jnp.int32(OK))
+    return posture_robot(robot, q, tool_of(p), jnp.int32(OK))
 
 
 def posture_tcp(robot: Robot, p, iters: int, flip_x: bool):
     tip = jnp.stack([p["tcp_x_m"], p["tcp_y_m"], p["tcp_z_m"]])
     axis = jnp.stack([p["axis_x"], p["axis_y"], p["axis_z"]])
-    q, ok = ik.solve(robot, tip, axis, p["tool_angle_deg"] * (math.pi / 180), p["tool_length_m"], iters, flip_x)
-    post = posture_robot(robot, q, p["tool_length_m"], jnp.where(ok, OK, UNREACHABLE).astype(jnp.int32))
+    q, ok = ik.solve(robot, tip, axis, p["tool_angle_deg"] * (math.pi / 180), tool_of(p), iters, flip_x)
+    post = posture_robot(robot, q, tool_of(p), jnp.where(ok, OK, UNREACHABLE).astype(jnp.int32))
     return post
 
 

@@ -1,9 +1,9 @@
 """Batched inverse kinematics in JAX: tool tip position + tool axis + rotation about the tool axis -> q.
 
-Target orientation: z6 = tool axis (spindle -> tip, unit); x6 = the reference direction rotated by
+Target orientation (of the tool frame, see robot.frames): z = tool axis (spindle -> tip, unit); x = the reference direction rotated by
 `tool_angle` about the axis, where the reference is the horizontal radial direction from the robot's
 base axis to the target, projected on the plane normal to the tool axis (base x when that is degenerate),
-signed so that the home posture has tool_angle ~ 0. So tool_angle is the redundant milling DOF.
+signed so that the home posture (untilted tool) has tool_angle ~ 0. So tool_angle is the redundant milling DOF.
 
 Solver: damped least squares (Levenberg-Marquardt with fixed damping) on the 6D pose error, a fixed number
 of iterations, step-size clipped, from two seeds: the robot's home posture turned towards the target
@@ -57,16 +57,16 @@ def home_x_is_radial(robot: Robot) -> bool:
     return float(np.dot(np.asarray(R6[:, 0]), radial)) >= 0.0
 
 
-def _pose_error(robot, q, tool_length_m, tip_t, R_t):
-    origins, axes, R6, tip = frames(robot, q, tool_length_m)
+def _pose_error(robot, q, tool, tip_t, R_t):
+    origins, axes, R6, tip = frames(robot, q, *tool)
     e_pos = tip_t - tip
     e_rot = 0.5 * (jnp.cross(R6[:, 0], R_t[:, 0]) + jnp.cross(R6[:, 1], R_t[:, 1]) + jnp.cross(R6[:, 2], R_t[:, 2]))
     return e_pos, e_rot, origins, axes, tip
 
 
-def _solve_from(robot, q0, tool_length_m, tip_t, R_t, iters):
+def _solve_from(robot, q0, tool, tip_t, R_t, iters):
     def step(q, _):
-        e_pos, e_rot, origins, axes, tip = _pose_error(robot, q, tool_length_m, tip_t, R_t)
+        e_pos, e_rot, origins, axes, tip = _pose_error(robot, q, tool, tip_t, R_t)
         Jv = jnp.stack([jnp.cross(axes[i], tip - origins[i]) for i in range(robot.n)], axis=1)
         J = jnp.concatenate([Jv, axes.T], axis=0)
         e = jnp.concatenate([e_pos, e_rot])
@@ -75,22 +75,24 @@ def _solve_from(robot, q0, tool_length_m, tip_t, R_t, iters):
         return q + scale * dq, None
 
     q, _ = jax.lax.scan(step, q0, None, length=iters)
-    e_pos, e_rot, *_ = _pose_error(robot, q, tool_length_m, tip_t, R_t)
+    e_pos, e_rot, *_ = _pose_error(robot, q, tool, tip_t, R_t)
     ok = (jnp.sqrt(jnp.sum(e_pos**2)) < POS_TOL_M) & (jnp.sqrt(jnp.sum(e_rot**2)) < ROT_TOL_RAD)
     ok = ok & jnp.all(jnp.isfinite(q))
     return q, ok
 
 
-def solve(robot: Robot, tip_m, axis, tool_angle_rad, tool_length_m, iters: int = 40, flip_x: bool = False):
-    """Joint angles [rad] (wrapped to (-pi, pi]) and a reachable flag for one target."""
+def solve(robot: Robot, tip_m, axis, tool_angle_rad, tool, iters: int = 40, flip_x: bool = False):
+    """Joint angles [rad] (wrapped to (-pi, pi]) and a reachable flag for one target.
+    tool = (tool_length_m, tool_offset_m, spindle_tilt_rad), see robot.frames."""
+    tool = tuple(tool) if isinstance(tool, (tuple, list)) else (tool, 0.0, 0.0)
     R_t = target_rotation(tip_m, axis, tool_angle_rad, flip_x)
     home = jnp.asarray(robot.home_deg, tip_m.dtype) * (math.pi / 180)
     q1 = jnp.arctan2(tip_m[1], tip_m[0]) - robot.offset[0]
     seed_a = home.at[0].set(q1)
     seed_b = seed_a + jnp.asarray([0.0, 0.0, 0.0, math.pi, 0.0, math.pi], tip_m.dtype)
     seed_b = seed_b.at[4].set(-seed_a[4])
-    qa, oka = _solve_from(robot, seed_a, tool_length_m, tip_m, R_t, iters)
-    qb, okb = _solve_from(robot, seed_b, tool_length_m, tip_m, R_t, iters)
+    qa, oka = _solve_from(robot, seed_a, tool, tip_m, R_t, iters)
+    qb, okb = _solve_from(robot, seed_b, tool, tip_m, R_t, iters)
     q = jnp.where(oka, qa, qb)
     q = jnp.mod(q + math.pi, 2 * math.pi) - math.pi
     return q, oka | okb

@@ -1,7 +1,11 @@
 """Serial robot at the tool tip: DH kinematics, translational Jacobian, Cartesian stiffness, mass and damping.
 
-Standard DH: T_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i), theta_i = q_i + offset_i. The tool tip is at
-`tool_length_m` along the flange z axis (z_6), which is also the tool axis (spindle -> tip).
+Standard DH: T_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i), theta_i = q_i + offset_i.
+Tool mounting: the spindle axis sits `tool_offset_m` out along the flange axis z6 and is tilted by
+`spindle_tilt_deg` about the flange y6 axis (0: along z6; 90: perpendicular to the flange, a common
+robotic-milling mount); the tip is `tool_length_m` further along the tool axis (spindle -> tip):
+    R_tool = R6 Ry(tilt),  tip = o6 + tool_offset z6 + tool_length z_tool.
+With tilt 0 and no offset the rotation about the tool axis is joint 6 alone and cannot change K.
 
     K = (J_v K_theta^-1 J_v^T)^-1     translational Cartesian stiffness (3x3) [N/m]
     C = (J_v C_theta^-1 J_v^T)^-1     the same series-element map for joint damping [N s/m]
@@ -127,8 +131,15 @@ def _dh(theta, d, a, alpha):
     ])
 
 
-def frames(robot: Robot, q_rad, tool_length_m=0.0):
-    """Origins o_0..o_6 [7,3], joint axes z_0..z_5 [6,3], flange rotation R_6 [3,3], tool tip [3]."""
+def tool_rotation(tilt_rad):
+    c, s = jnp.cos(tilt_rad), jnp.sin(tilt_rad)
+    z, o = jnp.zeros_like(c), jnp.ones_like(c)
+    return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
+
+
+def frames(robot: Robot, q_rad, tool_length_m=0.0, tool_offset_m=0.0, tilt_rad=0.0):
+    """Origins o_0..o_6 [7,3], joint axes z_0..z_5 [6,3], tool rotation R_tool [3,3] (z = tool axis),
+    tool tip [3]."""
     T = jnp.eye(4, dtype=q_rad.dtype)
     origins, axes = [T[:3, 3]], []
     for i in range(robot.n):
@@ -136,14 +147,15 @@ def frames(robot: Robot, q_rad, tool_length_m=0.0):
         T = T @ _dh(q_rad[i] + robot.offset[i], robot.d[i], robot.a[i], robot.alpha[i])
         origins.append(T[:3, 3])
     R6 = T[:3, :3]
-    tip = T[:3, 3] + tool_length_m * R6[:, 2]
-    return jnp.stack(origins), jnp.stack(axes), R6, tip
+    Rt = R6 @ tool_rotation(jnp.asarray(tilt_rad, q_rad.dtype))
+    tip = T[:3, 3] + tool_offset_m * R6[:, 2] + tool_length_m * Rt[:, 2]
+    return jnp.stack(origins), jnp.stack(axes), Rt, tip
 
 
-def fk(robot: Robot, q_rad, tool_length_m=0.0):
-    """Tool tip position [3] and flange rotation [3,3] (columns x6, y6, z6; z6 = tool axis)."""
-    _, _, R6, tip = frames(robot, q_rad, tool_length_m)
-    return tip, R6
+def fk(robot: Robot, q_rad, tool_length_m=0.0, tool_offset_m=0.0, tilt_rad=0.0):
+    """Tool tip position [3] and tool rotation [3,3] (columns x, y, z; z = tool axis)."""
+    _, _, Rt, tip = frames(robot, q_rad, tool_length_m, tool_offset_m, tilt_rad)
+    return tip, Rt
 
 
 def _jv_point(origins, axes, point, upto):
@@ -155,9 +167,9 @@ def _jv_point(origins, axes, point, upto):
     return jnp.stack(cols, axis=1)
 
 
-def jacobian(robot: Robot, q_rad, tool_length_m=0.0):
+def jacobian(robot: Robot, q_rad, tool_length_m=0.0, tool_offset_m=0.0, tilt_rad=0.0):
     """Geometric Jacobian of the tool tip: J_v [3,6] (m/rad), J_w [3,6]."""
-    origins, axes, _, tip = frames(robot, q_rad, tool_length_m)
+    origins, axes, _, tip = frames(robot, q_rad, tool_length_m, tool_offset_m, tilt_rad)
     return _jv_point(origins, axes, tip, robot.n), axes.T
 
 
@@ -195,10 +207,10 @@ def conditioning(G):
     return 27.0 * det / tr**3
 
 
-def cartesian(robot: Robot, q_rad, tool_length_m=0.0):
-    """Tool-tip K, M, C [3,3] in the robot base frame, the tool axis z6 [3], the tip [3] and the
+def cartesian(robot: Robot, q_rad, tool_length_m=0.0, tool_offset_m=0.0, tilt_rad=0.0):
+    """Tool-tip K, M, C [3,3] in the robot base frame, the tool axis [3], the tip [3] and the
     conditioning of the compliance J_v K_theta^-1 J_v^T (small: near-singular posture)."""
-    origins, axes, R6, tip = frames(robot, q_rad, tool_length_m)
+    origins, axes, Rt, tip = frames(robot, q_rad, tool_length_m, tool_offset_m, tilt_rad)
     Jv = _jv_point(origins, axes, tip, robot.n)
     kinv = jnp.asarray([1.0 / k for k in robot.k_theta], dtype=q_rad.dtype)
     cinv = jnp.asarray([1.0 / c for c in robot.c_theta], dtype=q_rad.dtype)
@@ -210,4 +222,4 @@ def cartesian(robot: Robot, q_rad, tool_length_m=0.0):
     Minv_JT = jnp.linalg.solve(Mq, Jv.T)
     M, _ = sym_inv3(Jv @ Minv_JT)
     sym = lambda X: 0.5 * (X + X.T)  # noqa: E731
-    return sym(K), sym(M), sym(C), R6[:, 2], tip, conditioning(G)
+    return sym(K), sym(M), sym(C), Rt[:, 2], tip, conditioning(G)
