@@ -1,0 +1,149 @@
+"""Tether throughput: MJX sweeps through the engine's own path (plan -> BucketRunner), and scaling.
+
+    python bench/bench_tether.py --batches 256,1024,4096 --duration 2 --out tether.json
+    python bench/bench_tether.py --scaling-links 4,8,16,28,44,60 --scaling-batch 1024 --duration 1
+    python bench/bench_tether.py --c-baseline --batches 4096 --duration 2     # + MuJoCo C, same run
+
+Per batch size: compile seconds, run seconds (warm, after one untimed run when it is short), env-steps/s
+(configurations x steps / run seconds), simulated seconds per wall second (configurations x simulated
+seconds / run seconds), device memory per configuration (XLA's memory analysis of the compiled program),
+and the projection to `--target-duration` (default 60 s simulated). Rows vary damping and wind so no two
+configurations are alike. Prints a table; writes JSON.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def study_text(n: int, duration: float, n_links: int, extra: str = "") -> str:
+    return f"""
+model = "tether"
+name = "bench"
+[fixed]
+duration_s = {duration}
+n_links = {n_links}
+{extra}
+[sample]
+method = "random"
+n = {n}
+seed = 0
+[sample.ranges]
+damping = [5.0, 40.0]
+wind_speed = [0.0, 8.0]
+"""
+
+
+def bench_one(n: int, duration: float, n_links: int, extra: str, repeat_if_under_s: float = 20.0) -> dict:
+    import jax
+    import numpy as np
+
+    from sweep.plan import make_buckets
+    from sweep.runner import BucketRunner, traced_inputs
+    from sweep.space import expand
+    from sweep.study import parse_study
+
+    study = parse_study(study_text(n, duration, n_links, extra))
+    table = expand(study)
+    bucket = make_buckets(study.model, table)[0]
+    t = time.perf_counter()
+    runner = BucketRunner(study.model, bucket, jax.local_devices())
+    build_s = time.perf_counter() - t
+    traced = traced_inputs(study.model, table)
+    out, compile_s, run1 = runner.evaluate(traced)
+    run_s = run1
+    if run1 < repeat_if_under_s:
+        _, _, run_s = runner.evaluate(traced)
+    status = np.asarray(out.status)
+    pitch = np.asarray(out.metrics["pitch_final_deg"])
+    compiled = next(iter(runner._compiled.values()))
+    mem = None
+    try:
+        ma = compiled.memory_analysis()
+        mem = int(ma.temp_size_in_bytes + ma.argument_size_in_bytes + ma.output_size_in_bytes)
+    except Exception:
+        pass
+    info = runner.program.info or {}
+    dt = float(table["dt_s"].iloc[0])
+    steps = int(round(duration / dt))
+    return {"batch": n, "n_links": n_links, "duration_s": duration, "dt_s": dt, "steps": steps,
+            "nv": info.get("nv"), "neq": info.get("neq"), "build_s": round(build_s, 2),
+            "compile_s": round(compile_s, 2), "run_first_s": round(run1, 3), "run_s": round(run_s, 3),
+            "env_steps_per_s": n * steps / run_s, "sim_s_per_wall_s": n * duration / run_s,
+            "bytes_per_config": (mem / n) if mem else None, "diverged": int((status != 0).sum()),
+            "finite_pitch": int(np.isfinite(pitch).sum())}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batches", default="256,1024,4096")
+    ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds per configuration")
+    ap.add_argument("--target-duration", type=float, default=60.0)
+    ap.add_argument("--n-links", type=int, default=28)
+    ap.add_argument("--extra", default="", help="extra [fixed] TOML lines, e.g. 'solver = \"CG\"'")
+    ap.add_argument("--scaling-links", default="")
+    ap.add_argument("--scaling-batch", type=int, default=1024)
+    ap.add_argument("--c-baseline", action="store_true")
+    ap.add_argument("--c-configs", type=int, default=0, help="configs for the C baseline (default: 16 x cores)")
+    ap.add_argument("--out", default="")
+    args = ap.parse_args()
+
+    from sweep import devices as dev
+
+    dev.configure(None)
+    import jax
+
+    res = {"device": str(jax.devices()[0].device_kind), "platform": jax.devices()[0].platform,
+           "versions": dev.versions(), "cpu_count": os.cpu_count(), "args": vars(args), "batches": [],
+           "scaling": []}
+    print(f"device {res['device']} ({res['platform']}), jax {jax.__version__}", flush=True)
+    hdr = f"{'B':>6} {'links':>5} {'steps':>6} {'compile_s':>9} {'run_s':>8} {'Menv-st/s':>9} {'sim s/s':>9} " \
+          f"{'kB/cfg':>7} {'proj_s@T':>8} {'bad':>4}"
+
+    def row(r):
+        proj = r["run_s"] * args.target_duration / r["duration_s"]
+        kb = f"{r['bytes_per_config'] / 1e3:7.1f}" if r["bytes_per_config"] else "      -"
+        print(f"{r['batch']:>6} {r['n_links']:>5} {r['steps']:>6} {r['compile_s']:>9.1f} {r['run_s']:>8.3f} "
+              f"{r['env_steps_per_s'] / 1e6:>9.4f} {r['sim_s_per_wall_s']:>9.1f} {kb} {proj:>8.1f} "
+              f"{r['diverged']:>4}", flush=True)
+        r["projected_wall_s_at_target"] = proj
+
+    for b in [int(x) for x in args.batches.split(",") if x]:
+        if not res["batches"]:
+            print(hdr)
+        r = bench_one(b, args.duration, args.n_links, args.extra)
+        row(r)
+        res["batches"].append(r)
+    if args.scaling_links:
+        print("scaling with link count:\n" + hdr)
+        for nl in [int(x) for x in args.scaling_links.split(",")]:
+            r = bench_one(args.scaling_batch, args.duration, nl, args.extra)
+            row(r)
+            res["scaling"].append(r)
+    if args.c_baseline:
+        from c_baseline import run_c_baseline
+
+        n_cfg = args.c_configs or 16 * (os.cpu_count() or 1)
+        c = run_c_baseline(n_cfg, args.duration, args.n_links, args.extra)
+        res["c_baseline"] = c
+        print(f"MuJoCo C baseline: {c['configs']} configs x {c['steps']} steps on {c['processes']} processes: "
+              f"{c['env_steps_per_s'] / 1e6:.4f} M env-steps/s with drag+PID in numpy; "
+              f"{c['nodrag_env_steps_per_s'] / 1e6:.4f} M env-steps/s stepping only (mujoco.rollout, "
+              f"{c['threads']} threads)", flush=True)
+        if res["batches"]:
+            best = max(res["batches"], key=lambda r: r["env_steps_per_s"])
+            print(f"speed-up of MJX at B={best['batch']}: {best['env_steps_per_s'] / c['env_steps_per_s']:.1f}x "
+                  f"(vs C with drag), {best['env_steps_per_s'] / c['nodrag_env_steps_per_s']:.1f}x (vs C stepping only)")
+    if args.out:
+        Path(args.out).write_text(json.dumps(res, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
