@@ -20,35 +20,36 @@ def _random_q(n, seed):
 
 def test_jacobian_matches_autodiff():
     q = jnp.asarray(_random_q(16, 0))
-    jv = jax.vmap(lambda x: rb.jacobian(R, x, 0.2)[0])(q)
-    ad = jax.vmap(jax.jacfwd(lambda x: rb.fk(R, x, 0.2)[0]))(q)
+    jv = jax.jit(jax.vmap(lambda x: rb.jacobian(R, x, 0.2, 0.1, 1.2)[0]))(q)
+    ad = jax.jit(jax.vmap(jax.jacfwd(lambda x: rb.fk(R, x, 0.2, 0.1, 1.2)[0])))(q)
     np.testing.assert_allclose(np.asarray(jv), np.asarray(ad), atol=1e-5)
 
 
 def test_stiffness_spd_and_equals_compliance_inverse():
     q = jnp.asarray(_random_q(64, 1))
-    K, M, C, axis, tip, cond = jax.vmap(lambda x: rb.cartesian(R, x, 0.1))(q)
+    K, M, C, axis, tip, cond = jax.jit(jax.vmap(lambda x: rb.cartesian(R, x, 0.1)))(q)
     K, M, C = (np.asarray(x, np.float64) for x in (K, M, C))
     ok = np.asarray(cond) > 1e-4
     assert ok.sum() > 50
     for X in (K, M, C):
         np.testing.assert_allclose(X, X.transpose(0, 2, 1), rtol=1e-6, atol=1e-6 * np.abs(X).max())
         assert (np.linalg.eigvalsh(X[ok])[:, 0] > 0).all()
-    Jv = np.asarray(jax.vmap(lambda x: rb.jacobian(R, x, 0.1)[0])(q), np.float64)
+    Jv = np.asarray(jax.jit(jax.vmap(lambda x: rb.jacobian(R, x, 0.1)[0]))(q), np.float64)
     G = Jv @ np.diag(1 / np.array(R.k_theta)) @ Jv.transpose(0, 2, 1)
     np.testing.assert_allclose(K[ok] @ G[ok], np.broadcast_to(np.eye(3), G[ok].shape), atol=2e-3)
 
 
 def test_ik_round_trip_and_unreachable():
     q = _random_q(48, 2)
-    tip, R6 = jax.vmap(lambda x: rb.fk(R, x, 0.15))(jnp.asarray(q))
+    fk = jax.jit(jax.vmap(lambda x: rb.fk(R, x, 0.15)))
+    tip, R6 = fk(jnp.asarray(q))
     axis = R6[:, :, 2]
     # recover the tool angle of the sampled posture relative to the IK reference
     Rt0 = jax.vmap(lambda t, a: ik.target_rotation(t, a, 0.0, False))(tip, axis)
     ang = jnp.arctan2(jnp.sum(R6[:, :, 0] * Rt0[:, :, 1], 1), jnp.sum(R6[:, :, 0] * Rt0[:, :, 0], 1))
     qs, ok = jax.jit(jax.vmap(lambda t, a, g: ik.solve(R, t, a, g, 0.15, 60)))(tip, axis, ang)
     assert np.asarray(ok).mean() > 0.8
-    tip2, R62 = jax.vmap(lambda x: rb.fk(R, x, 0.15))(qs)
+    tip2, R62 = fk(qs)
     good = np.asarray(ok)
     np.testing.assert_allclose(np.asarray(tip2)[good], np.asarray(tip)[good], atol=2e-4)
     np.testing.assert_allclose(np.asarray(R62)[good], np.asarray(R6)[good], atol=3e-3)
@@ -78,25 +79,16 @@ def test_tcp_mode_through_the_model():
     assert np.abs(res.kc_xx[0] - res.kc_xx[1]) > 1e4 and res.status[0] == 0 and res.status[1] == 0
 
 
-def test_singular_posture_is_flagged(tmp_path):
-    """A wrist-centre tool point (d6 = 0) with the elbow stretched has a rank-2 translational Jacobian."""
-    path = tmp_path / "spherical.toml"
-    path.write_text("""[robot]
-name = "kr500-wrist-centre"
-d = [0.479, 0, 0, -1.025, 0, 0.0]
-a = [0.5, 1.3, 0.055, 0, 0, 0]
-alpha_deg = [-90, 0, -90, 90, -90, 180]
-offset_deg = [0, -90, 180, 0, 0, 180]
-k_theta = [2.3e6, 8.6e6, 2.8e6, 3.0e6, 0.2e6, 0.9e6]
-c_theta = [1.9e3, 1.4e3, 0.6e3, 1.9e3, 1.4e3, 1.4e3]
-mass = [558, 485, 311, 86, 48, 7]
-""")
+def test_singular_posture_is_flagged():
+    """Tool point at the wrist centre (tool_offset_m = d6) and the elbow stretched: the wrist joints no
+    longer move the point and the arm's translational Jacobian loses the direction along the arm."""
     stretched = -90 - math.degrees(math.atan2(0.055, 1.025))
-    rows = [dict(q2_deg=10.0, q3_deg=stretched, q5_deg=30.0), dict(q2_deg=10.0, q3_deg=20.0, q5_deg=30.0)]
-    res = evaluate_rows(rows, robot=str(path))
+    rows = [dict(q2_deg=10.0, q3_deg=stretched, q5_deg=30.0, tool_offset_m=-0.377),
+            dict(q2_deg=10.0, q3_deg=stretched + 15, q5_deg=30.0, tool_offset_m=-0.377)]
+    res = evaluate_rows(rows)
     assert list(res.status) == [2, 0]
     assert res.margin_x.isna().iloc[0] and np.isfinite(res.margin_x.iloc[1])
-    assert bool(res.reachable.iloc[0])
+    assert bool(res.reachable.iloc[0]) and not bool(res.stable_eig.iloc[0])
 
 
 def test_user_robot_toml_equals_builtin(tmp_path):

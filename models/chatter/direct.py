@@ -36,7 +36,7 @@ def evaluate_rows(rows, **static) -> pd.DataFrame:
     for p in MODEL.params:
         if p.static:
             continue
-        col = table[p.name].to_numpy() if p.name in table else np.full(n, p.default)
+        col = table[p.name].fillna(p.default).to_numpy() if p.name in table else np.full(n, p.default)
         col = np.concatenate([col, np.repeat(col[:1], m - n)]) if m > n else col
         batch[p.name] = jnp.asarray(col, jnp.int32 if p.kind == "int" else jnp.float32)
     out = _compiled(_key(st))(batch)
