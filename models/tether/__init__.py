@@ -96,6 +96,8 @@ PARAMS = (
       "offsets ADDED to flight_speed and wind_speed from t_s on (zero before the first row)", kind="array"),
     P("init_pitch_deg", "deg", 5.0, "initial tilt of the whole hang about +y at the top joint (untrimmed)",
       low=-60.0, high=60.0),
+    P("init_roll_deg", "deg", 0.0, "initial roll of the whole hang (ZYX, at the top joint)", low=-60.0, high=60.0),
+    P("init_yaw_deg", "deg", 0.0, "initial yaw of the whole hang (ZYX, at the top joint)", low=-180.0, high=180.0),
     P("cd_tether", "-", 0.0, "fixed tether Cd (0: cylinder curve of Re)", low=0.0, high=10.0),
     P("cd_antenna", "-", 0.0, "fixed antenna Cd (0: cylinder curve of Re)", low=0.0, high=10.0),
     P("cf_tether", "-", 0.01, "tangential skin-friction coefficient (crossflow model)", low=0.0, high=1.0),

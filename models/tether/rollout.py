@@ -30,6 +30,22 @@ def _cross(a, b):
     return jnp.cross(a, b)
 
 
+def _qmul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return jnp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _quat_zyx(yaw, pitch, roll):
+    """Quaternion (w, x, y, z) of Rz(yaw) Ry(pitch) Rx(roll)."""
+    z = 0.0 * yaw
+    qz = (jnp.cos(yaw / 2), z, z, jnp.sin(yaw / 2))
+    qy = (jnp.cos(pitch / 2), z, jnp.sin(pitch / 2), z)
+    qx = (jnp.cos(roll / 2), jnp.sin(roll / 2), z, z)
+    return _qmul(_qmul(qz, qy), qx)
+
+
 def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_link: int,
                  final_window_s: float, settle_tol_deg: float = 0.5):
     g = b.geom
@@ -178,9 +194,9 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
             jnt_stiffness=mx.jnt_stiffness.at[ball_jnts].set(p["stiffness"]),
             dof_armature=mx.dof_armature.at[ball_dofs].set(p["armature"]),
         )
-        a = p["init_pitch_deg"] / RAD2DEG
         qpos0 = jnp.asarray(mj.qpos0, dtype=jnp.float32)
-        qpos0 = qpos0.at[top_q:top_q + 4].set(jnp.stack([jnp.cos(a / 2), 0.0 * a, jnp.sin(a / 2), 0.0 * a]))
+        qpos0 = qpos0.at[top_q:top_q + 4].set(_quat_zyx(p["init_yaw_deg"] / RAD2DEG, p["init_pitch_deg"] / RAD2DEG,
+                                                         p["init_roll_deg"] / RAD2DEG))
         d = mjx.make_data(m)
         d = d.replace(qpos=qpos0)
         # no mjx.forward here (it would double the compiled graph): the first step sees the zeroed kinematic
