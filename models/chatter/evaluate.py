@@ -147,6 +147,7 @@ def combine(post: Posture, cut: Cut, depth_mm, feed_dir_deg, min_amplitude=0.1, 
     out = {
         "margin_x": worst[0], "margin_y": worst[1], "margin_z": worst[2],
         "margin_x_mean": mean[0], "margin_y_mean": mean[1], "margin_z_mean": mean[2],
+        "margin_min": jnp.min(worst_active),
         "stable_eq12": jnp.min(worst_active) > 0, "depth_lim_mm": lim_mm,
         "limiting_row": jnp.argmin(worst_active).astype(jnp.int32),
     }
