@@ -30,6 +30,11 @@ def _cross(a, b):
     return jnp.cross(a, b)
 
 
+def _safe_norm(v):
+    """|v| with a finite gradient at v = 0 (reverse mode through the whole rollout)."""
+    return jnp.sqrt(jnp.sum(v * v, axis=-1) + 1e-12)
+
+
 def _qmul(a, b):
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
@@ -168,7 +173,7 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
         vref, wind = inputs(t, p)
         p_end = d.xpos[ends] + jnp.einsum("nij,nj->ni", d.xmat[ends], ends_local)
         p_att = d.xpos[ant] + att_local @ Ra.T
-        gap = jnp.max(jnp.linalg.norm(p_end - p_att, axis=-1))
+        gap = jnp.max(_safe_norm(p_end - p_att))
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)) & (jnp.max(jnp.abs(d.qvel)) < 1e4)
         ok = ok & finite & (gap < 0.1)
         top_axis = d.xmat[main[0]] @ jnp.array([0.0, 0.0, -1.0])
@@ -180,7 +185,7 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
             "wind_m_s": wind,
             "offset_x_m": d.xipos[ant, 0] - d.xpos[drone, 0],
             "offset_y_m": d.xipos[ant, 1] - d.xpos[drone, 1],
-            "tension_n": jnp.linalg.norm(f_top),
+            "tension_n": _safe_norm(f_top),
             "top_angle_deg": jnp.arctan2(top_axis[0], -top_axis[2]) * RAD2DEG,
             "energy_j": energy(d, p),
             "bridle_gap_mm": gap * 1000.0,

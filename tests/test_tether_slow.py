@@ -1,0 +1,50 @@
+"""Heavy tether checks (pytest -m slow): the paper structure for 60 s in float32, 64 links, gradients."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from models.tether import MODEL
+
+pytestmark = pytest.mark.slow
+
+
+def run(static_over, rows):
+    s = {p.name: p.default for p in MODEL.params if p.static}
+    s.update(static_over)
+    prog = MODEL.build(s)
+    base = {p.name: p.default for p in MODEL.params if not p.static}
+    rows = [{**base, **r} for r in rows]
+    b = {k: jnp.asarray(np.stack([np.asarray(r[k], np.float32) for r in rows])) for k in base}
+    return jax.tree_util.tree_map(np.asarray, jax.jit(jax.vmap(prog.evaluate))(b))
+
+
+def test_paper_structure_60s_float32_finite():
+    out = run({}, [dict(), dict(init_pitch_deg=0.0, wind_speed=-5.0, flight_speed=5.0)])
+    assert (out.status == 0).all()
+    assert np.isfinite(out.traces["pitch_deg"]).all()
+    assert out.metrics["bridle_gap_max_mm"].max() < 5.0
+
+
+def test_64_links_float32_finite():
+    out = run(dict(n_links=64, duration_s=3.0), [dict(init_pitch_deg=5.0), dict(wind_speed=-5.0)])
+    assert (out.status == 0).all()
+    assert np.isfinite(out.traces["pitch_deg"]).all()
+
+
+def test_gradient_wrt_damping_matches_finite_difference():
+    s = {p.name: p.default for p in MODEL.params if p.static}
+    s.update(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=2.0, record_dt_s=0.02,
+             solver_iterations=1, final_window_s=1.0)
+    prog = MODEL.build(s)
+    base = {p.name: jnp.asarray(p.default, jnp.float32) for p in MODEL.params if not p.static}
+
+    def f(c):
+        return prog.evaluate({**base, "damping": c}).metrics["pitch_final_deg"]
+
+    g = float(jax.jit(jax.grad(f))(jnp.float32(5.0)))
+    fd = (float(jax.jit(f)(jnp.float32(5.5))) - float(jax.jit(f)(jnp.float32(4.5)))) / 1.0
+    assert np.isfinite(g)
+    assert g == pytest.approx(fd, rel=0.1, abs=1e-3)
