@@ -99,10 +99,13 @@ def start(study_path, out=None, *, resume: bool | None = None, force: bool = Fal
         "columns": column_docs(model),
         "chunks": (previous or {}).get("chunks", {}),
     }
-    for b in buckets:
+    for b in buckets:  # the parts on disk are the truth: a kill can land between a part and the manifest
         for c in range(b.n_chunks):
-            manifest["chunks"].setdefault(chunk_name(b.index, c), {"bucket": b.index, "rows": len(b.chunk_rows(c)),
-                                                                  "state": "pending"})
+            name = chunk_name(b.index, c)
+            entry = manifest["chunks"].setdefault(name, {"bucket": b.index, "rows": len(b.chunk_rows(c))})
+            done = store.is_done(name)
+            if done != (entry.get("state") == "done"):
+                entry["state"] = "done" if done else "pending"
     store.begin(manifest)
     ctx = RunContext(study, table, store, buckets, devices, trace_rows(study, len(table)), programs, t_start)
     ctx.totals["rows_resumed"] = len(table) - sum(len(b.chunk_rows(c)) for b, c in ctx.pending())
