@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .robot import sym_inv3
 
 
 def _unit(v):
@@ -37,7 +36,8 @@ DEFORMATIONS = ("mode", "deflection", "lowest_mode")
 
 
 def structural_modes(K, M):
-    """Squared natural frequencies w^2 [3] (ascending) and M-orthonormal mode shapes (columns) of (K, M)."""
+    """Squared natural frequencies w^2 [3] (ascending) and M-orthonormal mode shapes (columns) of (K, M).
+    Posture-only work (done once per posture in Program.prepare; rotating the frame rotates V)."""
     L = jnp.linalg.cholesky(M)
     Linv = jnp.linalg.inv(L)
     S = Linv @ K @ Linv.T
@@ -45,12 +45,11 @@ def structural_modes(K, M):
     return w2, Linv.T @ U
 
 
-def deformation_ratio(K, M, f, kind: str):
+def deformation_ratio(Kinv, w2, V, f, kind: str):
+    """A (unit, A . f >= 0) from the compliance Kinv and the modes (w2, V), all in the cutting frame."""
     if kind == "deflection":
-        Kinv, _ = sym_inv3(K)
         return _unit(Kinv @ f)
     if kind in ("mode", "lowest_mode"):
-        w2, V = structural_modes(K, M)
         if kind == "lowest_mode":
             v = V[:, 0]
         else:

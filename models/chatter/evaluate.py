@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 
 from . import criterion, cutting as cut_mod, ik, modal
-from .robot import Robot, cartesian, frames
+from .linalg3 import sym_inv3
+from .robot import Robot, cartesian
 
 SINGULAR_CONDITIONING = 1e-4  # 27 det/trace^3 of the compliance ~ 27 lambda_min/lambda_max; float32 keeps ~1e-7
 
@@ -36,6 +37,9 @@ class Posture(NamedTuple):
     status: jnp.ndarray  # int32
     q_deg: jnp.ndarray  # [6] joint angles (NaN in matrix mode)
     tip_m: jnp.ndarray  # [3] tool tip in the base frame (NaN in matrix mode)
+    Kinv: jnp.ndarray   # [3,3] m/N compliance, workpiece frame
+    w2: jnp.ndarray     # [3] (rad/s)^2 structural natural frequencies squared, ascending
+    V: jnp.ndarray      # [3,3] M-orthonormal structural mode shapes (columns), workpiece frame
 
 
 class Cut(NamedTuple):
@@ -65,11 +69,22 @@ def _spd3(A):
     """Sylvester's criterion for a symmetric 3x3 (strict)."""
     m1 = A[0, 0]
     m2 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return (m1 > 0) & (m2 > 0) & (jnp.linalg.det(A) > 0)
+    return (m1 > 0) & (m2 > 0) & (sym_inv3(A)[1] > 0)
 
 
 def tool_of(p):
     return (p["tool_length_m"], p["tool_offset_m"], p["spindle_tilt_deg"] * (math.pi / 180))
+
+
+def _finish(K, M, C, status, q_deg, tip):
+    """Add the posture-only derived quantities (compliance, structural modes); guard non-SPD input so
+    the factorisations stay finite (the row is masked by its status anyway)."""
+    good = status == OK
+    eye = jnp.eye(3, dtype=K.dtype)
+    Ks, Ms = jnp.where(good, K, eye), jnp.where(good, M, eye)
+    Kinv, _ = sym_inv3(Ks)
+    w2, V = criterion.structural_modes(Ks, Ms)
+    return Posture(K, M, C, status.astype(jnp.int32), q_deg, tip, Kinv, w2, V)
 
 
 def posture_robot(robot: Robot, q_rad, tool, status):
@@ -77,7 +92,7 @@ def posture_robot(robot: Robot, q_rad, tool, status):
     W = workpiece_frame(axis)
     rot = lambda X: W.T @ X @ W  # noqa: E731
     status = jnp.where(status != OK, status, jnp.where(cond > SINGULAR_CONDITIONING, OK, SINGULAR))
-    return Posture(rot(K), rot(M), rot(C), status.astype(jnp.int32), jnp.rad2deg(q_rad), tip)
+    return _finish(rot(K), rot(M), rot(C), status, jnp.rad2deg(q_rad), tip)
 
 
 def posture_joints(robot: Robot, p):
@@ -105,7 +120,7 @@ def posture_matrix(p):
     K, M, C = _sym_from(p, "k"), _sym_from(p, "m"), _sym_from(p, "c")
     ok = _spd3(K) & _spd3(M) & _spd3(C)
     nan = jnp.full((6,), jnp.nan, K.dtype)
-    return Posture(K, M, C, jnp.where(ok, OK, NOT_SPD).astype(jnp.int32), nan, nan[:3])
+    return _finish(K, M, C, jnp.where(ok, OK, NOT_SPD).astype(jnp.int32), nan, nan[:3])
 
 
 def cutting(p, n_phi: int, up: bool) -> Cut:
@@ -131,9 +146,9 @@ def combine(post: Posture, cut: Cut, depth_mm, feed_dir_deg, min_amplitude=0.1, 
             eq12_sign="premise", eig_cut="mean", full=True):
     """Metrics of one posture x one cut. full=False returns only the criterion (for the bench)."""
     R = feed_rotation(feed_dir_deg)
-    K, M, C = (R.T @ X @ R for X in (post.K, post.M, post.C))
+    K, M, C, Kinv = (R.T @ X @ R for X in (post.K, post.M, post.C, post.Kinv))
     depth = depth_mm * 1e-3
-    A = criterion.deformation_ratio(K, M, cut.f, deformation)
+    A = criterion.deformation_ratio(Kinv, post.w2, R.T @ post.V, cut.f, deformation)
     s = criterion.row_signs(M, A, eq12_sign)
     alpha, beta = criterion.margin_terms(K, A, s, cut.B0, cut.B1)          # [T,3]
     c = alpha - depth * beta

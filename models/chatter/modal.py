@@ -16,6 +16,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .linalg3 import sym_inv3
+
 DEGREE = 6
 
 
@@ -37,7 +39,7 @@ def _padd(p, q, sign=1.0):
 
 def char_poly(M, C, Ks, K_ref=None):
     """Ascending coefficients c[0..6] (c[6] = 1) of det(s^2 I + s D + E) and the scale w0 [rad/s]."""
-    Minv = jnp.linalg.inv(M)
+    Minv, _ = sym_inv3(M)
     Kref = Ks if K_ref is None else K_ref
     w0 = jnp.sqrt(jnp.abs(jnp.trace(Minv @ Kref)) / 3.0)
     w0 = jnp.where(w0 > 0, w0, 1.0)

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..base import ParamError
+from .linalg3 import sym_inv3
 
 
 @dataclass(frozen=True)
@@ -183,21 +184,6 @@ def joint_mass_matrix(robot: Robot, origins, axes):
         Jw = jnp.where(jnp.arange(n) <= k, 1.0, 0.0)[None, :] * axes.T
         Mq = Mq + robot.mass[k] * (Jc.T @ Jc + robot.gyration_m[k] ** 2 * (Jw.T @ Jw))
     return Mq
-
-
-def sym_inv3(G):
-    """Inverse of a symmetric 3x3 by the adjugate; returns (inverse, det)."""
-    a, b, c = G[0, 0], G[0, 1], G[0, 2]
-    e, f, i = G[1, 1], G[1, 2], G[2, 2]
-    A = e * i - f * f
-    B = c * f - b * i
-    Cc = b * f - c * e
-    E = a * i - c * c
-    F = b * c - a * f
-    I = a * e - b * b
-    det = a * A + b * B + c * Cc
-    adj = jnp.stack([jnp.stack([A, B, Cc]), jnp.stack([B, E, F]), jnp.stack([Cc, F, I])])
-    return adj / det, det
 
 
 def conditioning(G):

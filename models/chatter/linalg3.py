@@ -1,0 +1,21 @@
+"""Closed-form 3x3 linear algebra for the per-(posture x cut) hot path: elementwise in the entries so that
+XLA fuses it on GPU (a batched cusolver call per op would be a separate, slower kernel). Once-per-posture
+work (IK, M_q solves, structural modes) uses jnp.linalg instead."""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def sym_inv3(G):
+    """Inverse of a symmetric 3x3 by the adjugate; returns (inverse, det)."""
+    a, b, c = G[0, 0], G[0, 1], G[0, 2]
+    e, f, i = G[1, 1], G[1, 2], G[2, 2]
+    A = e * i - f * f
+    B = c * f - b * i
+    Cc = b * f - c * e
+    E = a * i - c * c
+    F = b * c - a * f
+    I = a * e - b * b
+    det = a * A + b * B + c * Cc
+    adj = jnp.stack([jnp.stack([A, B, Cc]), jnp.stack([B, E, F]), jnp.stack([Cc, F, I])])
+    return adj / det, det
