@@ -169,3 +169,21 @@ def test_batch_neighbours_and_chunking(run4, prog):
     for k in ("pitch_final_deg", "roll_final_deg", "tension_top_n", "settling_time_s"):
         np.testing.assert_allclose(alone.metrics[k][0], r1.metrics[k][0], rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(alone.traces["pitch_deg"][0], r1.traces["pitch_deg"][0], rtol=1e-4, atol=1e-3)
+
+
+def test_rigid_bridle_matches_connect():
+    """The constraint-free rigid bridle against the connect-closed one with straight one-link branches."""
+    rows = [dict(init_pitch_deg=5.0), dict(init_pitch_deg=0.0, wind_speed=-5.0, flight_speed=5.0)]
+    res = {}
+    for bridle in ("connect", "rigid"):
+        s = static()
+        s.update(n_links=3, duration_s=10.0, bridle=bridle)
+        prog = MODEL.build(s)
+        res[bridle] = host(jax.jit(jax.vmap(prog.evaluate))(batch(rows)))
+        assert (res[bridle].status == 0).all()
+    c, r = res["connect"].metrics, res["rigid"].metrics
+    np.testing.assert_allclose(r["pitch_final_deg"], c["pitch_final_deg"], atol=0.05)
+    np.testing.assert_allclose(r["trail_offset_m"], c["trail_offset_m"], atol=0.005)
+    np.testing.assert_allclose(r["tension_top_n"], c["tension_top_n"], rtol=2e-3)
+    np.testing.assert_allclose(res["rigid"].traces["pitch_deg"], res["connect"].traces["pitch_deg"], atol=0.3)
+    assert abs(r["pitch_final_deg"][1]) > 5.0

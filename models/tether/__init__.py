@@ -74,6 +74,9 @@ PARAMS = (
       "to >= 2 dt_s)", static=True, low=0.0, low_open=True, high=1.0),
     P("eq_dmax", "-", 0.99, "solimp impedance of the bridle connects (dmin = dmax)", static=True, low=0.0,
       low_open=True, high=0.9999),
+    P("bridle", "-", "connect", "'connect': flexible branches closed by connect equalities; 'rigid': bridle + "
+      "antenna one rigid body on a ball joint at the split point (no constraint rows; see README)", kind="str",
+      choices=("connect", "rigid")),
     P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
       choices=("paper", "crossflow")),
     P("dt_s", "s", 0.001, "time step", static=True, low=0.0, low_open=True, high=0.05),
@@ -122,7 +125,7 @@ PARAMS = (
 STATIC_GEOM = ("n_links", "branch_links", "n_branches", "attach_radius_m", "tether_length_m", "branch_length_m",
                "tether_diameter_m", "tether_mass_per_m", "antenna_mass_kg", "drone_mass_kg", "attach_axes",
                "integrator", "dt_s", "solver", "solver_iterations", "ls_iterations",
-               "eq_timeconst_s", "eq_dmax")
+               "eq_timeconst_s", "eq_dmax", "bridle")
 
 
 def geometry(static) -> Geometry:

@@ -48,6 +48,8 @@ class Geometry:
     ls_iterations: int = 4
     eq_timeconst_s: float = 0.02    # connect solref time constant
     eq_dmax: float = 0.95           # connect solimp impedance (dmin = dmax)
+    bridle: str = "connect"         # "connect": flexible branches closed by connect equalities;
+                                    # "rigid": bridle + antenna one rigid body on a ball joint at the split
 
     # ---- derived ----
     @property
@@ -115,6 +117,26 @@ def _rod_inertial(m: float, L: float, d: float, u: np.ndarray) -> str:
     return f'<inertial pos="{_f(u * L / 2)}" mass="{m:.9g}" fullinertia="{_f(full)}"/>'
 
 
+def rigid_bridle_inertia(g: Geometry):
+    """COM, full inertia about it (antenna frame) and mass of the antenna + straight branch rods."""
+    split = np.array([0.0, 0.0, g.branch_drop_m + g.antenna_height_m / 2])
+    att = g.attach_points_local()
+    mb = g.tether_mass_per_m * g.branch_length_m
+    parts = [(g.antenna_mass_kg, np.zeros(3), np.diag(g.antenna_inertia()))]
+    r = g.tether_diameter_m / 2
+    for j in range(g.n_branches):
+        u = (att[j] - split) / g.branch_length_m
+        i_ax, i_tr = 0.5 * mb * r**2, mb * (3 * r**2 + g.branch_length_m**2) / 12
+        parts.append((mb, (split + att[j]) / 2, i_tr * np.eye(3) + (i_ax - i_tr) * np.outer(u, u)))
+    M = sum(p[0] for p in parts)
+    com = sum(p[0] * p[1] for p in parts) / M
+    I = np.zeros((3, 3))
+    for m, c, Ic in parts:
+        dlt = c - com
+        I += Ic + m * (dlt @ dlt * np.eye(3) - np.outer(dlt, dlt))
+    return com, [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]], M
+
+
 @dataclass
 class Built:
     geom: Geometry
@@ -134,6 +156,11 @@ class Built:
     branch_end_local: np.ndarray     # [n_branches, 3] lower end of that link, in its body frame
     attach_local: np.ndarray         # [n_branches, 3] antenna-frame attachment points
     subtree_mass: float              # tether + antenna mass (everything below the drone)
+    virt_center: np.ndarray = None   # [E, 3] rigid-bridle drag elements: centres in the antenna body frame
+    virt_axis: np.ndarray = None     # [E, 3] their unit axes (antenna body frame)
+    virt_len: np.ndarray = None      # [E]
+    damp_mult: np.ndarray = None     # per ball dof: multiplier of `damping` (and per ball joint of stiffness)
+    stiff_mult: np.ndarray = None
     info: dict = field(default_factory=dict)
 
 
@@ -164,7 +191,22 @@ def make_xml(g: Geometry) -> str:
     att = g.attach_points_local()
     branch_xml = []
     eqs = []
-    for j in range(g.n_branches):
+    if g.bridle == "rigid":
+        p = ind * depth_split
+        split = np.array([0.0, 0.0, g.branch_drop_m + g.antenna_height_m / 2])   # in the antenna frame
+        com, full, mass = rigid_bridle_inertia(g)
+        lines.append(f'{p}<body name="antenna" pos="{_f(down * Lm - split)}">')
+        lines.append(f'{p}  <joint name="j_antenna" type="ball" pos="{_f(split)}"/>')
+        lines.append(f'{p}  <inertial pos="{_f(com)}" mass="{mass:.9g}" fullinertia="{_f(full)}"/>')
+        lines.append(f'{p}  <geom type="cylinder" size="{g.antenna_r_out_m} {g.antenna_height_m / 2}" '
+                     f'rgba="0.8 0.5 0.1 0.4" mass="0"/>')
+        lines.append(f'{p}  <geom type="box" size="0.15 0.005 0.1" pos="{-g.antenna_r_out_m - 0.15} 0 0" '
+                     f'rgba="0.1 0.5 0.8 1" mass="0"/>')
+        for j in range(g.n_branches):
+            lines.append(f'{p}  <geom type="capsule" size="{d / 2:.6g}" fromto="{_f(split)} {_f(att[j])}" '
+                         f'rgba="0.2 0.2 0.2 1" mass="0"/>')
+        lines.append(f"{p}</body>")
+    for j in range(g.n_branches if g.bridle == "connect" else 0):
         u = dirs[j]
         start = len(lines)
         for k in range(g.branch_links):
@@ -212,9 +254,7 @@ def make_xml(g: Geometry) -> str:
 {chr(10).join(closes)}
     </body>
   </worldbody>
-  <equality>
-{chr(10).join(eqs)}
-  </equality>
+{"  <equality>" + chr(10) + chr(10).join(eqs) + chr(10) + "  </equality>" if eqs else ""}
 </mujoco>
 """
     return xml
@@ -227,18 +267,27 @@ def build(g: Geometry) -> Built:
     mj = mujoco.MjModel.from_xml_string(xml)
     bid = lambda n: mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
     jid = lambda n: mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
-    names = [f"m{i}" for i in range(g.n_links)] + [f"b{j}_{k}" for j in range(g.n_branches)
-                                                     for k in range(g.branch_links)]
+    rigid = g.bridle == "rigid"
+    nbr = 0 if rigid else g.n_branches
+    names = [f"m{i}" for i in range(g.n_links)] + [f"b{j}_{k}" for j in range(nbr) for k in range(g.branch_links)]
     dirs = g.branch_dirs()
-    axes = [np.array([0.0, 0.0, -1.0])] * g.n_links + [dirs[j] for j in range(g.n_branches)
+    axes = [np.array([0.0, 0.0, -1.0])] * g.n_links + [dirs[j] for j in range(nbr)
                                                         for _ in range(g.branch_links)]
-    lens = [g.main_link_len] * g.n_links + [g.branch_link_len] * (g.n_branches * g.branch_links)
+    lens = [g.main_link_len] * g.n_links + [g.branch_link_len] * (nbr * g.branch_links)
+    split = np.array([0.0, 0.0, g.branch_drop_m + g.antenna_height_m / 2])
+    vc = [split + dirs[j] * g.branch_link_len * (k + 0.5) for j in range(g.n_branches) for k in range(g.branch_links)]
+    va = [dirs[j] for j in range(g.n_branches) for _ in range(g.branch_links)]
+    vl = [g.branch_link_len] * (g.n_branches * g.branch_links)
     ball_names = [f"j_{n}" for n in names] + ["j_antenna"]
     ball_jnts = np.array([jid(n) for n in ball_names])
     ball_dofs = np.concatenate([mj.jnt_dofadr[j] + np.arange(3) for j in ball_jnts])
     n_sl = len({"x": [0], "xyz": [0, 1, 2]}[g.attach_axes])
     slide_dofs = np.array([mj.jnt_dofadr[jid(f"slide{i}")] for i in range(n_sl)])
-    ends = [bid(f"b{j}_{g.branch_links - 1}") for j in range(g.n_branches)]
+    ends = [bid(f"b{j}_{g.branch_links - 1}") for j in range(1, nbr)]
+    # the antenna's ball joint replaces the n_branches parallel branch-top joints of the flexible bridle
+    mult = np.ones(len(ball_jnts))
+    if rigid:
+        mult[-1] = g.n_branches
     drone = bid("drone")
     return Built(
         geom=g, xml=xml, mj=mj,
@@ -248,8 +297,12 @@ def build(g: Geometry) -> Built:
         slide_dofs=slide_dofs, ball_dofs=ball_dofs, ball_jnts=ball_jnts,
         top_ball_qpos=int(mj.jnt_qposadr[jid("j_m0")]),
         branch_end_body=np.array(ends),
-        branch_end_local=np.array([dirs[j] * g.branch_link_len for j in range(g.n_branches)]),
-        attach_local=g.attach_points_local(),
+        branch_end_local=np.array([dirs[j] * g.branch_link_len for j in range(1, nbr)]).reshape(-1, 3),
+        attach_local=g.attach_points_local()[1:nbr].reshape(-1, 3),
         subtree_mass=float(mj.body_subtreemass[drone] - mj.body_mass[drone]),
+        virt_center=np.array(vc).reshape(-1, 3) if rigid else np.zeros((0, 3)),
+        virt_axis=np.array(va).reshape(-1, 3) if rigid else np.zeros((0, 3)),
+        virt_len=np.array(vl) if rigid else np.zeros(0),
+        damp_mult=np.repeat(mult, 3), stiff_mult=mult,
         info={"nq": mj.nq, "nv": mj.nv, "nbody": mj.nbody, "neq": mj.neq},
     )

@@ -84,6 +84,13 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
     ext_body = int(b.link_body[ext_link])
     g_vec = jnp.array([0.0, 0.0, -G], dtype=jnp.float32)
     z_axis_idx = 2 if n_sl == 3 else None
+    n_virt = len(b.virt_len)
+    virt_c = jnp.asarray(b.virt_center, dtype=jnp.float32)
+    virt_a = jnp.asarray(b.virt_axis, dtype=jnp.float32)
+    virt_l = jnp.asarray(b.virt_len, dtype=jnp.float32)
+    damp_mult = jnp.asarray(b.damp_mult, dtype=jnp.float32)
+    stiff_mult = jnp.asarray(b.stiff_mult, dtype=jnp.float32)
+    n_ends = len(b.branch_end_body)
 
     def inputs(t, p):
         s = p["schedule"]
@@ -110,18 +117,31 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
         v_rel = air - v[links]
         f_link = aero.tether_drag(v_rel, axis, link_len, d_t, p["air_density"], p["air_viscosity"],
                                   p["cd_tether"], p["cf_tether"], drag_model) * p["tether_drag_scale"]
-        # antenna ring (at its centre = COM) and fin
+        # antenna ring (force at the ring centre = body origin) and fin; moments about the body COM
         Ra = d.xmat[ant]
-        f_ant = aero.antenna_drag(air - v[ant], Ra[:, 2], a_edge, a_face, ant_ref, p["air_density"],
-                                  p["air_viscosity"], p["cd_antenna"])
-        r_fin = Ra @ jnp.array([-1.0, 0.0, 0.0]) * p["fin_arm_m"]
+        com = d.xipos[ant]
+        r_c = d.xpos[ant] - com
+        f_ant = aero.antenna_drag(air - (v[ant] + _cross(w[ant], r_c)), Ra[:, 2], a_edge, a_face, ant_ref,
+                                  p["air_density"], p["air_viscosity"], p["cd_antenna"])
+        r_fin = r_c + Ra @ jnp.array([-1.0, 0.0, 0.0]) * p["fin_arm_m"]
         v_fin = v[ant] + _cross(w[ant], r_fin)
         f_fin = aero.fin_force(air - v_fin, Ra[:, 1], p["fin_area_m2"], p["fin_lift_slope"], p["cd_fin"],
                                p["air_density"])
+        f_a = f_ant + f_fin
+        t_a = _cross(r_c, f_ant) + _cross(r_fin, f_fin)
+        if n_virt:
+            # rigid bridle: the branch elements move with the antenna body
+            r_v = d.xpos[ant] + virt_c @ Ra.T - com
+            ax_v = virt_a @ Ra.T
+            f_v = aero.tether_drag(air - (v[ant] + _cross(w[ant], r_v)), ax_v, virt_l, d_t, p["air_density"],
+                                   p["air_viscosity"], p["cd_tether"], p["cf_tether"], drag_model) \
+                * p["tether_drag_scale"]
+            f_a = f_a + jnp.sum(f_v, axis=0)
+            t_a = t_a + jnp.sum(_cross(r_v, f_v), axis=0)
         xfrc = jnp.zeros((nb, 6), dtype=f_link.dtype)
         xfrc = xfrc.at[links, :3].set(f_link)
-        xfrc = xfrc.at[ant, :3].add(f_ant + f_fin)
-        xfrc = xfrc.at[ant, 3:].add(_cross(r_fin, f_fin))
+        xfrc = xfrc.at[ant, :3].add(f_a)
+        xfrc = xfrc.at[ant, 3:].add(t_a)
         return xfrc, v
 
     def substep(p, m, carry, _):
@@ -171,9 +191,12 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
         Ra = d.xmat[ant]
         pitch, roll, yaw = zyx_angles_deg(Ra)
         vref, wind = inputs(t, p)
-        p_end = d.xpos[ends] + jnp.einsum("nij,nj->ni", d.xmat[ends], ends_local)
-        p_att = d.xpos[ant] + att_local @ Ra.T
-        gap = jnp.max(_safe_norm(p_end - p_att))
+        if n_ends:
+            p_end = d.xpos[ends] + jnp.einsum("nij,nj->ni", d.xmat[ends], ends_local)
+            p_att = d.xpos[ant] + att_local @ Ra.T
+            gap = jnp.max(_safe_norm(p_end - p_att))
+        else:
+            gap = jnp.float32(0.0)
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)) & (jnp.max(jnp.abs(d.qvel)) < 1e4)
         ok = ok & finite & (gap < 0.1)
         top_axis = d.xmat[main[0]] @ jnp.array([0.0, 0.0, -1.0])
@@ -183,8 +206,8 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
             "attach_speed_m_s": d.qvel[slide_dofs[0]],
             "flight_ref_m_s": vref,
             "wind_m_s": wind,
-            "offset_x_m": d.xipos[ant, 0] - d.xpos[drone, 0],
-            "offset_y_m": d.xipos[ant, 1] - d.xpos[drone, 1],
+            "offset_x_m": d.xpos[ant, 0] - d.xpos[drone, 0],
+            "offset_y_m": d.xpos[ant, 1] - d.xpos[drone, 1],
             "tension_n": _safe_norm(f_top),
             "top_angle_deg": jnp.arctan2(top_axis[0], -top_axis[2]) * RAD2DEG,
             "energy_j": energy(d, p),
@@ -195,8 +218,8 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
     def evaluate(p):
         p = {k: jnp.asarray(v, dtype=jnp.float32) for k, v in p.items()}
         m = mx.replace(
-            dof_damping=mx.dof_damping.at[ball_dofs].set(p["damping"]),
-            jnt_stiffness=mx.jnt_stiffness.at[ball_jnts].set(p["stiffness"]),
+            dof_damping=mx.dof_damping.at[ball_dofs].set(p["damping"] * damp_mult),
+            jnt_stiffness=mx.jnt_stiffness.at[ball_jnts].set(p["stiffness"] * stiff_mult),
             dof_armature=mx.dof_armature.at[ball_dofs].set(p["armature"]),
         )
         qpos0 = jnp.asarray(mj.qpos0, dtype=jnp.float32)
@@ -222,7 +245,7 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
         i0 = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, b.n_main - 1)
         fr = (s - i0)[:, None]
         shape = nodes[i0] * (1 - fr) + nodes[i0 + 1] * fr
-        ant_rel = d_end.xipos[ant] - d_end.xpos[drone]
+        ant_rel = d_end.xpos[ant] - d_end.xpos[drone]
         metrics = {
             "pitch_final_deg": pf,
             "roll_final_deg": final_mean(t, tr["roll_deg"], W),
