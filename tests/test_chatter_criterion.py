@@ -32,8 +32,12 @@ def numpy_margin(K, A, phi, teeth, entry, exit_, kt, kr, ka, fz, depth):
 
 def test_margin_matches_numpy_transcription():
     rng = np.random.default_rng(1)
-    f = jax.jit(lambda K, A, ph, n, e0, e1, kt, kr, ka, fz, d: criterion.margins(
-        K, A, jnp.ones(3), *cutting.feedback_matrices(ph, n, e0, e1, kt, kr, ka, fz), d))
+    def one(K, A, ph, n, e0, e1, kt, kr, ka, fz, d):
+        B0, B1 = cutting.feedback_matrices(ph, n, e0, e1, kt, kr, ka, fz)
+        assert B0.shape == (3, 3)
+        return criterion.margins(K, A, jnp.ones(3), B0[:, 2:3], B1[:, 0:1], B1[:, 1:2], d)[:, 0]
+
+    f = jax.jit(one)
     for _ in range(200):
         B = rng.normal(size=(3, 3))
         K = (B @ B.T + 0.3 * np.eye(3)) * 1e6
@@ -65,6 +69,8 @@ def test_closed_form_means_match_dense_average(up):
     np.testing.assert_allclose(B0.mean(0), B0m, rtol=2e-3, atol=2e-3 * float(jnp.abs(B0m).max()))
     # mean static force per unit depth = -B0m[:, 2]
     np.testing.assert_allclose(f, -B0m[:, 2], rtol=1e-6)
+    # the structure margin_terms relies on: B0 only in its Z column, B1 only in X and Y
+    assert float(jnp.abs(B0[:, :, :2]).max()) == 0.0 and float(jnp.abs(B1[:, :, 2]).max()) == 0.0
 
 
 def test_engagement_angles():
@@ -131,9 +137,9 @@ def test_premise_sign_flips_rows_with_negative_inertia_term():
     s = criterion.row_signs(M, A, "premise")
     np.testing.assert_array_equal(np.asarray(s), [-1.0, 1.0, 1.0])
     np.testing.assert_array_equal(np.asarray(criterion.row_signs(M, A, "literal")), [1.0, 1.0, 1.0])
-    z = jnp.zeros((1, 3, 3))
-    c = criterion.margins(K, A, s, z, z, 0.0)
-    np.testing.assert_allclose(np.asarray(c)[0], [0.8e6, 1.2e6, 0.0])
+    z = jnp.zeros((3, 1))
+    c = criterion.margins(K, A, s, z, z, z, 0.0)
+    np.testing.assert_allclose(np.asarray(c)[:, 0], [0.8e6, 1.2e6, 0.0])
 
 
 def test_workpiece_frame_is_right_handed():

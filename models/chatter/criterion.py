@@ -68,24 +68,31 @@ def row_signs(M, A, convention: str):
     raise ValueError(f"eq12_sign must be 'premise' or 'literal', not {convention!r}")
 
 
-def margin_terms(K, A, s, B0, B1):
-    """c = alpha - Z' beta per tooth angle and row: alpha, beta [..., 3] for B0, B1 [..., 3, 3]."""
+def margin_terms(K, A, s, b0z, b1x, b1y):
+    """c = alpha - Z' beta per row and tooth angle: alpha, beta [3, T].
+
+    The feedback matrices are passed by their non-zero columns (cutting.py): B0 has only its Z column
+    b0z (feedback of Z through h), B1 only its X and Y columns b1x, b1y; each [3, T], T minor so that the
+    reductions over the tooth angle run along contiguous memory (5x faster on CPU than [T, 3])."""
     KA = K @ A
-    alpha = s * (KA - B0 @ A)
-    beta = s * (B1 @ A)
+    alpha = s[:, None] * (KA[:, None] - b0z * A[2])
+    beta = s[:, None] * (b1x * A[0] + b1y * A[1])
     return alpha, beta
 
 
-def margins(K, A, s, B0, B1, depth_m):
-    """sign-corrected left minus right side of Eq. 12 [N/m] (A is dimensionless), per row."""
-    alpha, beta = margin_terms(K, A, s, B0, B1)
+def margins(K, A, s, b0z, b1x, b1y, depth_m):
+    """sign-corrected left minus right side of Eq. 12 [N/m] (A is dimensionless), [3, T]."""
+    alpha, beta = margin_terms(K, A, s, b0z, b1x, b1y)
     return alpha - depth_m * beta
 
 
-def depth_limit(alpha, beta):
-    """Largest Z' [m] with alpha - Z' beta > 0 for every sample (0 if violated at zero depth, inf if never)."""
-    lim = jnp.where(alpha <= 0, 0.0, jnp.where(beta > 0, alpha / jnp.where(beta > 0, beta, 1.0), jnp.inf))
-    return jnp.min(lim)
+def depth_limit(alpha, beta, active):
+    """Largest Z' [m] with alpha - Z' beta > 0 at every sample of the active rows [3] (0 if violated at
+    zero depth, inf if no depth violates it): 1 / max(beta / alpha) over positive ratios."""
+    act = active[:, None]
+    amin = jnp.min(jnp.where(act, alpha, jnp.inf))
+    r = jnp.max(jnp.where(act, beta / jnp.where(alpha > 0, alpha, 1.0), -jnp.inf))
+    return jnp.where(amin <= 0, 0.0, jnp.where(r > 0, 1.0 / jnp.where(r > 0, r, 1.0), jnp.inf))
 
 
 def premise(M, C, A, s):

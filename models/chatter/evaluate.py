@@ -43,8 +43,9 @@ class Posture(NamedTuple):
 
 
 class Cut(NamedTuple):
-    B0: jnp.ndarray     # [T,3,3] N/m^2·m = N/m (Z feedback)
-    B1: jnp.ndarray     # [T,3,3] N/m^2 (X, Y feedback per unit depth)
+    b0z: jnp.ndarray    # [3,T] N/m: Z column of B0 (the only non-zero one) at each tooth angle
+    b1x: jnp.ndarray    # [3,T] N/m^2: X column of B1 (per unit depth)
+    b1y: jnp.ndarray    # [3,T] N/m^2: Y column of B1
     B0m: jnp.ndarray    # [3,3] tooth-period mean of B0
     B1m: jnp.ndarray    # [3,3]
     f: jnp.ndarray      # [3] mean static force per unit depth [N/m]
@@ -132,7 +133,15 @@ def cutting(p, n_phi: int, up: bool) -> Cut:
     phis = cut_mod.tooth_angles(teeth, entry, exit_, n_phi)
     B0, B1 = jax.vmap(lambda ph: cut_mod.feedback_matrices(ph, teeth, entry, exit_, kt, kr, ka, fz))(phis)
     B0m, B1m, f = cut_mod.mean_matrices(teeth, entry, exit_, kt, kr, ka, fz)
-    return Cut(B0, B1, B0m, B1m, f)
+    return Cut(B0[:, :, 2].T, B1[:, :, 0].T, B1[:, :, 1].T, B0m, B1m, f)
+
+
+def cut_matrices(cut: Cut):
+    """Full B0, B1 [T,3,3] back from the stored columns (for the frozen-angle eigen check)."""
+    z = jnp.zeros_like(cut.b0z)
+    B0 = jnp.stack([z, z, cut.b0z], axis=-1)
+    B1 = jnp.stack([cut.b1x, cut.b1y, z], axis=-1)
+    return jnp.swapaxes(B0, 0, 1), jnp.swapaxes(B1, 0, 1)
 
 
 def feed_rotation(feed_dir_deg):
@@ -150,14 +159,14 @@ def combine(post: Posture, cut: Cut, depth_mm, feed_dir_deg, min_amplitude=0.1, 
     depth = depth_mm * 1e-3
     A = criterion.deformation_ratio(Kinv, post.w2, R.T @ post.V, cut.f, deformation)
     s = criterion.row_signs(M, A, eq12_sign)
-    alpha, beta = criterion.margin_terms(K, A, s, cut.B0, cut.B1)          # [T,3]
+    alpha, beta = criterion.margin_terms(K, A, s, cut.b0z, cut.b1x, cut.b1y)   # [3,T]
     c = alpha - depth * beta
-    worst = jnp.min(c, axis=0)
-    am, bm = criterion.margin_terms(K, A, s, cut.B0m, cut.B1m)
-    mean = am - depth * bm
+    worst = jnp.min(c, axis=1)
+    am, bm = criterion.margin_terms(K, A, s, cut.B0m[:, 2:3], cut.B1m[:, 0:1], cut.B1m[:, 1:2])
+    mean = (am - depth * bm)[:, 0]
     active = jnp.abs(A) >= min_amplitude            # rows whose amplitude carries information
     big = jnp.asarray(jnp.inf, c.dtype)
-    lim_mm = criterion.depth_limit(jnp.where(active, alpha, big), jnp.where(active, beta, 0.0)) * 1e3
+    lim_mm = criterion.depth_limit(alpha, beta, active) * 1e3
     worst_active = jnp.where(active, worst, big)
     out = {
         "margin_x": worst[0], "margin_y": worst[1], "margin_z": worst[2],
@@ -171,7 +180,8 @@ def combine(post: Posture, cut: Cut, depth_mm, feed_dir_deg, min_amplitude=0.1, 
     if eig_cut == "mean":
         stable, mre = modal.check(M, C, K - (cut.B0m + depth * cut.B1m), K)
     elif eig_cut == "worst":
-        st_t, mre_t = jax.vmap(lambda b0, b1: modal.check(M, C, K - (b0 + depth * b1), K))(cut.B0, cut.B1)
+        B0, B1 = cut_matrices(cut)
+        st_t, mre_t = jax.vmap(lambda b0, b1: modal.check(M, C, K - (b0 + depth * b1), K))(B0, B1)
         stable, mre = jnp.all(st_t), jnp.max(mre_t)
     else:
         raise ValueError(f"eig_cut must be 'mean' or 'worst', not {eig_cut!r}")
