@@ -7,9 +7,9 @@ GPU-friendly by design (no general eigensolver: `jnp.linalg.eig` is CPU-only in 
   2. stable_eig: the Routh-Hurwitz test (all first-column entries of the Routh array > 0);
   3. max_real_eig: the spectral abscissa alpha = max Re p by bisection on the shift sigma,
      since p(s + sigma) is Hurwitz iff sigma > alpha; Taylor shift + Routh test per step,
-     bracket from the Cauchy root bound. Fixed iteration count, branch-free, float32.
-Resolution of max_real_eig: about w0 * 2R / 2^iters (R the root bound), i.e. ~1e-6 w0 at 32 iterations
-in float32; exactly marginal systems (zero damping) sit on the boundary and read as unstable.
+     bracket from Fujiwara's root bound. Fixed iteration count, branch-free, float32.
+Resolution of max_real_eig: about w0 * 2R / 2^iters (R the root bound, ~3-5 for the KR500 data), below the float32
+noise of the Routh test (~1e-6 w0) at 24 iterations; exactly marginal systems (zero damping) sit on the boundary and read as unstable.
 """
 from __future__ import annotations
 
@@ -82,9 +82,18 @@ def taylor_shift(c, sigma):
     return jnp.stack(c, axis=-1)
 
 
-def spectral_abscissa(c, iters: int = 32):
-    """max Re of the roots of a monic polynomial (ascending coefficients), by bisection."""
-    R = 1.0 + jnp.max(jnp.abs(c[..., :-1]), axis=-1)
+def root_bound(c):
+    """Fujiwara's bound on |root| of a monic polynomial (ascending coefficients): 2 max |c_{n-k}|^(1/k),
+    with the constant term halved; much tighter than Cauchy's 1 + max |c_k| when the scales differ."""
+    n = c.shape[-1] - 1
+    terms = [jnp.abs(c[..., n - k]) ** (1.0 / k) for k in range(1, n)]
+    terms.append(jnp.abs(0.5 * c[..., 0]) ** (1.0 / n))
+    return 2.0 * jnp.max(jnp.stack(terms, axis=-1), axis=-1) * 1.0001 + 1e-6
+
+
+def spectral_abscissa(c, iters: int = 24):
+    """max Re of the roots of a monic polynomial (ascending coefficients), by bisection on [-R, R]."""
+    R = root_bound(c)
 
     def body(_, lohi):
         lo, hi = lohi
@@ -96,7 +105,7 @@ def spectral_abscissa(c, iters: int = 32):
     return 0.5 * (lo + hi)
 
 
-def check(M, C, Ks, K_ref=None, iters: int = 32):
+def check(M, C, Ks, K_ref=None, iters: int = 24):
     """(stable, max_real_eig [1/s]) of M x'' + C x' + Ks x = 0. K_ref sets the frequency scale."""
     c, w0 = char_poly(M, C, Ks, K_ref)
     return routh_stable(c), w0 * spectral_abscissa(c, iters)
