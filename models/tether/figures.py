@@ -245,11 +245,13 @@ def bending(out_dir, metrics, traces):
     for a, x in ((a1, "x"), (a2, "y")):
         a.set_xlabel(f"{x} [m]")
         a.set_ylabel("z [m]")
+        a.set_xlim(-1.5, 3.0)
+        a.set_ylim(-6.2, 0.3)
         a.set_aspect("equal")
         a.grid(alpha=0.3)
-    a1.set_title("tether bending under an external force (x-z)")
-    a2.set_title("(y-z)")
-    a1.legend(fontsize=7)
+    a1.set_title("main tether under an external force (x-z)")
+    a2.set_title("(y-z); dotted: to the antenna centre")
+    a1.legend(fontsize=7, loc="lower right")
     out = [_save(fig, fd / "bending.png")]
     out += shapes_3d(out_dir, metrics, "Bent tether shapes", "bending_3d.png")
     return out

@@ -30,6 +30,19 @@ def _cross(a, b):
     return jnp.cross(a, b)
 
 
+def _put_model(mj):
+    """mjx.put_model with the JAX implementation asked for explicitly where the argument exists (newer MJX may
+    default to Warp on CUDA, where Model.replace of traced fields under vmap is not what this rollout needs).
+    TETHER_MJX_IMPL overrides it."""
+    import inspect
+    import os
+
+    impl = os.environ.get("TETHER_MJX_IMPL", "jax")
+    if "impl" in inspect.signature(mjx.put_model).parameters:
+        return mjx.put_model(mj, impl=impl)
+    return mjx.put_model(mj)
+
+
 def _safe_norm(v):
     """|v| with a finite gradient at v = 0 (reverse mode through the whole rollout)."""
     return jnp.sqrt(jnp.sum(v * v, axis=-1) + 1e-12)
@@ -55,7 +68,7 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
                  final_window_s: float, settle_tol_deg: float = 0.5):
     g = b.geom
     mj = b.mj
-    mx = mjx.put_model(mj)
+    mx = _put_model(mj)
     dt = float(g.dt_s)
     nb = mj.nbody
     n_sl = len(b.slide_dofs)
