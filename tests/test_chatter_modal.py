@@ -83,3 +83,34 @@ def test_taylor_shift():
     c = jnp.asarray(np.poly([1.0, -2.0, 0.5])[::-1].copy(), jnp.float32)
     shifted = modal.taylor_shift(c, 1.5)
     np.testing.assert_allclose(np.asarray(shifted), np.poly([-0.5, -3.5, -1.0])[::-1], atol=1e-5)
+
+
+def test_worst_frozen_angle_option():
+    """eig_cut = "worst" is the max over the frozen tooth angles of the per-angle check."""
+    from models.chatter import evaluate as ev
+
+    p = {f"{a}_{k}": v for a, d in (("k", (1.07e6, 0.2e6, -0.79e6, 0.78e6, 0.1e6, 3.3e6)),
+                                     ("m", (24.8, 0.0, -14.7, 77.1, 0.0, 170.8)),
+                                     ("c", (777.0, 0.0, -487.0, 643.0, 0.0, 816.0)))
+         for k, v in zip(ev.MATRIX_KEYS, d)}
+    p = {k: jnp.float32(v) for k, v in p.items()}
+    cut_p = dict(teeth=jnp.int32(3), immersion=jnp.float32(0.5), feed_per_tooth_mm=jnp.float32(0.1),
+                 k_tc=jnp.float32(767.0), k_rc=jnp.float32(168.8), k_ac=jnp.float32(222.0))
+
+    @jax.jit
+    def run(depth, feed):
+        post = ev.posture_matrix(p)
+        cut = ev.cutting(cut_p, 16, False)
+        worst = ev.combine(post, cut, depth, feed, eig_cut="worst")
+        mean = ev.combine(post, cut, depth, feed, eig_cut="mean")
+        R = ev.feed_rotation(feed)
+        K, M, C = (R.T @ X @ R for X in (post.K, post.M, post.C))
+        B0, B1 = ev.cut_matrices(cut)
+        st, mre = jax.vmap(lambda b0, b1: modal.check(M, C, K - (b0 + depth * 1e-3 * b1), K))(B0, B1)
+        return worst, mean, st, mre
+
+    for depth in (0.5, 3.0, 8.0):
+        worst, mean, st, mre = run(jnp.float32(depth), jnp.float32(30.0))
+        assert float(worst["max_real_eig"]) == float(jnp.max(mre))
+        assert bool(worst["stable_eig"]) == bool(jnp.all(st))
+        assert float(mean["max_real_eig"]) != float(worst["max_real_eig"])
