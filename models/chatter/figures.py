@@ -7,6 +7,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.colors import SymLogNorm  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
@@ -58,13 +59,13 @@ def smoke(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
     return [_save(fig, _dir(out_dir) / "smoke.png")]
 
 
-def _heat(ax, g, value, cmap, vmin=None, vmax=None, title=""):
+def _heat(ax, g, value, cmap, vmin=None, vmax=None, title="", norm=None):
     piv = g.pivot_table(index="tcp_y_m", columns="tcp_x_m", values=value, aggfunc="first", dropna=False)
     x, y = piv.columns.to_numpy(), piv.index.to_numpy()
     cm = plt.get_cmap(cmap).copy()
     cm.set_bad("0.8")
-    im = ax.pcolormesh(x, y, np.ma.masked_invalid(piv.to_numpy(dtype=float)), cmap=cm, vmin=vmin, vmax=vmax,
-                       shading="nearest")
+    scale = dict(norm=norm) if norm is not None else dict(vmin=vmin, vmax=vmax)
+    im = ax.pcolormesh(x, y, np.ma.masked_invalid(piv.to_numpy(dtype=float)), cmap=cm, shading="nearest", **scale)
     ax.set_title(title, fontsize=9)
     ax.set_aspect("equal")
     return im
@@ -89,16 +90,18 @@ def posture_map(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
     df["depth_lim_capped"] = df.depth_lim_mm.clip(upper=cap)
     df["margin_um"] = df.margin_min / UM
     mlim = float(np.nanpercentile(np.abs(df.margin_um), 95)) if df.margin_um.notna().any() else 1.0
-    elim = float(np.nanpercentile(np.abs(df.max_real_eig), 95)) if df.max_real_eig.notna().any() else 1.0
+    elim = float(np.nanmax(np.abs(df.max_real_eig))) if df.max_real_eig.notna().any() else 1.0
+    elim = max(elim, 1.0)
     panels = (("depth_lim_capped", "viridis", 0, cap, f"Eq.12 depth_lim [mm]\n(capped {cap:.3g})"),
               ("margin_um", "RdBu", -mlim, mlim, f"Eq.12 margin_min\n[N/um], {depth:g} mm"),
-              ("max_real_eig", "RdBu_r", -elim, elim, f"max Re eig [1/s]\n{depth:g} mm, >0 unstable"))
+              ("max_real_eig", "RdBu_r", -elim, elim, f"max Re eig [1/s], symlog\n{depth:g} mm, >0 unstable"))
     n = len(angles)
     fig, axes = plt.subplots(3, n, figsize=(2.6 * n + 1.5, 8.2), squeeze=False)
     for r, (val, cmap, lo, hi, label) in enumerate(panels):
         for cidx, ang in enumerate(angles):
+            norm = SymLogNorm(linthresh=1.0, vmin=lo, vmax=hi) if val == "max_real_eig" else None
             im = _heat(axes[r, cidx], df[df.tool_angle_deg == ang], val, cmap, lo, hi,
-                       f"tool angle {ang:g} deg" if r == 0 else "")
+                       f"tool angle {ang:g} deg" if r == 0 else "", norm=norm)
             if cidx:
                 axes[r, cidx].set_yticklabels([])
         cb = fig.colorbar(im, ax=axes[r, :].tolist(), shrink=0.85, pad=0.01)
