@@ -88,6 +88,7 @@ def test_taylor_shift():
 def test_worst_frozen_angle_option():
     """eig_cut = "worst" is the max over the frozen tooth angles of the per-angle check."""
     from models.chatter import evaluate as ev
+    from models.chatter.linalg3 import rot
 
     p = {f"{a}_{k}": v for a, d in (("k", (1.07e6, 0.2e6, -0.79e6, 0.78e6, 0.1e6, 3.3e6)),
                                      ("m", (24.8, 0.0, -14.7, 77.1, 0.0, 170.8)),
@@ -104,13 +105,13 @@ def test_worst_frozen_angle_option():
         worst = ev.combine(post, cut, depth, feed, eig_cut="worst")
         mean = ev.combine(post, cut, depth, feed, eig_cut="mean")
         R = ev.feed_rotation(feed)
-        K, M, C = (R.T @ X @ R for X in (post.K, post.M, post.C))
+        K, M, C = (rot(R, X) for X in (post.K, post.M, post.C))
         B0, B1 = ev.cut_matrices(cut)
         st, mre = jax.vmap(lambda b0, b1: modal.check(M, C, K - (b0 + depth * 1e-3 * b1), K))(B0, B1)
         return worst, mean, st, mre
 
     for depth in (0.5, 3.0, 8.0):
         worst, mean, st, mre = run(jnp.float32(depth), jnp.float32(30.0))
-        assert float(worst["max_real_eig"]) == float(jnp.max(mre))
+        assert abs(float(worst["max_real_eig"]) - float(jnp.max(mre))) < 1e-4 * (1 + abs(float(jnp.max(mre))))
         assert bool(worst["stable_eig"]) == bool(jnp.all(st))
         assert float(mean["max_real_eig"]) != float(worst["max_real_eig"])

@@ -222,8 +222,8 @@ class Chatter(ModelBase):
                 out[f"tip_{a}_m"] = jnp.where(reach, post.tip_m[i], jnp.nan)
             return Output(metrics=out, status=status)
 
-        return Program(evaluate=evaluate, bytes_per_config=8192 + 1024 * (n_phi + 2), shared=shared,
-                       prepare=prepare, info={"mode": mode, "n_phi": n_phi})
+        return Program(evaluate=ev.full_f32(evaluate), bytes_per_config=8192 + 1024 * (n_phi + 2),
+                       shared=shared, prepare=ev.full_f32(prepare), info={"mode": mode, "n_phi": n_phi})
 
 
 MODEL = Chatter()

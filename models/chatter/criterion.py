@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .linalg3 import mv
+
 
 
 def _unit(v):
@@ -48,13 +50,13 @@ def structural_modes(K, M):
 def deformation_ratio(Kinv, w2, V, f, kind: str):
     """A (unit, A . f >= 0) from the compliance Kinv and the modes (w2, V), all in the cutting frame."""
     if kind == "deflection":
-        return _unit(Kinv @ f)
+        return _unit(mv(Kinv, f))
     if kind in ("mode", "lowest_mode"):
         if kind == "lowest_mode":
             v = V[:, 0]
         else:
-            share = (f @ V) ** 2 / w2
-            v = V @ (jnp.arange(3) == jnp.argmax(share)).astype(V.dtype)
+            share = jnp.sum(f[:, None] * V, axis=0) ** 2 / w2
+            v = mv(V, (jnp.arange(3) == jnp.argmax(share)).astype(V.dtype))
         v = _unit(v)
         return jnp.where(jnp.dot(v, f) >= 0, v, -v)
     raise ValueError(f"deformation must be one of {DEFORMATIONS}, not {kind!r}")
@@ -64,7 +66,7 @@ def row_signs(M, A, convention: str):
     if convention == "literal":
         return jnp.ones(3, A.dtype)
     if convention == "premise":
-        return jnp.where(M @ A >= 0, 1.0, -1.0).astype(A.dtype)
+        return jnp.where(mv(M, A) >= 0, 1.0, -1.0).astype(A.dtype)
     raise ValueError(f"eq12_sign must be 'premise' or 'literal', not {convention!r}")
 
 
@@ -74,7 +76,7 @@ def margin_terms(K, A, s, b0z, b1x, b1y):
     The feedback matrices are passed by their non-zero columns (cutting.py): B0 has only its Z column
     b0z (feedback of Z through h), B1 only its X and Y columns b1x, b1y; each [3, T], T minor so that the
     reductions over the tooth angle run along contiguous memory (5x faster on CPU than [T, 3])."""
-    KA = K @ A
+    KA = mv(K, A)
     alpha = s[:, None] * (KA[:, None] - b0z * A[2])
     beta = s[:, None] * (b1x * A[0] + b1y * A[1])
     return alpha, beta
@@ -97,4 +99,4 @@ def depth_limit(alpha, beta, active):
 
 def premise(M, C, A, s):
     """True where the paper's premise holds after the sign choice: a_i > 0 and b_i > 0 for all rows."""
-    return jnp.all(s * (M @ A) > 0) & jnp.all(s * (C @ A) > 0)
+    return jnp.all(s * mv(M, A) > 0) & jnp.all(s * mv(C, A) > 0)

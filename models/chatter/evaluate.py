@@ -20,8 +20,21 @@ import jax
 import jax.numpy as jnp
 
 from . import criterion, cutting as cut_mod, ik, modal
-from .linalg3 import sym_inv3
+from .linalg3 import mm, mv, rot, sym_inv3
 from .robot import Robot, cartesian
+
+def full_f32(fn):
+    """Trace fn with float32 matmuls at full precision. JAX's default lets float32 dots run in TF32 on
+    A100/H100 (10-bit mantissa): that would wreck the margins (differences of ~1e6 N/m terms), the
+    singularity test and the 1e-4 m IK tolerance. The whole model is traced under this."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+    return wrapped
+
 
 SINGULAR_CONDITIONING = 1e-4  # 27 det/trace^3 of the compliance ~ 27 lambda_min/lambda_max; float32 keeps ~1e-7
 
@@ -91,9 +104,8 @@ def _finish(K, M, C, status, q_deg, tip):
 def posture_robot(robot: Robot, q_rad, tool, status):
     K, M, C, axis, tip, cond = cartesian(robot, q_rad, *tool)
     W = workpiece_frame(axis)
-    rot = lambda X: W.T @ X @ W  # noqa: E731
     status = jnp.where(status != OK, status, jnp.where(cond > SINGULAR_CONDITIONING, OK, SINGULAR))
-    return _finish(rot(K), rot(M), rot(C), status, jnp.rad2deg(q_rad), tip)
+    return _finish(rot(W, K), rot(W, M), rot(W, C), status, jnp.rad2deg(q_rad), tip)
 
 
 def posture_joints(robot: Robot, p):
@@ -155,9 +167,9 @@ def combine(post: Posture, cut: Cut, depth_mm, feed_dir_deg, min_amplitude=0.1, 
             eq12_sign="premise", eig_cut="mean", full=True):
     """Metrics of one posture x one cut. full=False returns only the criterion (for the bench)."""
     R = feed_rotation(feed_dir_deg)
-    K, M, C, Kinv = (R.T @ X @ R for X in (post.K, post.M, post.C, post.Kinv))
+    K, M, C, Kinv = (rot(R, X) for X in (post.K, post.M, post.C, post.Kinv))
     depth = depth_mm * 1e-3
-    A = criterion.deformation_ratio(Kinv, post.w2, R.T @ post.V, cut.f, deformation)
+    A = criterion.deformation_ratio(Kinv, post.w2, mm(R.T, post.V), cut.f, deformation)
     s = criterion.row_signs(M, A, eq12_sign)
     alpha, beta = criterion.margin_terms(K, A, s, cut.b0z, cut.b1x, cut.b1y)   # [3,T]
     c = alpha - depth * beta

@@ -14,9 +14,11 @@ import jax.numpy as jnp
 
 from . import evaluate as ev
 from . import modal
+from .linalg3 import rot
 from .robot import Robot
 
 
+@ev.full_f32
 def postures_joints(robot: Robot, q_deg, tool=(0.0, 0.0, 0.0)):
     """Posture[P] from joint angles [P, 6] in degrees."""
     tl, to, tilt = (float(x) for x in tool)
@@ -28,6 +30,7 @@ def postures_joints(robot: Robot, q_deg, tool=(0.0, 0.0, 0.0)):
     return jax.vmap(one)(q_deg)
 
 
+@ev.full_f32
 def cuts(cut: dict, n_phi: int, up: bool):
     """Cut[C] from a dict of [C] arrays: teeth, feed_per_tooth_mm, immersion, k_tc, k_rc, k_ac."""
     return jax.vmap(lambda c: ev.cutting(c, n_phi, up))(cut)
@@ -41,6 +44,7 @@ def _blocks(post, block: int):
     return jax.tree.map(lambda a: a.reshape((nb, block) + a.shape[1:]), padded), P
 
 
+@ev.full_f32
 def criterion_grid(post, cut, depth_mm, feed_dir_deg, min_amplitude=0.1, *, deformation="mode",
                    eq12_sign="premise", block: int = 256):
     """Eq. 12 over posture[P] x cut[C]: dict of [P, C] arrays (margins, stable_eq12, depth_lim_mm, ...).
@@ -55,11 +59,12 @@ def criterion_grid(post, cut, depth_mm, feed_dir_deg, min_amplitude=0.1, *, defo
     return jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:])[:P], out)
 
 
+@ev.full_f32
 def eig_grid(post, cut, depth_mm, feed_dir_deg, block: int = 256):
     """The rigorous check (mean cutting stiffness) over posture[P] x cut[C]: (stable, max_real_eig) [P, C]."""
     def pc(p, c, d, f):
         R = ev.feed_rotation(f)
-        K, M, C = (R.T @ X @ R for X in (p.K, p.M, p.C))
+        K, M, C = (rot(R, X) for X in (p.K, p.M, p.C))
         return modal.check(M, C, K - (c.B0m + d * 1e-3 * c.B1m), K)
 
     over_pc = jax.vmap(jax.vmap(pc, in_axes=(None, 0, 0, 0)), in_axes=(0, None, None, None))

@@ -19,3 +19,18 @@ def sym_inv3(G):
     det = a * A + b * B + c * Cc
     adj = jnp.stack([jnp.stack([A, B, Cc]), jnp.stack([B, E, F]), jnp.stack([Cc, F, I])])
     return adj / det, det
+
+
+def mm(A, B):
+    """A @ B for small matrices as multiply + reduce (fuses on GPU; no cuBLAS call, no TF32)."""
+    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+
+
+def mv(A, x):
+    """A @ x for a small matrix and vector, as multiply + reduce."""
+    return jnp.sum(A * x[..., None, :], axis=-1)
+
+
+def rot(R, X):
+    """R^T X R."""
+    return mm(jnp.swapaxes(R, -1, -2), mm(X, R))

@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .linalg3 import sym_inv3
+from .linalg3 import mm, sym_inv3
 
 DEGREE = 6
 
@@ -41,10 +41,10 @@ def char_poly(M, C, Ks, K_ref=None):
     """Ascending coefficients c[0..6] (c[6] = 1) of det(s^2 I + s D + E) and the scale w0 [rad/s]."""
     Minv, _ = sym_inv3(M)
     Kref = Ks if K_ref is None else K_ref
-    w0 = jnp.sqrt(jnp.abs(jnp.trace(Minv @ Kref)) / 3.0)
+    w0 = jnp.sqrt(jnp.abs(jnp.sum(Minv * Kref.T)) / 3.0)   # trace(Minv Kref)
     w0 = jnp.where(w0 > 0, w0, 1.0)
-    D = Minv @ C / w0
-    E = Minv @ Ks / w0**2
+    D = mm(Minv, C) / w0
+    E = mm(Minv, Ks) / w0**2
     P = [[[E[i, j], D[i, j]] + ([1.0] if i == j else []) for j in range(3)] for i in range(3)]
     det = [0.0]
     for (i, j, k), sgn in (((0, 1, 2), 1.0), ((1, 2, 0), 1.0), ((2, 0, 1), 1.0),
