@@ -11,6 +11,7 @@ crossflow model: only the velocity component normal to the element makes pressur
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 EPS_V2 = 1e-8   # (m/s)^2 added under the square root of |V|^2: smooth, differentiable at V = 0
@@ -34,7 +35,8 @@ def reynolds(speed, d, nu):
 def cd_cylinder(re):
     re = jnp.maximum(re, 1.0)
     sub = 1.0 + 10.0 * re ** (-2.0 / 3.0)
-    s = 1.0 / (1.0 + jnp.exp(-(jnp.log(re) - jnp.log(RE_CRIT)) / RE_WIDTH))
+    # jax.nn.sigmoid, not 1/(1+exp(-z)): at low Re exp overflows float32 and the gradient becomes inf/inf = NaN
+    s = jax.nn.sigmoid((jnp.log(re) - jnp.log(RE_CRIT)) / RE_WIDTH)
     return sub * (1.0 - s) + CD_POST * s
 
 
