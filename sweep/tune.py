@@ -17,8 +17,8 @@ The study's [fixed] table gives the one configuration; [tune] names what to tune
     damping = { init = 5.0, low = 0.5, high = 100.0, log = true }
 
 Parameters are optimised in log space where log = true (the default for positive bounds) and projected
-back into [low, high] after every step. Non-finite losses or gradients skip the update
-(optax.apply_if_finite) instead of corrupting the optimiser state.
+back into [low, high] after every step. A non-finite loss or gradient skips that restart's update (its
+parameters and optimiser state are kept, the history row says `skipped`) instead of corrupting the state.
 """
 from __future__ import annotations
 
@@ -278,15 +278,22 @@ def tune(study_path, out=None, *, device: str | None = None, progress: bool = Tr
     loss, to_p, to_u, forward, target = obj.loss, obj.to_p, obj.to_u, obj.forward, obj.target
     names, u_low, u_high = spec.names, obj.u_low, obj.u_high
 
-    opt = optax.apply_if_finite(getattr(optax, spec.optimizer)(spec.learning_rate), max_consecutive_errors=20)
+    opt = getattr(optax, spec.optimizer)(spec.learning_rate)
     vg = jax.vmap(jax.value_and_grad(loss))
+
+    def guarded_update(g, state, u, ok):
+        # a non-finite loss or gradient skips the step: parameters and optimiser state stay as they were
+        updates, new_state = opt.update(jnp.where(ok, g, 0.0), state, u)
+        u_new = jnp.clip(optax.apply_updates(u, updates), u_low, u_high)
+        keep = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
+        return jnp.where(ok, u_new, u), jax.tree.map(keep, new_state, state)
 
     @jax.jit
     def step(u, state):
         val, g = vg(u)
-        updates, state = jax.vmap(opt.update)(g, state, u)
-        u_new = jnp.clip(optax.apply_updates(u, updates), u_low, u_high)
-        return u_new, state, val, jnp.sqrt(jnp.sum(g**2, axis=1))
+        ok = jnp.isfinite(val) & jnp.all(jnp.isfinite(g), axis=1)
+        u_new, state = jax.vmap(guarded_update)(g, state, u, ok)
+        return u_new, state, val, jnp.sqrt(jnp.sum(g**2, axis=1)), ok
 
     rng = np.random.default_rng(spec.seed)
     u0 = np.asarray(to_u(jnp.asarray(spec.init)))[None].repeat(spec.restarts, 0)
@@ -305,12 +312,13 @@ def tune(study_path, out=None, *, device: str | None = None, progress: bool = Tr
               file=sys.stderr) as bar:
         for k in bar:
             p_now = np.asarray(to_p(u))
-            u, state, val, gn = step_c(u, state)
-            val, gn = np.asarray(val), np.asarray(gn)
+            u, state, val, gn, ok = step_c(u, state)
+            val, gn, ok = np.asarray(val), np.asarray(gn), np.asarray(ok)
             for r in range(spec.restarts):
                 rows.append({"step": k, "restart": r, **{n: float(p_now[r, i]) for i, n in enumerate(names)},
-                             "loss": float(val[r]), "grad_norm": float(gn[r])})
-            bar.set_postfix_str(f"best loss {np.nanmin(val):.4g}")
+                             "loss": float(val[r]), "grad_norm": float(gn[r]), "skipped": bool(~ok[r])})
+            finite_val = val[np.isfinite(val)]
+            bar.set_postfix_str(f"best loss {finite_val.min():.4g}" if finite_val.size else "non-finite loss")
     hist = pd.DataFrame(rows)
     finite = hist[np.isfinite(hist["loss"])]
     if finite.empty:

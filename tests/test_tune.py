@@ -34,7 +34,8 @@ def test_fit_recovers_the_target_parameter(write_study, tmp_path):
     hist = tune(write_study(TUNE), tmp_path / "o", progress=False)
     best = json.loads((tmp_path / "o" / "best.json").read_text())
     assert abs(best["best"]["zeta"] - 0.3) < 0.003
-    assert set(hist.columns) == {"step", "restart", "zeta", "loss", "grad_norm"}
+    assert set(hist.columns) == {"step", "restart", "zeta", "loss", "grad_norm", "skipped"}
+    assert not hist["skipped"].any()
     assert len(hist) == 61 * 3 and hist.groupby("restart")["loss"].first().iloc[0] > 100 * best["best_loss"]
     assert hist.loc[(hist.step == 0) & (hist.restart == 0), "zeta"].item() == pytest.approx(0.05)
     assert (tmp_path / "o" / "figures" / "fit.png").stat().st_size > 1000
@@ -95,3 +96,25 @@ def test_target_file_without_columns(capsys, write_study, tmp_path):
                "--out", str(tmp_path / "o"), "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 2 and "lacks the columns ['t_s', 'x_m']" in err
+
+
+def test_non_finite_gradient_skips_the_step_and_keeps_the_state(write_study, tmp_path):
+    """Restart 0 starts where the loss is non-finite (x0·exp(1.9·30·2) overflows float32): its steps are
+    skipped and its parameter stays put; restart 1 (seed 0: starts at zeta -0.09) still converges."""
+    text = BASE.replace("omega_rad_s = 2.0", "omega_rad_s = 30.0").replace("duration_s = 6.0", "duration_s = 2.0") \
+        .replace("n_steps = 300", "n_steps = 2000") + """
+[tune]
+learning_rate = 0.05
+steps = 30
+restarts = 2
+seed = 0
+channels = ["x_m"]
+target = { zeta = 0.5 }
+[tune.params]
+zeta = { init = -1.9, low = -2.0, high = 1.0, log = false }
+"""
+    hist = tune(write_study(text), tmp_path / "o", progress=False)
+    r0 = hist[hist.restart == 0]
+    assert r0["skipped"].all() and np.allclose(r0["zeta"], -1.9)
+    r1 = hist[hist.restart == 1]
+    assert not r1["skipped"].iloc[-5:].any() and r1["loss"].iloc[-1] < r1["loss"].iloc[0]
