@@ -29,3 +29,25 @@ def test_study_files_parse(name):
     table = space.expand(s)
     assert len(table) > 0
     s.model.check(table)
+
+
+def test_margins_invariant_to_grid_order(tmp_path):
+    """The same study with the grid keys and values in another order gives the same row per config_id."""
+    import sweep
+
+    src = (ROOT / "studies" / "chatter_smoke.toml").read_text()
+    grid = src[src.index("[grid]"):]
+    shuffled = src[:src.index("[grid]")] + "[grid]\ndepth_mm = [8.0, 1.0, 4.0]\ntool_angle_deg = [90.0, 0.0]\n" \
+        "tcp_x_m = [1.9, 4.0, 1.4]\n"
+    assert "tcp_x_m = [1.4, 1.9, 4.0]" in grid
+    (tmp_path / "a.toml").write_text(src)
+    (tmp_path / "b.toml").write_text(shuffled)
+    a = sweep.run(tmp_path / "a.toml", out=tmp_path / "a", progress=False, figures=False).set_index("config_id")
+    b = sweep.run(tmp_path / "b.toml", out=tmp_path / "b", progress=False, figures=False).set_index("config_id")
+    assert sorted(a.index) == sorted(b.index)
+    b = b.loc[a.index]
+    cols = ["margin_x", "margin_y", "margin_z", "margin_min", "depth_lim_mm", "max_real_eig", "stable_eq12",
+            "stable_eig", "status"]
+    assert not (a.row.to_numpy() == b.row.to_numpy()).all()
+    for c in cols:
+        np.testing.assert_array_equal(a[c].to_numpy(), b[c].to_numpy(), err_msg=c)
