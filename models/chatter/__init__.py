@@ -19,7 +19,6 @@ one cut), figures.py (study figures).
 """
 from __future__ import annotations
 
-import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -27,7 +26,7 @@ import numpy as np
 from ..base import Metric, ModelBase, Output, Param, ParamError, Program
 from . import evaluate as ev
 from . import ik
-from .robot import BUILTIN, KR500, resolve_robot
+from .robot import KR500, resolve_robot
 
 JOINT_NAMES = tuple(f"q{i}_deg" for i in range(1, 7))
 TOOL_NAMES = ("tool_length_m", "tool_offset_m", "spindle_tilt_deg")

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from . import criterion, cutting as cut_mod, ik, modal
-from .linalg3 import mm, mv, rot, sym_inv3
+from .linalg3 import mm, rot, sym_inv3
 from .robot import Robot, cartesian
 
 def full_f32(fn):
