@@ -16,7 +16,8 @@ def table(**over):
 
 @pytest.mark.parametrize("name,value", [("n_links", 0), ("n_links", -3), ("dt_s", 0.0), ("dt_s", -1e-3),
                                         ("duration_s", 0.0), ("duration_s", -5.0), ("damping", -1.0),
-                                        ("n_links", 2.5), ("drag_model", "stokes"), ("integrator", "leapfrog")])
+                                        ("n_links", 2.5), ("drag_model", "stokes"), ("integrator", "leapfrog"),
+                                        ("integrator", "RK4"), ("bridle", "none"), ("attach_axes", "xy")])
 def test_param_bounds(name, value):
     with pytest.raises(ParamError) as e:
         MODEL.param(name).coerce(value)

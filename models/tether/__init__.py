@@ -65,7 +65,9 @@ PARAMS = (
       low=0.0, low_open=True, high=1000.0),
     P("attach_axes", "-", "x", "slide joints of the attachment point: 'x' or 'xyz'", kind="str",
       choices=("x", "xyz")),
-    P("integrator", "-", "implicitfast", "MuJoCo integrator", kind="str", choices=("implicitfast", "Euler", "RK4")),
+    P("integrator", "-", "implicitfast", "MuJoCo integrator (both treat joint damping implicitly; RK4 is not offered: "
+      "explicit damping on the armature-sized twist inertia diverges at any practical dt)", kind="str",
+      choices=("implicitfast", "Euler")),
     P("solver", "-", "Newton", "constraint solver", kind="str", choices=("Newton", "CG")),
     P("solver_iterations", "-", 4, "constraint solver iterations (1 for reverse-mode gradients)", kind="int",
       static=True, low=1, high=100),

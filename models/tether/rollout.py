@@ -24,6 +24,9 @@ from .build import G, Built
 from .metrics import RAD2DEG, final_mean, overshoot, settling_time, zyx_angles_deg
 
 N_SHAPE = 11  # points along the main tether in the final-shape metrics
+# Experimental: hide the mjx.Model constants from XLA's constant folder (TETHER_MODEL_BARRIER=1). CPU compile,
+# 8 links: 38.7 s -> 29.8 s; 16 links: 82 s -> 104 s (noisy, shared CPU); same results. Off by default.
+_BARRIER = __import__("os").environ.get("TETHER_MODEL_BARRIER", "0") == "1"
 
 
 def _cross(a, b):
@@ -230,10 +233,11 @@ def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_l
 
     def evaluate(p):
         p = {k: jnp.asarray(v, dtype=jnp.float32) for k, v in p.items()}
-        m = mx.replace(
-            dof_damping=mx.dof_damping.at[ball_dofs].set(p["damping"] * damp_mult),
-            jnt_stiffness=mx.jnt_stiffness.at[ball_jnts].set(p["stiffness"] * stiff_mult),
-            dof_armature=mx.dof_armature.at[ball_dofs].set(p["armature"]),
+        m0 = jax.lax.optimization_barrier(mx) if _BARRIER else mx
+        m = m0.replace(
+            dof_damping=m0.dof_damping.at[ball_dofs].set(p["damping"] * damp_mult),
+            jnt_stiffness=m0.jnt_stiffness.at[ball_jnts].set(p["stiffness"] * stiff_mult),
+            dof_armature=m0.dof_armature.at[ball_dofs].set(p["armature"]),
         )
         qpos0 = jnp.asarray(mj.qpos0, dtype=jnp.float32)
         qpos0 = qpos0.at[top_q:top_q + 4].set(_quat_zyx(p["init_yaw_deg"] / RAD2DEG, p["init_pitch_deg"] / RAD2DEG,
