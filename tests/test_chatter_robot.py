@@ -40,22 +40,30 @@ def test_stiffness_spd_and_equals_compliance_inverse():
 
 
 def test_ik_round_trip_and_unreachable():
+    """Targets made by FK of random postures come back through the model's IK (same compiled program as
+    the other tcp tests) to the same tip pose."""
+    tool = (0.25, 0.15, math.pi / 2)
     q = _random_q(48, 2)
-    fk = jax.jit(jax.vmap(lambda x: rb.fk(R, x, 0.15)))
-    tip, R6 = fk(jnp.asarray(q))
-    axis = R6[:, :, 2]
-    # recover the tool angle of the sampled posture relative to the IK reference
+    fk = jax.jit(jax.vmap(lambda x: rb.fk(R, x, *tool)))
+    tip, Rt = fk(jnp.asarray(q))
+    axis = Rt[:, :, 2]
     Rt0 = jax.vmap(lambda t, a: ik.target_rotation(t, a, 0.0, False))(tip, axis)
-    ang = jnp.arctan2(jnp.sum(R6[:, :, 0] * Rt0[:, :, 1], 1), jnp.sum(R6[:, :, 0] * Rt0[:, :, 0], 1))
-    qs, ok = jax.jit(jax.vmap(lambda t, a, g: ik.solve(R, t, a, g, 0.15, 60)))(tip, axis, ang)
-    assert np.asarray(ok).mean() > 0.8
-    tip2, R62 = fk(qs)
-    good = np.asarray(ok)
-    np.testing.assert_allclose(np.asarray(tip2)[good], np.asarray(tip)[good], atol=2e-4)
-    np.testing.assert_allclose(np.asarray(R62)[good], np.asarray(R6)[good], atol=3e-3)
-    far = jnp.array([[6.0, 0.0, 0.5]])
-    _, ok_far = jax.vmap(lambda t: ik.solve(R, t, jnp.array([0.0, 0.0, -1.0]), 0.0, 0.0))(far)
-    assert not bool(ok_far[0])
+    ang = np.degrees(np.asarray(jnp.arctan2(jnp.sum(Rt[:, :, 0] * Rt0[:, :, 1], 1),
+                                            jnp.sum(Rt[:, :, 0] * Rt0[:, :, 0], 1))))
+    tip, axis = np.asarray(tip), np.asarray(axis)
+    rows = [dict(tcp_x_m=t[0], tcp_y_m=t[1], tcp_z_m=t[2], axis_x=a[0], axis_y=a[1], axis_z=a[2],
+                 tool_angle_deg=g, spindle_tilt_deg=90.0, tool_offset_m=0.15, tool_length_m=0.25)
+            for t, a, g in zip(tip, axis, ang)] + [dict(tcp_x_m=6.0, spindle_tilt_deg=90.0, tool_offset_m=0.15,
+                                                        tool_length_m=0.25)]
+    res = evaluate_rows(rows, posture_mode="tcp")
+    assert res.status.iloc[-1] == 1 and not res.reachable.iloc[-1]
+    res = res.iloc[:-1]
+    good = res.reachable.to_numpy()
+    assert good.mean() > 0.8
+    qs = np.radians(res[[f"q{i}_sol_deg" for i in range(1, 7)]].to_numpy()[good]).astype(np.float32)
+    tip2, Rt2 = fk(jnp.asarray(qs))
+    np.testing.assert_allclose(np.asarray(tip2), tip[good], atol=2e-4)
+    np.testing.assert_allclose(np.asarray(Rt2), np.asarray(Rt)[good], atol=3e-3)
 
 
 def test_tcp_mode_through_the_model():
