@@ -74,6 +74,8 @@ class Param:
                 f"{self.name}{unit} must be a list of numbers"
         if self.kind == "bool":
             return f"{self.name} must be true or false"
+        if self.kind == "str":
+            return f"{self.name} must be a string" + (f" ({self.doc})" if self.doc else "")
         lo = "-inf" if self.low is None else repr(self.low)
         hi = "inf" if self.high is None else repr(self.high)
         lb = "(" if (self.low_open or self.low is None) else "["
