@@ -26,12 +26,13 @@ ap.add_argument("--record_dt", type=float, default=0.05)
 ap.add_argument("--solver", default="Newton")
 ap.add_argument("--iterations", type=int, default=4)
 ap.add_argument("--ls", type=int, default=4)
+ap.add_argument("--jacobian", default="dense")
 a = ap.parse_args()
 
 st = {p.name: p.default for p in MODEL.params if p.static}
 st.update(n_links=a.n_links, branch_links=a.branch_links, n_branches=a.n_branches, bridle=a.bridle, dt_s=a.dt,
           duration_s=a.duration, record_dt_s=a.record_dt, solver=a.solver, solver_iterations=a.iterations,
-          ls_iterations=a.ls)
+          ls_iterations=a.ls, jacobian=a.jacobian)
 prog = MODEL.build(st)
 base = {p.name: p.default for p in MODEL.params if not p.static}
 rng = np.random.default_rng(0)

@@ -76,6 +76,9 @@ PARAMS = (
       "to >= 2 dt_s)", static=True, low=0.0, low_open=True, high=1.0),
     P("eq_dmax", "-", 0.99, "solimp impedance of the bridle connects (dmin = dmax)", static=True, low=0.0,
       low_open=True, high=0.9999),
+    P("jacobian", "-", "dense", "MuJoCo opt.jacobian: 'dense' (default: the mass matrix of a chain is dense anyway; "
+      "faster compile and run, see README), 'sparse', 'auto' (MJX: sparse from nv 60)", kind="str",
+      choices=("dense", "sparse", "auto")),
     P("bridle", "-", "connect", "'connect': flexible branches closed by connect equalities; 'rigid': bridle + "
       "antenna one rigid body on a ball joint at the split point (no constraint rows; see README)", kind="str",
       choices=("connect", "rigid")),
@@ -127,7 +130,7 @@ PARAMS = (
 STATIC_GEOM = ("n_links", "branch_links", "n_branches", "attach_radius_m", "tether_length_m", "branch_length_m",
                "tether_diameter_m", "tether_mass_per_m", "antenna_mass_kg", "drone_mass_kg", "attach_axes",
                "integrator", "dt_s", "solver", "solver_iterations", "ls_iterations",
-               "eq_timeconst_s", "eq_dmax", "bridle")
+               "eq_timeconst_s", "eq_dmax", "bridle", "jacobian")
 
 
 def geometry(static) -> Geometry:

@@ -48,6 +48,7 @@ class Geometry:
     ls_iterations: int = 4
     eq_timeconst_s: float = 0.02    # connect solref time constant
     eq_dmax: float = 0.95           # connect solimp impedance (dmin = dmax)
+    jacobian: str = "dense"         # MuJoCo opt.jacobian: "dense", "sparse", "auto" (MJX: sparse from nv 60)
     bridle: str = "connect"         # "connect": flexible branches closed by connect equalities;
                                     # "rigid": bridle + antenna one rigid body on a ball joint at the split
 
@@ -240,7 +241,8 @@ def make_xml(g: Geometry) -> str:
     xml = f"""<mujoco model="tether">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{g.dt_s:.9g}" integrator="{integ}" gravity="0 0 {-G}" solver="{g.solver}"
-          iterations="{g.solver_iterations}" ls_iterations="{g.ls_iterations}" cone="pyramidal">
+          iterations="{g.solver_iterations}" ls_iterations="{g.ls_iterations}" cone="pyramidal"
+          jacobian="{g.jacobian}">
     <flag contact="disable" frictionloss="disable"/>
   </option>
   <default><geom contype="0" conaffinity="0" density="0"/></default>
