@@ -3,8 +3,9 @@ integrator and solver, the same drag laws and PID (ported to numpy, vectorised o
 process holds), stepped by `mujoco.mj_step` in a process pool over all CPU cores. Also times the bare
 stepping cost with `mujoco.rollout` (no drag, multi-threaded C), an upper bound for any C baseline.
 
-The numpy port follows models/tether/rollout.py (`forces`, `substep`): paper drag law on the links, the ring's
-projected-area drag, the fin's normal force, PID on the slide with the state left by the previous step.
+The numpy port follows models/tether/rollout.py (`forces`, `substep`): paper drag law on the links (and on the
+rigid bridle's elements), the ring's projected-area drag at its centre, the fin's normal force, PID on the
+slide, all from the state left by the previous step. `check_against_mjx` compares the two on a small model.
 """
 from __future__ import annotations
 
@@ -55,7 +56,7 @@ def _worker(job):
     models_, datas = [], []
     for k in range(K):
         m = mujoco.MjModel.from_xml_string(b.xml)
-        m.dof_damping[b.ball_dofs] = damping[k]
+        m.dof_damping[b.ball_dofs] = damping[k] * b.damp_mult
         m.dof_armature[b.ball_dofs] = p["armature"]
         d = mujoco.MjData(m)
         a = math.radians(p["init_pitch_deg"])
@@ -85,18 +86,32 @@ def _worker(job):
         cd = _cd(speed * g.tether_diameter_m / nu, p["cd_tether"])
         f_link = (0.5 * rho * g.tether_diameter_m * L * cd * np.abs(axis[..., 2]) * speed)[..., None] * v_rel
         Ra = xmat[:, ant]
-        va = air - v[:, ant]
+        com = xipos[:, ant]
+        r_c = np.stack([d.xpos[ant] for d in datas]) - com
+        va = air - (v[:, ant] + np.cross(w[:, ant], r_c))
         sa = _vnorm(va)
         c = np.sum(va * Ra[:, :, 2], -1) / sa
         area = a_edge * np.sqrt(np.maximum(1 - c * c, 0) + 1e-12) + a_face * np.sqrt(c * c + 1e-12)
         f_ant = (0.5 * rho * _cd(sa * g.antenna_r_out_m / nu, p["cd_antenna"]) * area * sa)[:, None] * va
-        r_fin = Ra @ np.array([-1.0, 0, 0]) * p["fin_arm_m"]
+        r_fin = r_c + Ra @ np.array([-1.0, 0, 0]) * p["fin_arm_m"]
         vf = air - (v[:, ant] + np.cross(w[:, ant], r_fin))
         n_f = Ra[:, :, 1]
         vn = np.sum(vf * n_f, -1)
         st = _vnorm(vf - vn[:, None] * n_f)
         f_fin = (0.5 * rho * p["fin_area_m2"] * (p["fin_lift_slope"] * st * vn + p["cd_fin"] *
                                                  np.sqrt(vn * vn + EPS_V2) * vn))[:, None] * n_f
+        f_a = f_ant + f_fin
+        t_a = np.cross(r_c, f_ant) + np.cross(r_fin, f_fin)
+        if len(b.virt_len):  # rigid bridle: branch elements fixed in the antenna body
+            r_v = (np.stack([d.xpos[ant] for d in datas])[:, None] + np.einsum("kij,ej->kei", Ra, b.virt_center)
+                   - com[:, None])
+            ax_v = np.einsum("kij,ej->kei", Ra, b.virt_axis)
+            vv = air[:, None] - (v[:, ant][:, None] + np.cross(w[:, ant][:, None], r_v))
+            sv = _vnorm(vv)
+            cdv = _cd(sv * g.tether_diameter_m / nu, p["cd_tether"])
+            f_v = (0.5 * rho * g.tether_diameter_m * b.virt_len * cdv * np.abs(ax_v[..., 2]) * sv)[..., None] * vv
+            f_a = f_a + f_v.sum(1)
+            t_a = t_a + np.cross(r_v, f_v).sum(1)
         on = 1.0 if step > 0 else 0.0
         vel = np.array([d.qvel[sl] for d in datas])
         e = p["flight_speed"] - vel
@@ -108,8 +123,8 @@ def _worker(job):
         for k, (m, d) in enumerate(zip(models_, datas)):
             d.xfrc_applied[:] = 0
             d.xfrc_applied[links, :3] = on * f_link[k]
-            d.xfrc_applied[ant, :3] += on * (f_ant[k] + f_fin[k])
-            d.xfrc_applied[ant, 3:] += on * np.cross(r_fin[k], f_fin[k])
+            d.xfrc_applied[ant, :3] += on * f_a[k]
+            d.xfrc_applied[ant, 3:] += on * t_a[k]
             d.qfrc_applied[sl] = f[k]
             mujoco.mj_step(m, d)
     wall = time.perf_counter() - t0
