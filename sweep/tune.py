@@ -13,6 +13,7 @@ The study's [fixed] table gives the one configuration; [tune] names what to tune
     target = "data/flight.csv"  # file with t_s and the channels, or a table of parameter values:
     # target = { damping = 20.0 }  which simulates the target trace with the model itself
     penalty_weight = 0.0        # settle: weight of sum((p / high)^2), see `settle_loss`
+    settle_to = 0.0             # settle: the value the channel should settle to (default: its final mean)
     [tune.params]
     damping = { init = 5.0, low = 0.5, high = 100.0, log = true }
 
@@ -38,7 +39,7 @@ from .store import atomic_write_bytes, atomic_write_parquet, now
 from .study import Study, _suggest, load_study
 
 TUNE_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "target",
-             "penalty_weight", "params"}
+             "penalty_weight", "settle_to", "params"}
 OBJECTIVES = ("fit_trace", "settle")
 
 
@@ -58,6 +59,7 @@ class TuneSpec:
     channels: list[str]
     target: str | dict
     penalty_weight: float
+    settle_to: float | None = None
 
 
 def _num(v, where, positive=False, integer=False):
@@ -147,7 +149,8 @@ def parse_tune(study: Study) -> TuneSpec:
                     int(_num(raw.get("steps", 50), f"{src}: steps", positive=True, integer=True)),
                     int(_num(raw.get("restarts", 1), f"{src}: restarts", positive=True, integer=True)),
                     int(_num(raw.get("seed", 0), f"{src}: seed", integer=True)), objective, channels, target,
-                    float(_num(raw.get("penalty_weight", 0.0), f"{src}: penalty_weight")))
+                    float(_num(raw.get("penalty_weight", 0.0), f"{src}: penalty_weight")),
+                    None if raw.get("settle_to") is None else float(_num(raw["settle_to"], f"{src}: settle_to")))
 
 
 def load_target_file(path: str, channels: list[str], base: Path) -> pd.DataFrame:
@@ -178,16 +181,18 @@ def trace_loss(traces: dict, target: dict, mask, channels):
     return sum(errs) / len(errs)
 
 
-def settle_loss(traces: dict, channel: str, p, high, weight):
-    """Smooth settling measure: time-weighted mean squared deviation of the channel from its final value
-    (the mean of the last 20 % of samples), sum(t·(y - y_end)^2) / sum(t), in unit^2; plus
+def settle_loss(traces: dict, channel: str, p, high, weight, settle_to=None):
+    """Smooth settling measure: time-weighted mean squared deviation of the channel from the value it should
+    settle to, sum(t·(y - y_end)^2) / sum(t), in unit^2 (y_end = settle_to if given, else the mean of the
+    last 20 % of samples: an overdamped creep that has not arrived then looks settled, so give settle_to
+    where the equilibrium is known, e.g. 0 deg pitch without wind); plus
     weight·sum((p / high)^2), a penalty growing toward each tuned parameter's upper bound, which keeps the
     optimiser from making the tether rigid (huge damping settles fastest but is unphysical)."""
     import jax.numpy as jnp
 
     y, t = traces[channel], traces["t_s"]
     n_end = max(1, y.shape[0] // 5)
-    y_end = jnp.mean(y[-n_end:])
+    y_end = jnp.mean(y[-n_end:]) if settle_to is None else settle_to
     return jnp.sum(t * (y - y_end) ** 2) / jnp.sum(t) + weight * jnp.sum((p / high) ** 2)
 
 
@@ -249,7 +254,7 @@ def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame, target_df:
     else:
         def loss(u):
             p = to_p(u)
-            return settle_loss(simulate(p).traces, spec.channels[0], p, high, spec.penalty_weight)
+            return settle_loss(simulate(p).traces, spec.channels[0], p, high, spec.penalty_weight, spec.settle_to)
     return Objective(loss, to_p, to_u, forward, target, to_u(jnp.asarray(spec.low)), to_u(high))
 
 

@@ -118,3 +118,27 @@ zeta = { init = -1.9, low = -2.0, high = 1.0, log = false }
     assert r0["skipped"].all() and np.allclose(r0["zeta"], -1.9)
     r1 = hist[hist.restart == 1]
     assert not r1["skipped"].iloc[-5:].any() and r1["loss"].iloc[-1] < r1["loss"].iloc[0]
+
+
+def test_settle_objective_finds_near_critical_damping_and_the_penalty_pulls_it_down(write_study, tmp_path):
+    """ITSE of x(t) to 0 for x'' + 2 zeta w x' + w^2 x = 0 is smallest near zeta ~ 0.7 (classical result:
+    the ITSE-optimal second-order system has zeta about 0.7); a heavy penalty on zeta lowers the optimum."""
+    def best(weight):
+        text = BASE + f"""
+[tune]
+objective = "settle"
+channels = ["x_m"]
+settle_to = 0.0
+penalty_weight = {weight}
+learning_rate = 0.1
+steps = 80
+[tune.params]
+zeta = {{ init = 0.1, low = 0.02, high = 3.0 }}
+"""
+        out = tmp_path / f"w{weight}"
+        tune(write_study(text, f"s{weight}"), out, progress=False)
+        return json.loads((out / "best.json").read_text())["best"]["zeta"]
+
+    z0, z1 = best(0.0), best(20.0)
+    assert 0.55 < z0 < 0.9, z0
+    assert z1 < z0 - 0.05, (z0, z1)
