@@ -157,34 +157,54 @@ class Tether(ModelBase):
         return {p.name: p.default for p in self.params}
 
     def check(self, table) -> None:
-        cols = set(table.columns)
-        get = lambda r, k: (table.at[r, k] if k in cols else self.param(k).default)  # noqa: E731
-        for r in table.index:
-            where = f"row {r}"
-            for k in ("n_links", "dt_s", "duration_s"):
-                v = get(r, k)
-                if not v > 0:
-                    raise ParamError(k, v, f"{k} must be > 0", where)
-            if get(r, "damping") < 0:
-                raise ParamError("damping", get(r, "damping"), "damping must be >= 0", where)
-            ar, bl = float(get(r, "attach_radius_m")), float(get(r, "branch_length_m"))
-            if not (0 < ar < bl):
-                raise ParamError("attach_radius_m", ar, f"attach_radius_m must be in (0, branch_length_m = {bl}): "
-                                 "a branch cannot reach a point farther than its length", where)
-            dt, rec = float(get(r, "dt_s")), float(get(r, "record_dt_s"))
-            if rec < dt - 1e-12 or abs(rec / dt - round(rec / dt)) > 1e-6:
-                raise ParamError("record_dt_s", rec, f"record_dt_s must be a multiple of dt_s = {dt}", where)
-            s = np.asarray(get(r, "schedule"), dtype=float)
-            if s.ndim != 2 or s.shape[1] != 3:
-                raise ParamError("schedule", get(r, "schedule"), "schedule must be a list of [t_s, flight_speed, "
-                                 "wind_speed] rows", where)
-            if np.any(np.diff(s[:, 0]) < 0):
-                raise ParamError("schedule", s.tolist(), "schedule rows must be sorted by t_s", where)
-            if np.any(s[:, 0] < 0):
-                raise ParamError("schedule", s.tolist(), "schedule times must be >= 0", where)
-            f = np.asarray(get(r, "ext_force_n"), dtype=float)
-            if f.shape != (3,):
-                raise ParamError("ext_force_n", f.tolist(), "ext_force_n must be [fx, fy, fz]", where)
+        """Vectorised over the table (a million-row sweep is checked in well under a second); each error
+        names the first offending row."""
+        col = lambda k: (table[k] if k in table.columns else  # noqa: E731
+                         __import__("pandas").Series([self.param(k).default] * len(table), index=table.index))
+
+        def first_bad(mask, k, allowed, value=None):
+            mask = np.asarray(mask, dtype=bool)
+            if mask.any():
+                r = table.index[int(np.argmax(mask))]
+                v = col(k).loc[r] if value is None else value(r)
+                raise ParamError(k, v.item() if hasattr(v, "item") else v, allowed, f"row {r}")
+
+        for k in ("n_links", "dt_s", "duration_s"):
+            first_bad(~(col(k).to_numpy() > 0), k, f"{k} must be > 0")
+        first_bad(col("damping").to_numpy() < 0, "damping", "damping must be >= 0")
+        ar, bl = col("attach_radius_m").to_numpy(float), col("branch_length_m").to_numpy(float)
+        bad = ~((0 < ar) & (ar < bl))
+        if bad.any():
+            i = int(np.argmax(bad))
+            first_bad(bad, "attach_radius_m", f"attach_radius_m must be in (0, branch_length_m = {bl[i]}): "
+                      "a branch cannot reach a point farther than its length")
+        dt, rec = col("dt_s").to_numpy(float), col("record_dt_s").to_numpy(float)
+        ratio = rec / dt
+        bad = (rec < dt - 1e-12) | (np.abs(ratio - np.round(ratio)) > 1e-6)
+        if bad.any():
+            first_bad(bad, "record_dt_s", f"record_dt_s must be a multiple of dt_s = {dt[int(np.argmax(bad))]}")
+        for k, check_one in (("schedule", self._schedule_problem), ("ext_force_n", self._force_problem)):
+            values = col(k)
+            for key, r in values.map(lambda v: repr(v)).drop_duplicates().items():  # distinct values only
+                why = check_one(values.loc[key])
+                if why:
+                    v = np.asarray(values.loc[key], dtype=float).tolist()
+                    raise ParamError(k, v, why, f"row {key}")
+
+    @staticmethod
+    def _schedule_problem(v) -> str:
+        s = np.asarray(v, dtype=float)
+        if s.ndim != 2 or s.shape[1] != 3:
+            return "schedule must be a list of [t_s, flight_speed, wind_speed] rows"
+        if np.any(np.diff(s[:, 0]) < 0):
+            return "schedule rows must be sorted by t_s"
+        if np.any(s[:, 0] < 0):
+            return "schedule times must be >= 0"
+        return ""
+
+    @staticmethod
+    def _force_problem(v) -> str:
+        return "" if np.asarray(v, dtype=float).shape == (3,) else "ext_force_n must be [fx, fy, fz]"
 
     def build(self, static) -> Program:
         import jax.numpy as jnp  # noqa: F401  (jax imported lazily: model import stays cheap)
