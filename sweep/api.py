@@ -81,6 +81,9 @@ def start(study_path, out=None, *, resume: bool | None = None, force: bool = Fal
     programs = [model.build(dict(b.static)) for b in buckets]
     prev_sizes = {int(k): v for k, v in (previous or {}).get("chunk_sizes", {}).items()}
     budget = dev.memory_budget_bytes(devices)
+    if prev_sizes and chunk is not None and any(v != chunk for v in prev_sizes.values()):
+        print(f"sweep: resuming with the chunk sizes of the earlier run {sorted(set(prev_sizes.values()))}, "
+              f"not --chunk {chunk} (chunk boundaries must match the parts already written)", file=sys.stderr)
     for b, prog in zip(buckets, programs):
         b.chunk_size = prev_sizes.get(b.index) or choose_chunk_size(
             len(b.rows), prog.bytes_per_config, budget, len(devices), chunk)
