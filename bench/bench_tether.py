@@ -37,7 +37,7 @@ n = {n}
 seed = 0
 [sample.ranges]
 damping = [5.0, 40.0]
-wind_speed = [0.0, 8.0]
+wind_speed = [-8.0, 0.0]   # air along -x: the fin trails (models/tether/README.md)
 """
 
 

@@ -128,7 +128,9 @@ def _worker(job):
             d.qfrc_applied[sl] = f[k]
             mujoco.mj_step(m, d)
     wall = time.perf_counter() - t0
-    finite = sum(bool(np.isfinite(d.qpos).all()) for d in datas)
+    # MuJoCo resets a configuration whose accelerations blow up (and warns): count those as not finite
+    bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
+    finite = sum(bool(np.isfinite(d.qpos).all()) and d.warning[bad].number == 0 for d in datas)
     return wall, finite
 
 
@@ -155,7 +157,7 @@ def run_c_baseline(n_cfg: int, duration: float, n_links: int, extra: str = "", p
     n_steps = int(round(duration / b.geom.dt_s))
     procs = processes or os.cpu_count() or 1
     rng = np.random.default_rng(0)
-    damping, wind = rng.uniform(5, 40, n_cfg), rng.uniform(0, 8, n_cfg)
+    damping, wind = rng.uniform(5, 40, n_cfg), rng.uniform(-8, 0, n_cfg)
     slabs = np.array_split(np.arange(n_cfg), procs)
     jobs = [(static, damping[s], wind[s], n_steps) for s in slabs if len(s)]
     t = time.perf_counter()
