@@ -1,4 +1,5 @@
 #!/bin/bash
+# Device call: name ".whl" in carry (it is git-ignored and does not travel otherwise).
 # One device call: sanity of the engine on the GPU, chatter bench, the tether target run (4096 x 60 s,
 # rigid bridle, dt 5 ms), the connect bridle at dt 1 ms, and the MuJoCo C baselines of both on the host
 # cores. Results under $OUT. Usage (device): bash bench/gpu_call1.sh

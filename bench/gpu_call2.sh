@@ -1,4 +1,5 @@
 #!/bin/bash
+# Device call: name ".whl" in carry (it is git-ignored and does not travel otherwise).
 # The device call, most important first (a call may be cut short by the session's device budget):
 # the tether target run (4096 x 60 s, rigid bridle, dt 5 ms), its MuJoCo C baseline on the host cores,
 # the chatter bench, the connect bridle at dt 1 ms, and the engine's CLI on the GPU. Results under $OUT.
