@@ -84,7 +84,7 @@ def show(out: Path) -> str:
     if m.get("timing"):
         t = m["timing"]
         lines.append(f"timing    wall {t['wall_s']:.1f} s, compile {t['compile_s']:.1f} s, run {t['run_s']:.1f} s")
-    lines.append(f"versions  " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()))
+    lines.append("versions  " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()))
     if len(df):
         lines.append("status    " + ", ".join(f"{k}: {v}" for k, v in df["status"].value_counts().items()))
         names = [c["name"] for c in m.get("columns", {}).get("metrics", [])]
@@ -103,7 +103,7 @@ def info() -> str:
     import models
 
     devs = jax.devices()
-    lines = [f"devices   " + ", ".join(f"{d.platform}:{d.id} ({getattr(d, 'device_kind', '')})" for d in devs),
+    lines = ["devices   " + ", ".join(f"{d.platform}:{d.id} ({getattr(d, 'device_kind', '')})" for d in devs),
              "versions  " + ", ".join(f"{k} {v}" for k, v in dev.versions().items()),
              f"cache     {dev.cache_dir()}  (set SWEEP_CACHE_DIR to move it)",
              f"models    {', '.join(models.available())}"]

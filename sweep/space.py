@@ -102,7 +102,6 @@ def expand(study: Study, max_rows: int = DEFAULT_MAX_ROWS) -> pd.DataFrame:
         shape = " x ".join(parts)
         raise InputError(f"{study.path}: the sweep has {n:,} rows ({shape}), more than the limit of "
                          f"{max_rows:,}; shrink it or confirm with --max-rows {n}")
-    nc = max(1, len(study.cases))
     grid_lens = [len(v) for v in study.grid.values()]
     ng = math.prod(grid_lens)
     ns = study.sample.n if study.sample else 1
