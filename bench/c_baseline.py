@@ -131,7 +131,30 @@ def _worker(job):
     # MuJoCo resets a configuration whose accelerations blow up (and warns): count those as not finite
     bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
     finite = sum(bool(np.isfinite(d.qpos).all()) and d.warning[bad].number == 0 for d in datas)
-    return wall, finite
+    pitch = [math.degrees(math.asin(-d.xmat[ant].reshape(3, 3)[2, 0])) for d in datas]
+    return wall, finite, pitch
+
+
+def check_against_mjx(static: dict, damping: float, wind: float, duration: float) -> dict:
+    """Final antenna pitch of one configuration: this numpy/C port against the MJX rollout (engine path)."""
+    import jax
+
+    from sweep.plan import make_buckets
+    from sweep.runner import BucketRunner, traced_inputs
+    from sweep.space import expand
+    from sweep.study import parse_study
+
+    fixed = {**static, "duration_s": duration, "record_dt_s": static["dt_s"], "damping": damping,
+             "wind_speed": wind}
+    study = parse_study('model = "tether"\n[fixed]\n' + "\n".join(f"{k} = {v!r}" for k, v in fixed.items()))
+    table = expand(study)
+    runner = BucketRunner(study.model, make_buckets(study.model, table)[0], jax.local_devices())
+    out, _, _ = runner.evaluate(traced_inputs(study.model, table))
+    b, _, _ = _setup(static)
+    n_steps = int(round(duration / b.geom.dt_s))
+    _, finite, pitch = _worker((static, np.array([damping]), np.array([wind]), n_steps))
+    mjx_pitch = float(np.asarray(out.traces["pitch_deg"])[0, -1])
+    return {"mjx_pitch_deg": mjx_pitch, "c_pitch_deg": pitch[0], "c_finite": finite}
 
 
 def _nodrag(b, n_cfg, n_steps, threads):
