@@ -156,15 +156,18 @@ def _run_bucket(ctx: RunContext, b, runner, todo: list[int], progress: bool) -> 
                 bar.set_postfix_str("compiling")
             rows = b.chunk_rows(c)
             res = runner.run_chunk(ctx.table, rows, b.chunk_size, ctx.trace_rows)
-            record_chunk(ctx, chunk_name(b.index, c), res, len(rows))
+            name = chunk_name(b.index, c)
+            ctx.store.write_parts(name, res.metrics, res.traces)
+            record_chunk(ctx, name, chunk_info(res), res.compile_s, res.run_s, len(rows))
             bar.set_postfix_str(f"compile {runner.compile_s:.1f}s")
             bar.update(len(rows))
 
 
-def record_chunk(ctx: RunContext, name: str, res, n_rows: int) -> None:
-    ctx.store.write_chunk(name, res.metrics, res.traces, chunk_info(res))
-    ctx.totals["compile_s"] += res.compile_s
-    ctx.totals["run_s"] += res.run_s
+def record_chunk(ctx: RunContext, name: str, info: dict, compile_s: float, run_s: float, n_rows: int) -> None:
+    """A chunk whose parts are written: mark it done in the manifest and add it to the run's totals."""
+    ctx.store.mark_done(name, info)
+    ctx.totals["compile_s"] += compile_s
+    ctx.totals["run_s"] += run_s
     ctx.totals["rows_new"] += n_rows
 
 

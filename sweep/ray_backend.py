@@ -8,7 +8,7 @@ import json
 import os
 import sys
 
-from .api import RunContext, chunk_info, finish, start
+from .api import RunContext, chunk_info, finish, record_chunk, start
 from .errors import InputError
 from .plan import chunk_name
 
@@ -23,7 +23,7 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
     import numpy as np
 
     from . import devices as dev
-    from .store import Store, atomic_write_parquet
+    from .store import Store
 
     dev.configure(None, precision)
     from .runner import BucketRunner
@@ -45,10 +45,7 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
         runner = _RUNNERS[key] = BucketRunner(model, bucket, list(jax.local_devices()))
     res = runner.run_chunk(sub_table, np.arange(len(sub_table)), chunk_size,
                            set(trace_rows))
-    store = Store(Path(out))
-    if res.traces is not None and len(res.traces):
-        atomic_write_parquet(store.part("traces", name), res.traces)
-    atomic_write_parquet(store.part("metrics", name), res.metrics)
+    Store(Path(out)).write_parts(name, res.metrics, res.traces)
     return name, chunk_info(res), res.compile_s, res.run_s, len(sub_table)
 
 
@@ -82,11 +79,7 @@ def run_ray(study_path, out=None, *, address: str | None = None, force: bool = F
         while refs:
             ready, refs = ray.wait(refs, num_returns=1)
             name, info, compile_s, run_s, n = ray.get(ready[0])
-            ctx.store.manifest["chunks"][name].update(state="done", **info)
-            ctx.store.save_manifest()
-            ctx.totals["compile_s"] += compile_s
-            ctx.totals["run_s"] += run_s
-            ctx.totals["rows_new"] += n
+            record_chunk(ctx, name, info, compile_s, run_s, n)
             bar.update(n)
     ctx.store.manifest["backend"] = {"name": "ray", "address": address, "gpus": gpus}
     return finish(ctx, figures)

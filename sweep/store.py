@@ -137,10 +137,13 @@ class Store:
     def is_done(self, name: str) -> bool:
         return self.part("metrics", name).exists()
 
-    def write_chunk(self, name: str, metrics: pd.DataFrame, traces: pd.DataFrame | None, info: dict) -> None:
+    def write_parts(self, name: str, metrics: pd.DataFrame, traces: pd.DataFrame | None) -> None:
+        """Traces first, metrics last: the metrics part is what marks the chunk done."""
         if traces is not None and len(traces):
             atomic_write_parquet(self.part("traces", name), traces)
         atomic_write_parquet(self.part("metrics", name), metrics)
+
+    def mark_done(self, name: str, info: dict) -> None:
         self.manifest["chunks"][name].update(state="done", finished_at=now(), **info)
         self.save_manifest()
 
