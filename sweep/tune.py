@@ -36,7 +36,7 @@ from . import devices as dev
 from .errors import InputError
 from .space import expand
 from .store import atomic_write_bytes, atomic_write_parquet, now
-from .study import Study, _suggest, load_study
+from .study import Study, _coerce, _suggest, load_study
 
 TUNE_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "target",
              "penalty_weight", "settle_to", "params"}
@@ -104,10 +104,7 @@ def parse_tune(study: Study) -> TuneSpec:
             raise InputError(f"{w} = {spec!r} must be {{ init = ., low = ., high = . [, log = true] }}")
         i0, lo, hi = (_num(spec[k], f"{w}.{k}") for k in ("init", "low", "high"))
         for k, v in (("low", lo), ("high", hi)):
-            try:
-                p.coerce(v)
-            except Exception as e:  # ParamError
-                raise InputError(f"{w}.{k}: {e}") from None
+            _coerce(model, name, v, f"{w}.{k}")
         if not lo < hi:
             raise InputError(f"{w}: low = {lo!r} must be below high = {hi!r}")
         if not lo <= i0 <= hi:
@@ -130,12 +127,7 @@ def parse_tune(study: Study) -> TuneSpec:
     if objective == "fit_trace":
         if isinstance(target, dict):
             for k, v in target.items():
-                if k not in [p.name for p in model.params]:
-                    raise InputError(f"{src}: target.{k}: not a parameter of model {model.name!r}")
-                try:
-                    target[k] = model.param(k).coerce(v)
-                except Exception as e:
-                    raise InputError(f"{src}: target.{k}: {e}") from None
+                target[k] = _coerce(model, k, v, f"{src}: target")
         elif not isinstance(target, str):
             raise InputError(f"{src}: target = {target!r} must be a CSV/parquet file with t_s and "
                              f"{channels} columns, or a table of parameter values such as {{ damping = 20.0 }}")
