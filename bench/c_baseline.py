@@ -37,11 +37,11 @@ def _cd(re, override):
 
 
 def _setup(static: dict):
-    import models
+    from sweep.registry import get_model
     from models.tether import geometry
     from models.tether.build import build
 
-    model = models.get_model("tether")
+    model = get_model("tether")
     full = {**{p.name: p.default for p in model.params if p.static}, **static}
     return build(geometry(full)), {p.name: p.default for p in model.params if not p.static}, full
 

@@ -159,13 +159,13 @@ def info() -> str:
 
     from . import devices as dev
 
-    import models
+    from . import registry
 
     devs = jax.devices()
     lines = ["devices   " + ", ".join(f"{d.platform}:{d.id} ({getattr(d, 'device_kind', '')})" for d in devs),
              "versions  " + ", ".join(f"{k} {v}" for k, v in dev.versions().items()),
              f"cache     {dev.cache_dir()}  (set SWEEP_CACHE_DIR to move it)",
-             f"models    {', '.join(models.available())}"]
+             f"models    {', '.join(registry.available())}"]
     return "\n".join(lines)
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from models.base import ParamError
+from .model import ParamError
 
 
 class InputError(ValueError):

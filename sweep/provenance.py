@@ -9,11 +9,9 @@ import hashlib
 import sys
 from pathlib import Path
 
-import models
-
 from . import devices as dev
 
-BASE = Path(models.__file__).resolve().parent / "base.py"
+BASE = Path(__file__).resolve().parent / "model.py"
 
 
 def model_files(model) -> list[Path]:

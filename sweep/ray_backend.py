@@ -29,7 +29,7 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
     from .runner import BucketRunner
     from .plan import Bucket
     import jax
-    import models
+    from . import registry
 
     fault = os.environ.get(FAULT_ENV)
     if fault == name:
@@ -40,7 +40,7 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
     key = (model_name, json.dumps(static, sort_keys=True), precision)
     runner = _RUNNERS.get(key)
     if runner is None:
-        model = models.get_model(model_name)
+        model = registry.get_model(model_name)
         bucket = Bucket(-1, static, np.arange(len(sub_table)), chunk_size)
         runner = _RUNNERS[key] = BucketRunner(model, bucket, list(jax.local_devices()))
     res = runner.run_chunk(sub_table, np.arange(len(sub_table)), chunk_size,

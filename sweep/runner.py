@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-from models.base import Output
+from .model import Output
 
 from .plan import Bucket
 from .study import CASE_LABEL

@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 import pandas as pd
-from models.base import ParamError
+from .model import ParamError
 
 from .errors import InputError
 from .study import CASE_LABEL, Sample, Study

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import models
-from models.base import ParamError
+from . import registry
+from .model import ParamError
 
 from .errors import InputError
 from .overrides import apply_overrides
@@ -200,9 +200,9 @@ def build_study(raw: dict, text: str, path: Path) -> Study:
     src = str(path)
     _check_keys(raw, TOP_KEYS, src)
     if "model" not in raw:
-        raise InputError(f"{src}: the key `model` is required; available models are {models.available()}")
+        raise InputError(f"{src}: the key `model` is required; available models are {registry.available()}")
     try:
-        model = quiet_import(models.get_model, raw["model"])
+        model = quiet_import(registry.get_model, raw["model"])
     except ParamError as e:
         raise InputError(f"{src}: {e}") from None
 

@@ -3,8 +3,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from models import get_model
-from models.base import ParamError
+from sweep.model import ParamError
+from sweep.registry import get_model
 from models.chatter.direct import evaluate_rows
 
 MODEL = get_model("chatter")

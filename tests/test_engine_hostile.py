@@ -160,13 +160,13 @@ def test_the_fingerprint_follows_the_models_source(tmp_path, monkeypatch):
     pkg = tmp_path / "fpmodels" / "toy"
     pkg.mkdir(parents=True)
     (tmp_path / "fpmodels" / "__init__.py").write_text("")
-    (pkg / "__init__.py").write_text("from models.base import ModelBase\nclass Toy(ModelBase):\n    name = 'toy'\n"
+    (pkg / "__init__.py").write_text("from sweep.model import ModelBase\nclass Toy(ModelBase):\n    name = 'toy'\n"
                                      "MODEL = Toy()\n")
     (pkg / "util.py").write_text("K = 1.0\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     model = importlib.import_module("fpmodels.toy").MODEL
     before = code_fingerprint(model)
-    assert before["model_files"] == 3  # __init__, util, models/base.py
+    assert before["model_files"] == 3  # __init__, util, sweep/model.py
     (pkg / "util.py").write_text("K = 2.0\n")
     after = code_fingerprint(model)
     assert differences(before, after) and "the code of model 'toy'" in differences(before, after)[0]

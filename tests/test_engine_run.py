@@ -136,7 +136,7 @@ def test_rerun_is_complete_at_once_changed_study_grows_force_restarts(write_stud
 def test_shared_prepare_matches_per_row_evaluation():
     """Program.shared/prepare: work done once per distinct combination gives the same rows."""
     import jax.numpy as jnp
-    from models.base import Metric, ModelBase, Output, Param, Program
+    from sweep.model import Metric, ModelBase, Output, Param, Program
     from sweep.plan import make_buckets
     from sweep.runner import BucketRunner
 

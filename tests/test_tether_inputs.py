@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from models.base import ParamError
+from sweep.model import ParamError
 from models.tether import MODEL
 
 

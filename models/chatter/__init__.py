@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..base import Metric, ModelBase, Output, Param, ParamError, Program
+from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
 from . import evaluate as ev
 from . import ik
 from .robot import KR500, resolve_robot, robot_token

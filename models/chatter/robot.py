@@ -36,7 +36,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from ..base import ParamError
+from sweep.model import ParamError
 from .linalg3 import sym_inv3
 
 

@@ -17,7 +17,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from ..base import Metric, ModelBase, Output, Param, ParamError, Program
+from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
 from ..chatter import FRAME_NAMES, JOINT_NAMES, TCP_NAMES, TOOL_NAMES
 from ..chatter import MODEL as CHATTER
 from ..chatter import evaluate as chatter_ev

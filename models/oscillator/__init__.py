@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..base import Metric, ModelBase, Output, Param, ParamError, Program
+from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
 
 
 def exact_position(omega, zeta, x0, t):
@@ -48,6 +48,7 @@ def _rk4_rollout(omega, zeta, x0, duration, n_steps):
 class Oscillator(ModelBase):
     name = "oscillator"
     figures_module = "figures"
+    time_trace = "t_s"
     description = "damped harmonic oscillator (analytic test model)"
     params = (
         Param("omega_rad_s", "rad/s", 2.0, "natural angular frequency", low=0.0, high=1e4, low_open=True),

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from ..base import Metric, ModelBase, Output, Param, ParamError, Program
+from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
 from .build import Geometry
 from .status import LABELS as STATUS_LABELS
 
@@ -174,6 +174,7 @@ class Tether(ModelBase):
     metrics = METRICS
     traces = TRACES
     status_codes = {int(k): v for k, v in STATUS_LABELS.items()}
+    time_trace = "t_s"
 
     def defaults(self) -> dict:
         return {p.name: p.default for p in self.params}

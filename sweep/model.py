@@ -1,4 +1,5 @@
-"""The model interface: what a model declares and the pure functions it hands the engine.
+"""The model interface, owned by the engine: what a model declares and the pure functions it hands the engine.
+Models depend on this module; the engine never imports a model's code by name (see sweep/registry.py).
 
 A model is a small object with
   - `name`: the registered name study files use (`model = "..."`),
@@ -6,6 +7,7 @@ A model is a small object with
   - `metrics`: a tuple of `Metric` (scalar outputs per configuration, one parquet column each),
   - `traces`: a tuple of `Metric` (time-series channels; may be empty),
   - `status_codes`: code -> label for the `status` column (0 must be "ok"),
+  - `time_trace`: the name of the time channel among `traces` (None without traces),
   - `check(table)`: cross-field validation over the whole configuration table, raising `ParamError`,
   - `plan_warnings(table)` (optional): traps in a valid table, shown by `sweep plan`,
   - `build(static) -> Program`: the compiled structure for one set of static parameters,
@@ -189,6 +191,7 @@ class Model(Protocol):
     metrics: Sequence[Metric]
     traces: Sequence[Metric]
     status_codes: Mapping[int, str]
+    time_trace: str | None
 
     def check(self, table) -> None:
         """Cross-field checks over the resolved configuration table (a pandas DataFrame with one
@@ -198,7 +201,9 @@ class Model(Protocol):
         """Build the program for one combination of static parameters."""
 
 
-DEFAULT_STATUS = {0: "ok", 1: "diverged"}
+# The engine's label for a row whose model reported status 0 while a metric that is not nan_ok is non-finite.
+DIVERGED = "diverged"
+DEFAULT_STATUS = {0: "ok", 1: DIVERGED}
 
 
 class ModelBase:
@@ -210,6 +215,7 @@ class ModelBase:
     metrics: Sequence[Metric] = ()
     traces: Sequence[Metric] = ()
     status_codes: Mapping[int, str] = DEFAULT_STATUS
+    time_trace: str | None = None
     figures_module: str | None = None
 
     def figure_functions(self) -> dict[str, Callable]:
