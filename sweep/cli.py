@@ -116,11 +116,10 @@ def _dispatch(args) -> int:
         elif args.backend == "ray":
             from .ray_backend import run_ray
 
-            if args.overrides:
-                from .errors import InputError
-                raise InputError("overrides are not supported with --backend ray yet; put them in the study file")
-            run_ray(args.study, args.out, address=args.address, force=args.force, chunk=args.chunk,
-                    max_rows=args.max_rows, progress=not args.no_progress, figures=not args.no_figures)
+            run_ray(args.study, args.out, overrides=args.overrides, address=args.address, force=args.force,
+                    chunk=args.chunk, max_rows=args.max_rows, progress=not args.no_progress,
+                    figures=not args.no_figures, report=not args.no_report,
+                    allow_changed_code=args.allow_changed_code)
         else:
             from .api import run
 

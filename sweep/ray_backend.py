@@ -49,21 +49,25 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
     return name, chunk_info(res), res.compile_s, res.run_s, len(sub_table), parts
 
 
-def run_ray(study_path, out=None, *, address: str | None = None, force: bool = False, chunk: int | None = None,
-            max_rows=None, progress: bool = True, figures: bool = True, num_cpus: int | None = None,
+def run_ray(study, out=None, *, overrides=None, address: str | None = None, force: bool = False,
+            chunk: int | None = None, max_rows=None, progress: bool = True, figures: bool = True,
+            report: bool = False, allow_changed_code: bool = False, num_cpus: int | None = None,
             max_retries: int = 3):
+    """`sweep.run` with the chunks as Ray tasks: the same study forms (path, dict, Study), overrides,
+    resume, growing a study, --force and the report."""
     try:
         import ray
     except ImportError:
         raise InputError("backend = 'ray' needs Ray: pip install -e '.[ray]'") from None
     kwargs = {"max_rows": max_rows} if max_rows else {}
-    ctx: RunContext = start(study_path, out, force=force, chunk=chunk, device="cpu", **kwargs)
+    ctx: RunContext = start(study, out, force=force, chunk=chunk, device="cpu", overrides=overrides,
+                            allow_changed_code=allow_changed_code, **kwargs)
     try:
         _run_tasks(ray, ctx, address, progress, num_cpus, max_retries)
     except BaseException as e:
         abort(ctx, e)
         raise
-    return finish(ctx, figures)
+    return finish(ctx, figures, report)
 
 
 def _run_tasks(ray, ctx: RunContext, address, progress: bool, num_cpus, max_retries: int) -> None:

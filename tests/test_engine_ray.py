@@ -46,3 +46,27 @@ def test_ray_backend_matches_local_and_survives_a_killed_worker(write_study, tmp
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "is already complete (24 rows of this study version)" in p.stderr
+
+
+def test_ray_backend_takes_overrides_and_grows_a_study(write_study, tmp_path):
+    """`--backend ray` with overrides: the effective study is the overridden one, and adding a grid value
+    later computes only the new rows (the same table as a local run of the grown study)."""
+    path = write_study(STUDY)
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+
+    def ray_run(*overrides):
+        cmd = [sys.executable, "-m", "sweep.cli", "run", str(path), *overrides, "--out", str(tmp_path / "ray"),
+               "--backend", "ray", "--chunk", "4", "--no-progress", "--no-figures", "--no-report"]
+        p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr[-3000:]
+        return p.stderr
+
+    ray_run("grid.zeta=0.2,0.9", "fixed.duration_s=1.5")
+    assert len(sweep.load(tmp_path / "ray")) == 12
+    err = ray_run("grid.zeta=0.2,0.9,1.5", "fixed.duration_s=1.5")
+    assert "6 new, 12 resumed" in err, err[-2000:]
+    local = sweep.run(path, out=tmp_path / "local", chunk=4, progress=False, figures=False,
+                      overrides=["grid.zeta=0.2,0.9,1.5", "fixed.duration_s=1.5"])
+    remote = sweep.load(tmp_path / "ray").sort_values("row").reset_index(drop=True)
+    assert (remote["duration_s"] == 1.5).all() and len(remote) == 18
+    pd.testing.assert_frame_equal(remote, local.sort_values("row").reset_index(drop=True))
