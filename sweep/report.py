@@ -154,8 +154,10 @@ def metric_figure(df: pd.DataFrame, metric: str, swept: list[Swept], munit: str)
         else:
             kind = "heatmap"
             grid = df.pivot_table(index=g.name, columns=x.name, values=metric, aggfunc="mean")
-            im = ax.pcolormesh(np.arange(grid.shape[1] + 1), np.arange(grid.shape[0] + 1), grid.to_numpy(),
-                               cmap="viridis", norm=_norm(grid.to_numpy().ravel()), shading="flat")
+            # one image rather than a mesh of grid.size quads (the same cells)
+            im = ax.imshow(grid.to_numpy(), origin="lower", aspect="auto", interpolation="nearest",
+                           extent=(0, grid.shape[1], 0, grid.shape[0]), cmap="viridis",
+                           norm=_norm(grid.to_numpy().ravel()))
             for axis, vals in ((ax.xaxis, grid.columns), (ax.yaxis, grid.index)):
                 pick = np.unique(np.linspace(0, len(vals) - 1, min(len(vals), 12)).round().astype(int))
                 axis.set_ticks(pick + 0.5, [f"{vals[i]:g}" for i in pick], fontsize=6)
