@@ -59,7 +59,8 @@ def now() -> str:
 
 
 def table_hash(config_ids) -> str:
-    return hashlib.sha256("\n".join(config_ids).encode()).hexdigest()
+    # to a list first: iterating an arrow-backed string column element by element is ~8x slower
+    return hashlib.sha256("\n".join(pd.Series(config_ids).tolist()).encode()).hexdigest()
 
 
 def _fault(point: str, name: str) -> None:
