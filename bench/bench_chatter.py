@@ -21,19 +21,15 @@ import math
 import os
 import platform
 import statistics
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-
-from models.chatter import grid, robot  # noqa: E402
+from models.chatter import grid, robot
 
 
 # ---------------------------------------------------------------- inputs

@@ -12,13 +12,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 
 CPU = False
 
@@ -80,10 +76,10 @@ def engine(raw: dict, progress: bool, report: bool, root: Path, k: int) -> tuple
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--rows", type=int, default=262144)
-    ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rows", type=int, default=262144, help="configurations (rounded down to a multiple of 256)")
+    ap.add_argument("--steps", type=int, default=2000, help="RK4 steps per configuration")
+    ap.add_argument("--repeats", type=int, default=3, help="interleaved runs of every variant (median reported)")
     ap.add_argument("--cpu-time", action="store_true", help="measure process CPU seconds (all threads) "
                     "instead of wall time: steadier on a shared machine")
     a = ap.parse_args()

@@ -14,7 +14,7 @@ the whole grid (`sd_grid_projected_s`; the grid is run in full when it fits the 
 numpy baseline: the first chunk's points in numpy/scipy (per point: k scipy expm of the [3n, 3n] augmented
 matrix, the same W recursion, numpy.linalg.eigvals of the monodromy) on a spawned process pool with one
 worker per core and single-threaded BLAS in each (threaded BLAS in every worker oversubscribes the cores: 150x
-slower measured here), as many points as fit in about `--numpy-budget-s` (serial probe first); the result also
+slower on a 2-core CPU), as many points as fit in about `--numpy-budget-s` (serial probe first); the result also
 checks the JAX rho (float32) against numpy (float64).
 ZOA: `--zoa-systems` x `--zoa-cuts` x `--zoa-speeds` critical depths (grid prepared per system x cut, timed
 together with the per-speed root search): compile + first call, then the median of `--repeats`.
@@ -28,19 +28,15 @@ import multiprocessing
 import os
 import platform
 import statistics
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-
-from models.lobes import cutting, sd, spectral, system, zoa  # noqa: E402
+from models.lobes import cutting, sd, spectral, system, zoa
 
 TEETH, KT, KN = 2, 6e8, 2e8
 _BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")

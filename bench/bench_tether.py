@@ -16,12 +16,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def study_text(n: int, duration: float, n_links: int, extra: str = "") -> str:
@@ -146,7 +142,7 @@ def print_variants(results: list[dict]) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batches", default="256,1024,4096")
     ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds per configuration")
     ap.add_argument("--target-duration", type=float, default=60.0)

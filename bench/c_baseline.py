@@ -9,17 +9,14 @@ slide, all from the state left by the previous step. `check_against_mjx` compare
 """
 from __future__ import annotations
 
+import argparse
+import json
 import math
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 EPS_V2 = 1e-8
 
@@ -199,8 +196,23 @@ def run_c_baseline(n_cfg: int, duration: float, n_links: int, extra: str = "", p
             "nodrag_env_steps_per_s": n_cfg * n_steps / nd, "nv": int(b.mj.nv), "neq": int(b.mj.neq)}
 
 
-if __name__ == "__main__":
-    import json
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog='example: python bench/c_baseline.py --configs 256 --duration 2 '
+                                        '--extra $\'bridle = "rigid"\\ndt_s = 0.005\' --out c_rigid_dt5.json')
+    ap.add_argument("--configs", type=int, default=4, help="configurations (damping, wind sampled at random)")
+    ap.add_argument("--duration", type=float, default=0.2, help="simulated seconds per configuration")
+    ap.add_argument("--n-links", type=int, default=28, help="main tether links (28: the paper structure)")
+    ap.add_argument("--extra", default="", help="other static parameters as TOML lines, e.g. 'dt_s = 0.005'")
+    ap.add_argument("--processes", type=int, default=None, help="worker processes (default: all CPU cores)")
+    ap.add_argument("--out", default="", help="also write the result as JSON to this file")
+    a = ap.parse_args(argv)
+    r = run_c_baseline(a.configs, a.duration, a.n_links, a.extra, a.processes)
+    print(json.dumps(r, indent=1))
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(r, f, indent=1)
 
-    print(json.dumps(run_c_baseline(int(sys.argv[1]) if len(sys.argv) > 1 else 4,
-                                    float(sys.argv[2]) if len(sys.argv) > 2 else 0.2, 28), indent=1))
+
+if __name__ == "__main__":
+    main()

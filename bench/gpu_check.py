@@ -25,8 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import jobs  # noqa: E402
+import jobs  # bench/jobs.py: bench/ is on sys.path when a script of it runs
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "bench" / "reference" / "tether_check_cpu.json"

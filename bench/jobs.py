@@ -31,7 +31,6 @@ def worker(spec: dict) -> None:
 
     import numpy as np
 
-    sys.path.insert(0, str(ROOT / "bench"))
     make_table = importlib.import_module(spec["table"]).make_table
 
     from sweep import devices as dev
@@ -127,8 +126,7 @@ def run_jobs(specs: list[dict], log_dir: Path, deadline_s: float, max_parallel: 
     jobs at once and the others one by one. Jobs past the deadline are stopped and reported with an error."""
     t_end = time.monotonic() + deadline_s
     log_dir.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false", "PYTHONUNBUFFERED": "1",
-           "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false", "PYTHONUNBUFFERED": "1"}
     pending, jobs = list(specs), []
 
     def left():
@@ -173,7 +171,15 @@ def run_jobs(specs: list[dict], log_dir: Path, deadline_s: float, max_parallel: 
     return [j.result for j in jobs]
 
 
+def main(argv=None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Started by bench/gpu_check.py and bench/bench_tether.py (run_jobs); "
+                                        "by hand only to debug one job.")
+    ap.add_argument("--worker", required=True, metavar="SPEC_JSON", help="the job's spec as a JSON object")
+    worker(json.loads(ap.parse_args(argv).worker))
+
+
 if __name__ == "__main__":
-    if len(sys.argv) != 3 or sys.argv[1] != "--worker":
-        raise SystemExit("bench/jobs.py is started by bench/gpu_check.py and bench/bench_tether.py")
-    worker(json.loads(sys.argv[2]))
+    main()

@@ -1,4 +1,4 @@
-"""Eq. 12 margins against a direct numpy transcription of the spec; closed-form means; critical depth;
+"""Eq. 12 margins against a direct numpy transcription of the paper's equations; closed-form means; critical depth;
 invariance to the order of the rows."""
 import math
 
@@ -12,7 +12,7 @@ from models.chatter.direct import evaluate_rows
 
 
 def numpy_margin(K, A, phi, teeth, entry, exit_, kt, kr, ka, fz, depth):
-    """Spec Eq. 12 x/y/z rows, left minus right, literally (loops over teeth), SI units."""
+    """The paper's Eq. 12 x/y/z rows, left minus right, literally (loops over teeth), SI units."""
     out = np.zeros(3)
     lhs = np.array([K[0, 0] * A[0] + K[1, 0] * A[1] + K[2, 0] * A[2],
                     K[0, 1] * A[0] + K[1, 1] * A[1] + K[2, 1] * A[2],
@@ -34,7 +34,7 @@ P_PAPER = np.array(cutting.PAPER_FROM_CUTTING)   # x_paper = P x_cutting
 
 
 def test_margin_matches_numpy_transcription():
-    """The spec's rows, transcribed in the paper's frame (feed along +Y_p), against the model's rows in the
+    """The paper's rows, transcribed in the paper's frame (feed along +Y_p), against the model's rows in the
     cutting frame (feed along +X): c_cutting = P^T c_paper for K, A mapped by P, and the literal sign
     convention gives back the paper's printed rows."""
     rng = np.random.default_rng(1)
@@ -85,7 +85,7 @@ def test_full_slot_mean_forces_closed_form(up):
 
 @pytest.mark.parametrize("milling", ["up", "down"])
 def test_full_slot_deflection_follows_the_feed_axis(milling):
-    """The issue's check through the whole model: isotropic K, K_tc = 1000, K_rc = 100, K_ac = 0, full slot,
+    """An isotropic check through the whole model: isotropic K, K_tc = 1000, K_rc = 100, K_ac = 0, full slot,
     deformation = deflection: A = unit(mean force) = (-K_rc, K_tc, 0) / |.| in the cutting frame."""
     iso = dict(k_xx=1e6, k_yy=1e6, k_zz=1e6, k_xz=0.0, m_xx=50.0, m_yy=50.0, m_zz=50.0, m_xz=0.0,
                c_xx=500.0, c_yy=500.0, c_zz=500.0, c_xz=0.0)

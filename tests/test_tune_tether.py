@@ -1,4 +1,4 @@
-"""Damping tuning through the MJX tether rollout (issue: gradient search). CPU-sized: a 3-link tether with a
+"""Damping tuning through the MJX tether rollout (gradient search). CPU-sized: a 3-link tether with a
 2-branch bridle, 2 s; one compiled objective shared by the tests."""
 import json
 

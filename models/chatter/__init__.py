@@ -1,4 +1,4 @@
-"""Posture-dependent mode-coupling chatter in robotic milling (spec: shared/spec/chatter.md).
+"""Posture-dependent mode-coupling chatter in robotic milling (the model: models/chatter/README.md).
 
 Scores the paper's stability criterion (Eq. 12) per configuration = robot posture x cutting parameters,
 worst case and mean over the tooth angle swept through one tooth period, with its closed-form critical

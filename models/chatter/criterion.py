@@ -1,9 +1,9 @@
-"""The paper's mode-coupling criterion (spec Eq. 12) and its critical axial depth, in the cutting frame.
+"""The paper's mode-coupling criterion (its Eq. 12) and its critical axial depth, in the cutting frame.
 
 Row i of M x'' + C x' + (K - B(phi)) x = 0 with x = A e^{pt} gives a_i p^2 + b_i p + c_i = 0,
 a_i = (M A)_i, b_i = (C A)_i, c_i = (K A)_i - (B(phi) A)_i. Eq. 12 is c_i > 0 "with a_i, b_i > 0".
 
-Deformation ratio coefficients A (unit vector, signed so that A . f >= 0; the spec leaves them open),
+Deformation ratio coefficients A (unit vector, signed so that A . f >= 0; the paper leaves them open),
 f = the tooth-period-mean cutting force direction:
   "mode" (default): the dominant structural mode under the cut: of the three mode shapes v_k of
       K v = w^2 M v (M-normalised), the one with the largest share (v_k . f)^2 / w_k^2 of the static

@@ -1,4 +1,4 @@
-"""Milling force with displacement feedback (spec Eqs. 2-5), written in the cutting frame.
+"""Milling force with displacement feedback (the paper's Eqs. 2-5), written in the cutting frame.
 
 Cutting frame (right-handed): X = feed direction, Z = tool axis pointing out of the workpiece
 (tip -> spindle), Y = Z x X. The cutter turns clockwise seen from the spindle (a right-hand cutter, M03);
@@ -10,11 +10,11 @@ dynamics (feed along X).
 The paper writes the same model in its own frame, whose feed axis is +Y_p: the chip normal there is
 (-cos phi, sin phi) and h = f_z sin phi hold only with the feed along +Y_p. Its axes are
 X_p = -Y, Y_p = X, Z_p = Z (a rotation by -90 deg about Z), i.e. x_paper = P x with
-P = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]. Mapped into the cutting frame the spec's terms read
+P = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]. Mapped into the cutting frame the paper's terms read
 
-    w   = (Z' sin phi_j, Z' cos phi_j, -h(phi_j))          (spec: (-Z' cos, Z' sin, -h) on x_paper)
-    K_s = (-K_tc cos phi_j - K_rc sin phi_j,                 (spec's K_sy, the feed component)
-            K_tc sin phi_j - K_rc cos phi_j,                 (minus the spec's K_sx)
+    w   = (Z' sin phi_j, Z' cos phi_j, -h(phi_j))          (paper: (-Z' cos, Z' sin, -h) on x_paper)
+    K_s = (-K_tc cos phi_j - K_rc sin phi_j,                 (paper's K_sy, the feed component)
+            K_tc sin phi_j - K_rc cos phi_j,                 (minus the paper's K_sx)
             K_ac)
 
 and the displacement-dependent force is F = B(phi) x with B(phi) = sum_j g(phi_j) K_s(phi_j) w(phi_j)^T

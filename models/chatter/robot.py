@@ -19,7 +19,7 @@ r_i (link frame i, i.e. the frame after joint i) and inertia tensor I_i about th
 axes), plus a reflected rotor inertia `armature_kgm2` per joint. A user robot without `com_m` falls back
 to point masses at the DH segment midpoints with an isotropic inertia m r^2 (r = `gyration_m`).
 
-Built-in KR500 (kinematics, joint stiffness/damping and link masses as in the spec): joint limits (KUKA
+Built-in KR500 (kinematics, joint stiffness/damping and link masses as in README.md): joint limits (KUKA
 axis angles, A = q + axis_offset_deg), centres of mass and inertia tensors from the same public robot
 definition, the KUKA KR500 block of
 `RobotMillinginteractiveCouplingSimulation/Robot_Model.m` in github.com/GBT-ADL/
