@@ -39,7 +39,8 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python3 -c "import os, jax, mujoco; from mujoco import mjx; from sweep.registry import available
 print('jax', jax.__version__, 'mujoco', mujoco.__version__, 'cores', os.cpu_count(), 'models', available())" \
   2>&1 | grep -v -i warp
-timeout 460 python3 bench/gpu_check.py --out "$OUTDIR/check.json" --work "$WORK" --deadline ${CHECK_DEADLINE_S:-430} \
+DEADLINE=${CHECK_DEADLINE_S:-430}
+timeout $((DEADLINE + 30)) python3 bench/gpu_check.py --out "$OUTDIR/check.json" --work "$WORK" --deadline $DEADLINE \
   ${VARIANTS:+--bench "$VARIANTS"} 2>&1 | grep -v -i "warp\|tensorflow"
 rc=${PIPESTATUS[0]}
 trace=$(find "$WORK/profile" -name 'perfetto_trace.json.gz' 2>/dev/null | head -1)
