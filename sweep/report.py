@@ -2,8 +2,9 @@
 
 What was swept (with units), status and NaN counts, for every metric a default figure against the swept
 parameters (a line for one parameter, lines per value of the second for two, a heat map for a full 2-D
-grid, a parallel-coordinates view for more), the model's own figures, the best rows for a chosen metric,
-and the provenance (versions, device, commit, code fingerprint, the study as run).
+grid, a parallel-coordinates view for more), the compile and run time of each bucket (from the manifest), the
+model's own figures, the best rows for a chosen metric, and the provenance (versions, device, commit, code
+fingerprint, the study as run).
 """
 from __future__ import annotations
 
@@ -75,6 +76,35 @@ def best_rows(df: pd.DataFrame, sort: str, k: int, columns: list[str]) -> pd.Dat
     key = sort.lstrip("-")
     ok = df[df["status"] == "ok"] if "status" in df else df
     return ok.sort_values(key, ascending=not desc, na_position="last").head(k)[columns]
+
+
+def bucket_times(manifest: dict) -> pd.DataFrame:
+    """Per bucket (one compiled program each): the static values that tell the buckets apart, rows, chunks
+    done, and the compile and run time summed over its chunks; rows carried over from an earlier study
+    version (not computed in this run) as one last line."""
+    u = units(manifest)
+    buckets = manifest.get("buckets", [])
+    chunks = [c for c in manifest.get("chunks", {}).values() if isinstance(c, dict)]
+    statics = [b.get("static", {}) for b in buckets]
+    keys = [k for k in dict.fromkeys(k for st in statics for k in st)
+            if len({json.dumps(st.get(k), sort_keys=True, default=str) for st in statics}) > 1]
+    rows = []
+    for b, st in zip(buckets, statics):
+        mine = [c for c in chunks if c.get("bucket") == b.get("index") and not c.get("carried")]
+        done = [c for c in mine if c.get("state") == "done"]
+        n_done = sum(int(c.get("rows", 0)) for c in done)
+        run_s = sum(float(c.get("run_s", 0.0)) for c in done)
+        row = {"bucket": b.get("index")}
+        row.update({(f"{k} [{u[k]}]" if u.get(k) not in (None, "", "-") else k): st.get(k) for k in keys})
+        row.update({"rows": b.get("rows"), "chunks done": f"{len(done)}/{b.get('chunks', len(mine))}",
+                    "compile_s": sum(float(c.get("compile_s", 0.0)) for c in done), "run_s": run_s,
+                    "run_ms_per_row": 1e3 * run_s / n_done if n_done else float("nan")})
+        rows.append(row)
+    carried = [c for c in chunks if c.get("carried")]
+    if carried:
+        rows.append({"bucket": "carried", "rows": sum(int(c.get("rows", 0)) for c in carried),
+                     "chunks done": f"{len(carried)}/{len(carried)}"})
+    return pd.DataFrame(rows)
 
 
 # ---- figures ----
@@ -263,6 +293,12 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
                  + "</table>")
     if nans:
         parts.append("<p>NaN values: " + ", ".join(f"{_e(k)} {v:,}" for k, v in nans.items()) + "</p>")
+    times = bucket_times(m)
+    if len(times):
+        parts.append("<h2>Compile and run time per bucket</h2><p class='muted'>One bucket per combination of "
+                     "static parameters (one compiled program); times summed over its chunks done, from the "
+                     "manifest.</p>" + times.to_html(index=False, table_id="buckets", na_rep="",
+                                                      float_format=lambda x: f"{x:.4g}"))
     parts.append("<h2>Metrics against the swept parameters</h2><div class='figs'>")
     flat = []
     for name in metrics:

@@ -1,20 +1,23 @@
-"""Figures of the lobes studies: fn(out_dir, metrics, traces) -> list of PNG paths (engine hook)."""
+"""Figures of the lobes studies: fn(out_dir, metrics, traces) -> list of PNG paths (engine hook).
+Conventions (legend units, colours per value, log colour scales, shown-runs notes): models/figstyle.py."""
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .. import figstyle as fs
+from . import MODEL
+
+UNITS = fs.units_of(MODEL)
+PARAM_NAMES = tuple(p.name for p in MODEL.params)
 
 
-def lobe_diagram(out_dir, metrics, traces=None) -> list[Path]:
+def lobe_diagram(out_dir, metrics, traces=None, title="stability lobes", name="lobe_diagram.png") -> list[Path]:
     """Spindle speed vs depth: stable points shaded, unstable marked, the critical-depth curve on top."""
-    d = Path(out_dir) / "figures"
-    d.mkdir(parents=True, exist_ok=True)
-    ok = metrics[metrics["status"].astype(str) == "ok"]
+    d = fs.fig_dir(out_dir)
+    ok, note = fs.ok_rows(metrics)
     fig, ax = plt.subplots(figsize=(7, 4))
     st = ok[ok["stable"]]
     un = ok[~ok["stable"]]
@@ -26,13 +29,12 @@ def lobe_diagram(out_dir, metrics, traces=None) -> list[Path]:
     ax.fill_between(crit.index, 0, np.nan_to_num(y, nan=float(ok.depth_mm.max())), color="tab:green", alpha=0.15,
                     step="mid")
     ax.plot(crit.index, y, "k.-", lw=1.5, ms=3, label="critical depth")
-    ax.set_xlabel("spindle speed [rev/min]")
-    ax.set_ylabel("axial depth [mm]")
+    ax.set_xlabel(fs.axis_label("spindle_rpm", UNITS, "spindle speed"))
+    ax.set_ylabel(fs.axis_label("depth_mm", UNITS, "axial depth"))
+    if note or title:
+        ax.set_title(fs.with_note(title, note), fontsize=9)
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3)
-    path = d / "lobe_diagram.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return [path]
+    return [fs.save(fig, d / name)]
 
 
 def _ok(metrics):
@@ -40,9 +42,7 @@ def _ok(metrics):
 
 
 def _save(fig, path):
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return fs.save(fig, path)
 
 
 def _critical_curve(df):
@@ -55,15 +55,17 @@ def posture_lobes(out_dir, metrics, traces=None) -> list[Path]:
     """Robot postures (or methods) as cases: the lobe diagram of the first case (rows at every speed x depth,
     stable region shaded; skipped with a single depth) and the critical-depth curves of all cases on one
     figure."""
-    d = Path(out_dir) / "figures"
-    d.mkdir(parents=True, exist_ok=True)
-    ok = _ok(metrics)
+    d = fs.fig_dir(out_dir)
+    ok, note = fs.ok_rows(metrics)
     cases = list(dict.fromkeys(metrics["case"])) if "case" in metrics else [None]
+    swept = [k for k in fs.varying(metrics, PARAM_NAMES) if k not in ("spindle_rpm", "depth_mm")]
+    colours = fs.value_colours(metrics["case"]) if "case" in metrics else {}
     paths = []
     first = ok[ok["case"] == cases[0]] if cases[0] is not None else ok
     if len(first) and first.depth_mm.nunique() > 1:
-        paths += lobe_diagram(out_dir, first)
-        paths[-1] = paths[-1].rename(d / "lobe_diagram_first_posture.png")
+        what = fs.run_label(first.iloc[0], ["case"] + swept, UNITS) if cases[0] is not None else ""
+        paths += lobe_diagram(out_dir, first, title=f"stability lobes of the first case ({what})" if what
+                              else "stability lobes", name="lobe_diagram_first_posture.png")
     fig, ax = plt.subplots(figsize=(8, 4.5))
     dmax = float(metrics["depth_max_mm"].max())
     for c in cases:
@@ -73,12 +75,15 @@ def posture_lobes(out_dir, metrics, traces=None) -> list[Path]:
         x, y = _critical_curve(sub)
         r = sub.iloc[0]
         tip = ", ".join(f"{round(float(v), 2) + 0.0:.2f}" for v in (r.tip_x_m, r.tip_y_m, r.tip_z_m))
-        ax.plot(x, y, ".-", lw=1.4, ms=3, label=f"{c}: tip ({tip}) m, f1 {r.f1_hz:.1f} Hz")
+        what = fs.run_label(r, ["case"] + swept, UNITS) if c is not None else fs.run_label(r, swept, UNITS)
+        lab = ", ".join(t for t in (what, f"tip = ({tip}) m", fs.with_unit("f1_hz", round(float(r.f1_hz), 1),
+                                                                           UNITS)) if t)
+        ax.plot(x, y, ".-", lw=1.4, ms=3, color=fs.colour_of(colours, c) if c is not None else "C0", label=lab)
     ax.set_ylim(0, dmax)
-    ax.set_xlabel("spindle speed [rev/min]")
-    ax.set_ylabel("critical axial depth [mm]")
+    ax.set_xlabel(fs.axis_label("spindle_rpm", UNITS, "spindle speed"))
+    ax.set_ylabel(fs.axis_label("critical_depth_mm", UNITS, "critical axial depth"))
     methods = "/".join(m.upper() for m in dict.fromkeys(metrics["method"])) if "method" in metrics else "SD"
-    ax.set_title(f"stability lobes ({methods}); gaps: stable up to {dmax:g} mm")
+    ax.set_title(fs.with_note(f"stability lobes ({methods}); gaps: stable up to {dmax:g} mm", note))
     ax.legend(fontsize=7)
     paths.append(_save(fig, d / "lobes_at_postures.png"))
     return paths
@@ -93,13 +98,14 @@ def _grid(df, col):
 
 
 def _heat(ax, df, col, cmap, lo, hi, title):
+    """Heat map of one column over (tcp_x_m, tcp_y_m); colour scale from lo to hi (None: the data's), log
+    where the data is positive and spans more than fs.LOG_DECADES decades."""
     xs, ys, Z = _grid(df, col)
-    cm = plt.get_cmap(cmap).copy()
-    cm.set_bad("0.8")
-    im = ax.pcolormesh(xs, ys, np.ma.masked_invalid(Z), cmap=cm, vmin=lo, vmax=hi, shading="nearest")
+    cm = plt.get_cmap(cmap).with_extremes(bad="0.8")
+    im = ax.pcolormesh(xs, ys, np.ma.masked_invalid(Z), cmap=cm, norm=fs.colour_norm(Z, lo, hi), shading="nearest")
     ax.set_title(title, fontsize=9)
     ax.set_aspect("equal")
-    ax.set_xlabel("tcp_x [m]")
+    ax.set_xlabel(fs.axis_label("tcp_x_m", UNITS, "tcp_x"))
     return im
 
 
@@ -124,10 +130,11 @@ def posture_map(out_dir, metrics, traces=None) -> list[Path]:
     """Over tool-tip positions (tcp_x_m x tcp_y_m, every spindle speed, one depth): the best stable spindle
     speed and its critical depth; and, when the study has compare_eq12, the Eq. 12 / averaged-eigenvalue /
     regenerative (SD) verdicts at the study's depth side by side."""
-    d = Path(out_dir) / "figures"
-    d.mkdir(parents=True, exist_ok=True)
-    depth = float(np.sort(metrics.depth_mm.unique())[0])
+    d = fs.fig_dir(out_dir)
+    depths = np.sort(metrics.depth_mm.unique())
+    depth = float(depths[0])
     df = metrics[metrics.depth_mm == depth]
+    depth_note = fs.shown_note(len(df), len(metrics), f"runs (depth_mm = {depth:g} of {len(depths)} depths)")
     best = best_speed_table(df)
     best.to_csv(d / "best_speed.csv", index=False)
     rpm = df.spindle_rpm
@@ -140,9 +147,9 @@ def posture_map(out_dir, metrics, traces=None) -> list[Path]:
                f"spindle speed of that depth [rev/min]\n(fastest of equal depths; {rpm.nunique()} speeds "
                f"{rpm.min():g}-{rpm.max():g})")
     fig.colorbar(im, ax=ax[1], shrink=0.85)
-    ax[0].set_ylabel("tcp_y [m]")
-    fig.suptitle("best stable spindle speed over tool-tip positions (SD; grey: unreachable / joint limit)",
-                 y=1.04)
+    ax[0].set_ylabel(fs.axis_label("tcp_y_m", UNITS, "tcp_y"))
+    fig.suptitle(fs.with_note("best stable spindle speed over tool-tip positions (SD; grey: unreachable / joint "
+                              "limit)", depth_note), y=1.04)
     paths = [_save(fig, d / "best_speed_map.png")]
 
     if "stable_eq12" in df and df.max_real_eig_mean.notna().any():
@@ -160,9 +167,9 @@ def posture_map(out_dir, metrics, traces=None) -> list[Path]:
         im = _heat(ax[2], per, "sd_frac", "RdYlGn", 0, 1, f"regenerative (SD): fraction of the {rpm.nunique()} "
                    f"speeds\nstable at {depth:g} mm")
         fig.colorbar(im, ax=ax[2], shrink=0.85)
-        ax[0].set_ylabel("tcp_y [m]")
-        fig.suptitle("mode coupling (Eq. 12, averaged eigenvalues) vs regenerative chatter (SD), same postures",
-                     y=1.04)
+        ax[0].set_ylabel(fs.axis_label("tcp_y_m", UNITS, "tcp_y"))
+        fig.suptitle(fs.with_note("mode coupling (Eq. 12, averaged eigenvalues) vs regenerative chatter (SD), "
+                                  "same postures", depth_note), y=1.04)
         per.to_csv(d / "verdicts.csv", index=False)
         paths.append(_save(fig, d / "eq12_vs_regenerative.png"))
     return paths

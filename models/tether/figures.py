@@ -1,65 +1,90 @@
-"""Figure functions of the tether studies: fn(out_dir, metrics, traces) -> [png paths] (called by the engine)."""
+"""Figure functions of the tether studies: fn(out_dir, metrics, traces) -> [png paths] (called by the engine).
+Conventions (legend units, colours per value, shown-runs notes): models/figstyle.py."""
 from __future__ import annotations
 
-import json
-from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+from .. import figstyle as fs
+from . import MODEL
 
-from .metrics import zyx_angles_deg  # noqa: E402,F401  (same convention as the model)
-
-
-def _fig_dir(out_dir) -> Path:
-    d = Path(out_dir) / "figures"
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+UNITS = fs.units_of(MODEL)
+T = MODEL.time_trace
+PARAM_NAMES = tuple(p.name for p in MODEL.params)
+# The parameter whose values carry the colour of a figure: the first of these that varies among the runs it
+# draws (a value keeps its colour in every figure of a study: colours come from the whole metrics table).
+COLOUR_KEYS = ("case", "wind_speed", "flight_speed", "damping", "n_links", "drag_model", "stiffness")
+CMAPS = {"wind_speed": "plasma", "flight_speed": "cividis"}  # other ordered parameters: viridis
 
 
-def _label(row: pd.Series, keys) -> str:
-    if "case" in row and isinstance(row["case"], str) and row["case"]:
-        return row["case"]
-    return ", ".join(f"{k}={row[k]:g}" if isinstance(row[k], (int, float, np.number)) else f"{k}={row[k]}"
-                     for k in keys if k in row)
+def _fig_dir(out_dir):
+    return fs.fig_dir(out_dir)
 
 
-def _varying(metrics: pd.DataFrame, candidates) -> list[str]:
-    out = []
-    for k in candidates:
-        if k in metrics and metrics[k].astype(str).nunique() > 1:
-            out.append(k)
-    return out
+def _save(fig, path):
+    return fs.save(fig, path)
 
 
-KEYS = ("n_links", "damping", "wind_speed", "flight_speed", "drag_model", "stiffness")
+def _swept(metrics: pd.DataFrame) -> list[str]:
+    """The parameters (and the case label) that vary over the study's table, in declaration order."""
+    return fs.varying(metrics, ("case",) + PARAM_NAMES)
 
 
-def _save(fig, path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+def _label(row: pd.Series, metrics: pd.DataFrame) -> str:
+    return fs.run_label(row, _swept(metrics), UNITS)
+
+
+class _Styles:
+    """Colour (first varying key) and line style (second) of each run of a figure; colours from the whole
+    table."""
+
+    def __init__(self, metrics: pd.DataFrame, shown: pd.DataFrame):
+        keys = fs.varying(shown, COLOUR_KEYS)
+        keys += [k for k in fs.varying(shown, _swept(metrics)) if k not in keys]
+        self.ckey = keys[0] if keys else None
+        self.skey = keys[1] if len(keys) > 1 and self.ckey != "case" else None  # a case names its run
+        self.colours = fs.value_colours(metrics[self.ckey], CMAPS.get(self.ckey)) if self.ckey else {}
+        self.styles = fs.linestyles(metrics[self.skey]) if self.skey else {}
+
+    def colour(self, row, default="C0"):
+        return fs.colour_of(self.colours, row[self.ckey]) if self.ckey else default
+
+    def style(self, row):
+        if not self.skey:
+            return "-"
+        v = row[self.skey]
+        return self.styles[v] if v in self.styles else self.styles[str(v)]
+
+
+def _trace_rows(metrics: pd.DataFrame, traces: pd.DataFrame) -> pd.DataFrame:
+    """The metrics rows of the traced runs, in the order of the traces."""
+    ids = list(dict.fromkeys(traces["config_id"]))
+    return metrics.set_index("config_id").loc[ids].reset_index()
+
+
+def _status_suffix(row) -> str:
+    return "" if row["status"] == "ok" else f" [{row['status']}]"
 
 
 def pitch_over_time(out_dir, metrics, traces, title="Antenna pitch", name="pitch.png", channels=("pitch_deg",)):
     if traces is None or not len(traces):
         return []
-    keys = _varying(metrics, KEYS)
+    shown = _trace_rows(metrics, traces)
+    st = _Styles(metrics, shown)
     fig, axes = plt.subplots(len(channels), 1, figsize=(8, 2.6 * len(channels) + 0.8), sharex=True, squeeze=False)
+    by_id = shown.set_index("config_id")
     for ch, ax in zip(channels, axes[:, 0]):
         for cid, tr in traces.groupby("config_id", sort=False):
-            row = metrics.loc[metrics["config_id"] == cid].iloc[0]
-            ax.plot(tr["t_s"], tr[ch], lw=1.2, label=_label(row, keys) + ("" if row["status"] == "ok"
-                                                                          else f" [{row['status']}]"))
-        ax.set_ylabel(ch.replace("_deg", " [deg]"))
+            row = by_id.loc[cid]
+            ax.plot(tr[T], tr[ch], lw=1.2, color=st.colour(row), ls=st.style(row),
+                    label=_label(row, metrics) + _status_suffix(row))
+        ax.set_ylabel(fs.axis_label(ch, UNITS))
         ax.grid(alpha=0.3)
-    axes[0, 0].set_title(title)
+    axes[0, 0].set_title(fs.with_note(title, fs.traced_note(metrics, traces)))
     axes[0, 0].legend(fontsize=7, ncol=2)
-    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 0].set_xlabel(fs.axis_label(T, UNITS, "t"))
     return [_save(fig, _fig_dir(out_dir) / name)]
 
 
@@ -110,15 +135,21 @@ def _shape(m):
     return np.array([[m[f"shape_{c}{i:02d}_m"] for c in "xyz"] for i in range(11)])
 
 
+def _case_colours(metrics: pd.DataFrame) -> dict:
+    """{config_id: colour} of a figure drawing every run: by case label, else by the colour key."""
+    st = _Styles(metrics, metrics)
+    return {m["config_id"]: st.colour(m, f"C{i % 10}") for i, (_, m) in enumerate(metrics.iterrows())}
+
+
 def shapes_3d(out_dir, metrics, title="Final tether shapes", name="shapes_3d.png"):
-    keys = _varying(metrics, KEYS)
+    colours = _case_colours(metrics)
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
-    for i, (_, m) in enumerate(metrics.iterrows()):
-        col = f"C{i % 10}"
+    for _, m in metrics.iterrows():
+        col = colours[m["config_id"]]
         s = _shape(m)
         ring, fin, c = _ring(ax, m)
-        ax.plot(s[:, 0], s[:, 1], s[:, 2], "-o", ms=2, color=col, label=_label(m, keys))
+        ax.plot(s[:, 0], s[:, 1], s[:, 2], "-o", ms=2, color=col, label=_label(m, metrics))
         for a in _attach_points(m):
             ax.plot([s[-1, 0], a[0]], [s[-1, 1], a[1]], [s[-1, 2], a[2]], "-", lw=0.8, color=col)
         ax.plot(ring[:, 0], ring[:, 1], ring[:, 2], color=col)
@@ -142,6 +173,12 @@ PAPER_TESTS = ("Test 1: gravity only", "Test 2: wind 5 m/s", "Test 3: wind and t
 def _test_name(row, i) -> str:
     case = row.get("case", "") if hasattr(row, "get") else ""
     return PAPER_TESTS[i] if i < len(PAPER_TESTS) else str(case)
+
+
+def _test_label(row, i, metrics) -> str:
+    """A paper test's name and the values that make it (the swept parameters other than its case label)."""
+    params = fs.run_label(row, [k for k in _swept(metrics) if k != "case"], UNITS)
+    return f"{_test_name(row, i)}; {params}" if params else _test_name(row, i)
 
 
 def _draw_hang(ax, m, col):
@@ -169,7 +206,8 @@ def fig7_shapes(out_dir, metrics, name="fig7_shapes_three_tests.png"):
         ax.set_ylim(-3.5, 3.5)
         ax.set_zlim(-6.5, 0.5)
         ax.view_init(elev=12, azim=-70)
-        ax.set_title(f"({'abc'[i] if i < 3 else i}) {_test_name(m, i)}\npitch {m['pitch_final_deg']:.1f} deg",
+        ax.set_title(f"({'abc'[i] if i < 3 else i}) {_test_name(m, i)}\n"
+                     f"{fs.with_unit('pitch_final_deg', round(float(m['pitch_final_deg']), 1), UNITS)}",
                      fontsize=9)
         if i == 0:
             ax.legend(fontsize=7, loc="upper left")
@@ -181,16 +219,20 @@ def fig8_pitch(out_dir, metrics, traces, name="fig8_pitch_three_tests.png"):
     """Fig. 8 of the paper: pitch angle of the antenna over time for the three tests."""
     if traces is None or not len(traces):
         return []
+    colours = _case_colours(metrics)
     fig, ax = plt.subplots(figsize=(8, 4.2))
     for i, (_, m) in enumerate(metrics.iterrows()):
         tr = traces[traces["config_id"] == m["config_id"]]
-        ax.plot(tr["t_s"], tr["pitch_deg"], lw=1.3, label=_test_name(m, i)
-                + ("" if m["status"] == "ok" else f" [{m['status']}]"))
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("pitch angle [deg]")
-    ax.set_title("Fig. 8: pitch angle of the antenna for the three tests")
+        if not len(tr):
+            continue
+        ax.plot(tr[T], tr["pitch_deg"], lw=1.3, color=colours[m["config_id"]],
+                label=_test_label(m, i, metrics) + _status_suffix(m))
+    ax.set_xlabel(fs.axis_label(T, UNITS, "time"))
+    ax.set_ylabel(fs.axis_label("pitch_deg", UNITS, "pitch angle"))
+    ax.set_title(fs.with_note("Fig. 8: pitch angle of the antenna for the three tests",
+                              fs.traced_note(metrics, traces)))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     return [_save(fig, _fig_dir(out_dir) / name)]
 
 
@@ -208,23 +250,24 @@ def step_sequence(out_dir, metrics, traces):
         return []
     fd = _fig_dir(out_dir)
     paths = []
+    note = fs.traced_note(metrics, traces)
     for cid, tr in traces.groupby("config_id", sort=False):
         row = metrics.loc[metrics["config_id"] == cid].iloc[0]
         fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True,
                                          gridspec_kw={"height_ratios": [1.3, 1.0, 1.0]})
-        a1.plot(tr["t_s"], tr["pitch_deg"], color="C0", label="pitch")
-        a1.set_ylabel("pitch [deg]")
-        a2.plot(tr["t_s"], tr["roll_deg"], color="C1", label="roll")
-        a2.plot(tr["t_s"], tr["yaw_deg"], color="C2", label="yaw")
-        a2.set_ylabel("roll, yaw [deg]")
-        a3.plot(tr["t_s"], tr["flight_ref_m_s"], "--", color="k", label="translation velocity (reference)")
-        a3.plot(tr["t_s"], tr["attach_speed_m_s"], color="C3", label="translation velocity")
-        a3.plot(tr["t_s"], -tr["wind_m_s"], color="C4", label="headwind speed")
-        a3.plot(tr["t_s"], tr["attach_speed_m_s"] - tr["wind_m_s"], ":", color="C5", label="air speed")
-        a3.set_ylabel("[m/s]")
-        a3.set_xlabel("time [s]")
-        what = _label(row, _varying(metrics, KEYS)) or str(row.get("drag_model", ""))
-        a1.set_title(f"Fig. 9: antenna pitch, roll and yaw in the five-step run ({what})")
+        a1.plot(tr[T], tr["pitch_deg"], color="C0", label="pitch")
+        a1.set_ylabel(fs.axis_label("pitch_deg", UNITS, "pitch"))
+        a2.plot(tr[T], tr["roll_deg"], color="C1", label="roll")
+        a2.plot(tr[T], tr["yaw_deg"], color="C2", label="yaw")
+        a2.set_ylabel(fs.axis_label("roll_deg", UNITS, "roll, yaw"))
+        a3.plot(tr[T], tr["flight_ref_m_s"], "--", color="k", label="translation velocity (reference)")
+        a3.plot(tr[T], tr["attach_speed_m_s"], color="C3", label="translation velocity")
+        a3.plot(tr[T], -tr["wind_m_s"], color="C4", label="headwind speed")
+        a3.plot(tr[T], tr["attach_speed_m_s"] - tr["wind_m_s"], ":", color="C5", label="air speed")
+        a3.set_ylabel(f"[{UNITS['wind_m_s']}]")
+        a3.set_xlabel(fs.axis_label(T, UNITS, "time"))
+        what = _label(row, metrics) or fs.with_unit("drag_model", row.get("drag_model", ""), UNITS)
+        a1.set_title(fs.with_note(f"Fig. 9: antenna pitch, roll and yaw in the five-step run\n({what})", note))
         for a in (a1, a2, a3):
             a.grid(alpha=0.3)
             a.legend(fontsize=7, loc="best")
@@ -234,87 +277,79 @@ def step_sequence(out_dir, metrics, traces):
 
 def damping_sweep(out_dir, metrics, traces):
     fd = _fig_dir(out_dir)
-    ok = metrics[metrics["status"] == "ok"]
+    ok, note = fs.ok_rows(metrics)
+    colours = fs.value_colours(metrics["wind_speed"], CMAPS["wind_speed"])
     fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(13, 4))
+    never_drawn = False
     for w, g in ok.groupby("wind_speed"):
         g = g.sort_values("damping")
+        lab, col = fs.with_unit("wind_speed", w, UNITS), fs.colour_of(colours, w)
         st = g["settling_time_s"].to_numpy(float)
-        a1.plot(g["damping"], np.where(np.isfinite(st), st, np.nan), "-o", ms=3, label=f"wind {w:g} m/s")
+        a1.plot(g["damping"], np.where(np.isfinite(st), st, np.nan), "-o", ms=3, color=col, label=lab)
         never = g[~np.isfinite(st)]
         if len(never):
-            a1.plot(never["damping"], np.full(len(never), float(g["duration_s"].iloc[0])), "x", color="r")
-        a2.plot(g["damping"], g["pitch_overshoot_deg"], "-o", ms=3, label=f"wind {w:g} m/s")
-        a3.plot(g["damping"], g["pitch_final_deg"], "-o", ms=3, label=f"wind {w:g} m/s")
+            a1.plot(never["damping"], np.full(len(never), float(g["duration_s"].iloc[0])), "x", color=col,
+                    ms=7, label=None if never_drawn else "never settles (drawn at duration_s)")
+            never_drawn = True
+        a2.plot(g["damping"], g["pitch_overshoot_deg"], "-o", ms=3, color=col, label=lab)
+        a3.plot(g["damping"], g["pitch_final_deg"], "-o", ms=3, color=col, label=lab)
     a1.set_title("settling time (x: never within 0.5 deg)")
-    a1.set_ylabel("[s]")
+    a1.set_ylabel(fs.axis_label("settling_time_s", UNITS, "settling_time_s"))
     a2.set_title("pitch overshoot")
-    a2.set_ylabel("[deg]")
+    a2.set_ylabel(fs.axis_label("pitch_overshoot_deg", UNITS))
     a3.set_title("final pitch")
-    a3.set_ylabel("[deg]")
+    a3.set_ylabel(fs.axis_label("pitch_final_deg", UNITS))
     for a in (a1, a2, a3):
-        a.set_xlabel("joint damping [N·m·s/rad]")
+        a.set_xlabel(fs.axis_label("damping", UNITS, "joint damping"))
         a.grid(alpha=0.3)
     a1.legend(fontsize=7)
+    if note:
+        fig.suptitle(note)
     out = [_save(fig, fd / "damping_sweep.png")]
     if traces is not None and len(traces):
         out += pitch_over_time(out_dir, metrics, traces, "Pitch for selected damping values", "damping_pitch.png")
     return out
 
 
-def _bucket_times(out_dir) -> pd.DataFrame | None:
-    """Per-bucket compile and run time from the engine's manifest (keyed by n_links), if present."""
-    try:
-        man = json.loads((Path(out_dir) / "manifest.json").read_text())
-    except (OSError, ValueError):
-        return None
-    rows = []
-    chunks = man.get("chunks", {})
-    for b in man.get("buckets", []):
-        mine = [c for c in chunks.values() if c.get("bucket") == b.get("index")]
-        rows.append({**b.get("static", {}), "run_s": sum(c.get("run_s", 0.0) for c in mine),
-                     "compile_s": sum(c.get("compile_s", 0.0) for c in mine), "n_rows": b.get("rows", np.nan)})
-    return pd.DataFrame(rows) if rows else None
-
-
 def link_count(out_dir, metrics, traces):
+    """Final pitch and settling time against the number of main-tether links (the compile and run time per
+    n_links bucket is in the engine's report)."""
     fd = _fig_dir(out_dir)
-    ok = metrics[metrics["status"] == "ok"].sort_values("n_links")
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
-    for key, g in ok.groupby([c for c in ("wind_speed", "flight_speed") if c in ok]):
-        lab = f"wind {key[0]:g}, flight {key[1]:g} m/s" if isinstance(key, tuple) else str(key)
-        axes[0].plot(g["n_links"], g["pitch_final_deg"], "-o", ms=3, label=lab)
-        axes[1].plot(g["n_links"], g["settling_time_s"], "-o", ms=3, label=lab)
+    ok, note = fs.ok_rows(metrics)
+    ok = ok.sort_values("n_links")
+    keys = [c for c in ("wind_speed", "flight_speed") if c in ok]
+    ckey = next(iter(fs.varying(metrics, keys)), None)
+    colours = fs.value_colours(metrics[ckey], CMAPS.get(ckey)) if ckey else {}
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 4))
+    for key, g in (ok.groupby(keys) if keys else [((), ok)]):
+        key = key if isinstance(key, tuple) else (key,)
+        lab = fs.run_label(dict(zip(keys, key)), keys, UNITS)
+        col = fs.colour_of(colours, g[ckey].iloc[0]) if ckey else "C0"
+        axes[0].plot(g["n_links"], g["pitch_final_deg"], "-o", ms=3, color=col, label=lab)
+        axes[1].plot(g["n_links"], g["settling_time_s"], "-o", ms=3, color=col, label=lab)
     axes[0].set_title("final pitch")
-    axes[0].set_ylabel("[deg]")
+    axes[0].set_ylabel(fs.axis_label("pitch_final_deg", UNITS))
     axes[1].set_title("settling time")
-    axes[1].set_ylabel("[s]")
-    bt = _bucket_times(out_dir)
-    if bt is not None and "n_links" in bt and bt["run_s"].sum() > 0:
-        dur = float(metrics["duration_s"].iloc[0])
-        per = bt.groupby("n_links").agg(run_s=("run_s", "sum"), n=("n_rows", "sum"), c=("compile_s", "sum"))
-        axes[2].plot(per.index, per["run_s"] / dur, "-o", ms=3, label="run (whole bucket) / simulated s")
-        axes[2].plot(per.index, per["c"], "-s", ms=3, label="compile [s]")
-        axes[2].set_yscale("log")
-        axes[2].legend(fontsize=7)
-    axes[2].set_title("wall time per simulated second")
-    axes[2].set_ylabel("[s / s]")
+    axes[1].set_ylabel(fs.axis_label("settling_time_s", UNITS))
     for a in axes:
-        a.set_xlabel("main-tether links")
+        a.set_xlabel("n_links (main-tether links)")
         a.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
+    if note:
+        fig.suptitle(note)
     return [_save(fig, fd / "link_count.png")]
 
 
 def bending(out_dir, metrics, traces):
     fd = _fig_dir(out_dir)
+    colours = _case_colours(metrics)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 5))
-    for i, (_, m) in enumerate(metrics.iterrows()):
+    for _, m in metrics.iterrows():
         s = _shape(m)
-        f = json.loads(m["ext_force_n"]) if isinstance(m["ext_force_n"], str) else m["ext_force_n"]
-        lab = f"F = ({f[0]:g}, {f[1]:g}, {f[2]:g}) N at {m['ext_force_pos']:g} L"
-        a1.plot(s[:, 0], s[:, 2], "-o", ms=2, label=lab, color=f"C{i}")
-        a1.plot([s[-1, 0], m["antenna_x_m"]], [s[-1, 2], m["antenna_z_m"]], ":", color=f"C{i}")
-        a2.plot(s[:, 1], s[:, 2], "-o", ms=2, label=lab, color=f"C{i}")
+        lab, col = _label(m, metrics), colours[m["config_id"]]
+        a1.plot(s[:, 0], s[:, 2], "-o", ms=2, label=lab, color=col)
+        a1.plot([s[-1, 0], m["antenna_x_m"]], [s[-1, 2], m["antenna_z_m"]], ":", color=col)
+        a2.plot(s[:, 1], s[:, 2], "-o", ms=2, label=lab, color=col)
     for a, x in ((a1, "x"), (a2, "y")):
         a.set_xlabel(f"{x} [m]")
         a.set_ylabel("z [m]")
