@@ -212,6 +212,8 @@ def test_tether_cases_keep_their_colours(drawn, tmp_path):
                                                                flight_speed=[0.0, 0.0, 5.0])
     f.paper_tests(tmp_path, p, _tether_traces(p, [0, 1, 2]))
     assert check_legends(drawn, f.UNITS) > 0
+    assert [t for t, _ in drawn.figs["fig8_pitch_three_tests.png"]["legend"]][0] == \
+        "Test 1: gravity only; wind_speed = 0 m/s, flight_speed = 0 m/s"
     for test, case in zip(f.PAPER_TESTS, p["case"]):
         assert colour_of(drawn, "fig8_pitch_three_tests.png", test) == \
             colour_of(drawn, "attitude_three_tests.png", case + ";")

@@ -83,8 +83,9 @@ def pitch_over_time(out_dir, metrics, traces, title="Antenna pitch", name="pitch
         ax.set_ylabel(fs.axis_label(ch, UNITS))
         ax.grid(alpha=0.3)
     axes[0, 0].set_title(fs.with_note(title, fs.traced_note(metrics, traces)))
-    axes[0, 0].legend(fontsize=7, ncol=2)
     axes[-1, 0].set_xlabel(fs.axis_label(T, UNITS, "t"))
+    axes[-1, 0].legend(*axes[0, 0].get_legend_handles_labels(), fontsize=7, ncol=2, loc="upper center",
+                       bbox_to_anchor=(0.5, -0.2))
     return [_save(fig, _fig_dir(out_dir) / name)]
 
 
@@ -149,7 +150,7 @@ def shapes_3d(out_dir, metrics, title="Final tether shapes", name="shapes_3d.png
         col = colours[m["config_id"]]
         s = _shape(m)
         ring, fin, c = _ring(ax, m)
-        ax.plot(s[:, 0], s[:, 1], s[:, 2], "-o", ms=2, color=col, label=_label(m, metrics))
+        ax.plot(s[:, 0], s[:, 1], s[:, 2], "-o", ms=2, color=col, label=_label(m, metrics) + _status_suffix(m))
         for a in _attach_points(m):
             ax.plot([s[-1, 0], a[0]], [s[-1, 1], a[1]], [s[-1, 2], a[2]], "-", lw=0.8, color=col)
         ax.plot(ring[:, 0], ring[:, 1], ring[:, 2], color=col)
@@ -177,7 +178,7 @@ def _test_name(row, i) -> str:
 
 def _test_label(row, i, metrics) -> str:
     """A paper test's name and the values that make it (the swept parameters other than its case label)."""
-    params = fs.run_label(row, [k for k in _swept(metrics) if k != "case"], UNITS)
+    params = ", ".join(fs.with_unit(k, row[k], UNITS) for k in _swept(metrics) if k != "case")
     return f"{_test_name(row, i)}; {params}" if params else _test_name(row, i)
 
 
@@ -232,7 +233,7 @@ def fig8_pitch(out_dir, metrics, traces, name="fig8_pitch_three_tests.png"):
     ax.set_title(fs.with_note("Fig. 8: pitch angle of the antenna for the three tests",
                               fs.traced_note(metrics, traces)))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.15))
     return [_save(fig, _fig_dir(out_dir) / name)]
 
 
@@ -302,9 +303,12 @@ def damping_sweep(out_dir, metrics, traces):
     for a in (a1, a2, a3):
         a.set_xlabel(fs.axis_label("damping", UNITS, "joint damping"))
         a.grid(alpha=0.3)
-    a1.legend(fontsize=7)
+    handles, labels = a1.get_legend_handles_labels()
+    order = sorted(range(len(labels)), key=lambda i: labels[i].startswith("never"))  # the marker's entry last
+    a1.legend([handles[i] for i in order], [labels[i] for i in order], fontsize=7)
     if note:
         fig.suptitle(note)
+    fig.tight_layout()
     out = [_save(fig, fd / "damping_sweep.png")]
     if traces is not None and len(traces):
         out += pitch_over_time(out_dir, metrics, traces, "Pitch for selected damping values", "damping_pitch.png")
@@ -321,22 +325,31 @@ def link_count(out_dir, metrics, traces):
     ckey = next(iter(fs.varying(metrics, keys)), None)
     colours = fs.value_colours(metrics[ckey], CMAPS.get(ckey)) if ckey else {}
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 4))
+    never_drawn = False
     for key, g in (ok.groupby(keys) if keys else [((), ok)]):
         key = key if isinstance(key, tuple) else (key,)
         lab = fs.run_label(dict(zip(keys, key)), keys, UNITS)
         col = fs.colour_of(colours, g[ckey].iloc[0]) if ckey else "C0"
         axes[0].plot(g["n_links"], g["pitch_final_deg"], "-o", ms=3, color=col, label=lab)
         axes[1].plot(g["n_links"], g["settling_time_s"], "-o", ms=3, color=col, label=lab)
+        never = g[~np.isfinite(g["settling_time_s"].to_numpy(float))]
+        if len(never):
+            axes[1].plot(never["n_links"], never["duration_s"].astype(float), "x", color=col, ms=7,
+                         label=None if never_drawn else "never settles (drawn at duration_s)")
+            never_drawn = True
     axes[0].set_title("final pitch")
     axes[0].set_ylabel(fs.axis_label("pitch_final_deg", UNITS))
-    axes[1].set_title("settling time")
+    axes[1].set_title("settling time (x: never within 0.5 deg)")
     axes[1].set_ylabel(fs.axis_label("settling_time_s", UNITS))
     for a in axes:
         a.set_xlabel("n_links (main-tether links)")
         a.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
+    if never_drawn:
+        axes[1].legend(fontsize=7)
     if note:
         fig.suptitle(note)
+    fig.tight_layout()
     return [_save(fig, fd / "link_count.png")]
 
 
@@ -346,7 +359,7 @@ def bending(out_dir, metrics, traces):
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 5))
     for _, m in metrics.iterrows():
         s = _shape(m)
-        lab, col = _label(m, metrics), colours[m["config_id"]]
+        lab, col = _label(m, metrics) + _status_suffix(m), colours[m["config_id"]]
         a1.plot(s[:, 0], s[:, 2], "-o", ms=2, label=lab, color=col)
         a1.plot([s[-1, 0], m["antenna_x_m"]], [s[-1, 2], m["antenna_z_m"]], ":", color=col)
         a2.plot(s[:, 1], s[:, 2], "-o", ms=2, label=lab, color=col)
