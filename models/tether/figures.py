@@ -164,7 +164,7 @@ def shapes_3d(out_dir, metrics, title="Final tether shapes", name="shapes_3d.png
     ax.set_ylim(-lim, lim)
     ax.set_zlim(-6.5, 0.5)
     ax.set_title(title)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.08, 1.0))
     return [_save(fig, _fig_dir(out_dir) / name)]
 
 
