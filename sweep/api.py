@@ -12,6 +12,7 @@ import pandas as pd
 
 from . import devices as dev
 from .errors import InputError, Interrupted, RunError
+from .model import DIVERGED
 from .plan import chunk_name, choose_chunk_size, make_buckets
 from .progress import Progress
 from .provenance import code_fingerprint
@@ -236,7 +237,9 @@ def run(study, out=None, *, overrides=None, resume: bool | None = None, force: b
 
     An earlier run of the same study in <out> is resumed after verifying its parts; of a changed version
     of the study (same name), every row whose config_id is unchanged is kept and only the new rows are
-    computed. force=True deletes the files the engine wrote there (nothing else) and recomputes all.
+    computed. resume=True accepts only the first case (an InputError otherwise: nothing to resume there),
+    resume=False only an empty out. force=True deletes the files the engine wrote there (nothing else)
+    and recomputes all.
     Ctrl-C / SIGTERM raise sweep.Interrupted after saving every finished chunk."""
     ctx = start(study, out, resume=resume, force=force, chunk=chunk, device=device, max_rows=max_rows,
                 allow_changed_code=allow_changed_code, overrides=overrides)
@@ -311,7 +314,8 @@ def column_docs(model) -> dict:
     return {"params": [{**doc(p), "static": p.static, "kind": p.kind} for p in model.params],
             "metrics": [{**doc(m), "nan_ok": m.nan_ok} for m in model.metrics],
             "traces": [doc(m) for m in model.traces],
-            "status": {str(k): v for k, v in model.status_codes.items()} | {"diverged": "non-finite metric"}}
+            "time_trace": model.time_trace,
+            "status": {str(k): v for k, v in model.status_codes.items()} | {DIVERGED: "non-finite metric"}}
 
 
 def make_figures(study: Study, store: Store, metrics: pd.DataFrame) -> list[Path]:

@@ -26,8 +26,9 @@ def _parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     _study_args(r)
     r.add_argument("--dry-run", action="store_true", help="print the plan (as `sweep plan`) and stop")
-    r.add_argument("--resume", action="store_true", help="resume a killed run (the default when the "
-                   "output directory holds a run of the same study)")
+    r.add_argument("--resume", action="store_true", help="only resume: exit 2, running nothing, unless "
+                   "--out holds an earlier run of this same study version (without it: resume such a run, "
+                   "grow a changed study's run, or start fresh in an empty --out)")
     r.add_argument("--force", action="store_true", help="start afresh: delete the files an earlier run wrote in "
                    "--out (its parts, manifest, report and listed figures; nothing else) and recompute every row")
     r.add_argument("--allow-changed-code", action="store_true", help="resume although the model's code or "
@@ -112,14 +113,16 @@ def _dispatch(args) -> int:
             from .dryrun import plan_text
 
             print(plan_text(args.study, args.out, overrides=args.overrides, chunk=args.chunk, device=args.device,
-                            max_rows=args.max_rows, force=getattr(args, "force", False)), flush=True)
+                            max_rows=args.max_rows, force=getattr(args, "force", False),
+                            resume=True if getattr(args, "resume", False) else None), flush=True)
         elif args.backend == "ray":
             from .ray_backend import run_ray
 
             if args.overrides:
                 from .errors import InputError
                 raise InputError("overrides are not supported with --backend ray yet; put them in the study file")
-            run_ray(args.study, args.out, address=args.address, force=args.force, chunk=args.chunk,
+            run_ray(args.study, args.out, address=args.address, resume=True if args.resume else None,
+                    force=args.force, chunk=args.chunk,
                     max_rows=args.max_rows, progress=not args.no_progress, figures=not args.no_figures)
         else:
             from .api import run

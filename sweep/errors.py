@@ -10,8 +10,9 @@ class InputError(ValueError):
     """Bad input (study file, options, output path): what is wrong, the value, and what is allowed."""
 
 
-class RunError(InputError):
-    """A run that started and could not go on (disk full, read-only folder): what was kept, how to go on."""
+class RunError(Exception):
+    """A run that started and could not go on (disk full, read-only folder): what was kept, how to go on.
+    Not an InputError: the input was fine, the environment failed."""
 
     def __init__(self, message: str, path: Path | None = None):
         super().__init__(message)
@@ -38,4 +39,4 @@ def describe(err: Exception, source: str = "") -> str:
     return f"Error: {where}{text}. Nothing was run."
 
 
-USER_ERRORS = (InputError, ParamError)
+USER_ERRORS = (InputError, ParamError, RunError)

@@ -1,19 +1,22 @@
 """The model interface, owned by the engine: what a model declares and the pure functions it hands the engine.
 Models depend on this module; the engine never imports a model's code by name (see sweep/registry.py).
 
-A model is a small object with
+A model is a small object with (the `Model` Protocol below lists exactly what the engine uses; subclass
+`ModelBase` for the defaults of everything but the declarations and `build`)
   - `name`: the registered name study files use (`model = "..."`),
-  - `params`: a tuple of `Param` (name, unit, default, bounds, static or traced),
+  - `description`: one line for listings,
+  - `params`: a tuple of `Param` (name, unit, default, bounds, static or traced); `param(name)`,
+    `static_names` and `traced_names` look them up,
   - `metrics`: a tuple of `Metric` (scalar outputs per configuration, one parquet column each),
   - `traces`: a tuple of `Metric` (time-series channels; may be empty),
   - `status_codes`: code -> label for the `status` column (0 must be "ok"),
   - `time_trace`: the name of the time channel among `traces` (None without traces),
   - `check(table)`: cross-field validation over the whole configuration table, raising `ParamError`,
-  - `plan_warnings(table)` (optional): traps in a valid table, shown by `sweep plan`,
+  - `plan_warnings(table)`: traps in a valid table, shown by `sweep plan` (may be empty),
   - `build(static) -> Program`: the compiled structure for one set of static parameters,
-  - `figures_module` (optional): the name of a module inside the model's package whose `FIGURES` dict maps
-    a short name to a figure function fn(out_dir, metrics, traces) -> [paths]; a study names figures by
-    these short names only (study files import nothing).
+  - `figure_functions()`: {short name: fn(out_dir, metrics, traces) -> [paths]}; a study names figures by
+    these short names only (study files import nothing). `ModelBase` reads them from the `FIGURES` dict
+    of the module named by `figures_module` inside the model's package.
 
 `Program.evaluate(traced) -> Output` is a pure function of ONE configuration's traced parameters
 (a dict of scalars or fixed-shape arrays); the engine wraps it in `jax.jit(jax.vmap(...))`.
@@ -185,6 +188,9 @@ class Program:
 
 
 class Model(Protocol):
+    """Everything the engine reads or calls on a model; `ModelBase` is one implementation, any object
+    with these members is another (see MODEL_MEMBERS and `missing_members`)."""
+
     name: str
     description: str
     params: Sequence[Param]
@@ -193,12 +199,40 @@ class Model(Protocol):
     status_codes: Mapping[int, str]
     time_trace: str | None
 
+    @property
+    def static_names(self) -> tuple[str, ...]:
+        """Names of the static (structural) parameters, in declaration order."""
+
+    @property
+    def traced_names(self) -> tuple[str, ...]:
+        """Names of the traced (numeric) parameters, in declaration order."""
+
+    def param(self, name: str) -> Param:
+        """The Param called `name`; KeyError for any other name."""
+
     def check(self, table) -> None:
         """Cross-field checks over the resolved configuration table (a pandas DataFrame with one
         column per parameter). Raise ParamError naming field, value and allowed range."""
 
+    def plan_warnings(self, table) -> list[str]:
+        """Traps in a valid configuration table for `sweep plan`: one sentence each."""
+
     def build(self, static: Mapping[str, Any]) -> Program:
         """Build the program for one combination of static parameters."""
+
+    def figure_functions(self) -> Mapping[str, Callable]:
+        """{short name: fn(out_dir, metrics, traces) -> [paths]}; empty for a model without figures."""
+
+
+MODEL_MEMBERS = ("name", "description", "params", "metrics", "traces", "status_codes", "time_trace",
+                 "static_names", "traced_names", "param", "check", "plan_warnings", "build", "figure_functions")
+_METHODS = ("param", "check", "plan_warnings", "build", "figure_functions")
+
+
+def missing_members(obj) -> list[str]:
+    """The members of the Model interface that `obj` lacks (a method that is not callable counts as missing)."""
+    missing = [m for m in MODEL_MEMBERS if not hasattr(obj, m)]
+    return missing + [m for m in _METHODS if m not in missing and not callable(getattr(obj, m))]
 
 
 # The engine's label for a row whose model reported status 0 while a metric that is not nan_ok is non-finite.

@@ -48,7 +48,7 @@ def bucket_key(model, row: pd.Series) -> tuple:
 
 
 def make_buckets(model, table: pd.DataFrame) -> list[Bucket]:
-    static_names = [p.name for p in model.params if p.static]
+    static_names = list(model.static_names)
     array_names = [p.name for p in model.params if p.kind == "array" and not p.static]
     keycols = pd.DataFrame({n: table[n].map(lambda v: json.dumps(v) if isinstance(v, list) else v)
                             if table[n].dtype == object else table[n] for n in static_names})

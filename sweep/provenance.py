@@ -37,7 +37,7 @@ def differences(before: dict, now: dict) -> list[str]:
     """Human-readable list of what differs between two fingerprints."""
     out = []
     if before.get("model_code_sha256") != now.get("model_code_sha256"):
-        out.append(f"the code of model {now.get('model')!r} (models/{now.get('model')}/ and models/base.py: "
+        out.append(f"the code of model {now.get('model')!r} (its package's sources and sweep/model.py: "
                    f"sha256 {str(before.get('model_code_sha256'))[:12]}... then, "
                    f"{str(now.get('model_code_sha256'))[:12]}... now)")
     vb, vn = before.get("versions", {}) or {}, now.get("versions", {}) or {}

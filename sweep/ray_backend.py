@@ -13,7 +13,6 @@ from .errors import InputError
 from .plan import chunk_name
 
 _RUNNERS: dict = {}  # per worker process: (model, static, precision) -> BucketRunner
-FAULT_ENV = "SWEEP_FAULT_KILL_ONCE"  # fault injection for tests: "<chunk name>" dies once in its worker
 
 
 def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: str, sub_table,
@@ -31,12 +30,6 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
     import jax
     from . import registry
 
-    fault = os.environ.get(FAULT_ENV)
-    if fault == name:
-        marker = Path(out) / f".fault-{name}"
-        if not marker.exists():
-            marker.write_text("killed once")
-            os._exit(1)
     key = (model_name, json.dumps(static, sort_keys=True), precision)
     runner = _RUNNERS.get(key)
     if runner is None:
@@ -49,15 +42,15 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
     return name, chunk_info(res), res.compile_s, res.run_s, len(sub_table), parts
 
 
-def run_ray(study_path, out=None, *, address: str | None = None, force: bool = False, chunk: int | None = None,
-            max_rows=None, progress: bool = True, figures: bool = True, num_cpus: int | None = None,
-            max_retries: int = 3):
+def run_ray(study_path, out=None, *, address: str | None = None, resume: bool | None = None, force: bool = False,
+            chunk: int | None = None, max_rows=None, progress: bool = True, figures: bool = True,
+            num_cpus: int | None = None, max_retries: int = 3):
     try:
         import ray
     except ImportError:
         raise InputError("backend = 'ray' needs Ray: pip install -e '.[ray]'") from None
     kwargs = {"max_rows": max_rows} if max_rows else {}
-    ctx: RunContext = start(study_path, out, force=force, chunk=chunk, device="cpu", **kwargs)
+    ctx: RunContext = start(study_path, out, resume=resume, force=force, chunk=chunk, device="cpu", **kwargs)
     try:
         _run_tasks(ray, ctx, address, progress, num_cpus, max_retries)
     except BaseException as e:

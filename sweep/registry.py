@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from importlib.metadata import entry_points
 
-from .model import ParamError
+from .model import ParamError, missing_members
 
 GROUP = "sweep.models"
 
@@ -23,4 +23,12 @@ def get_model(name: str):
     eps = _entry_points()
     if not isinstance(name, str) or name not in eps:
         raise ParamError("model", name, f"model must be one of {sorted(eps)}")
-    return eps[name].load()
+    model = eps[name].load()
+    missing = missing_members(model)
+    if missing:
+        raise TypeError(f"model {name!r} ({eps[name].value}) lacks {missing} of the model interface "
+                        f"(sweep.model.Model; subclass sweep.model.ModelBase for the defaults)")
+    if model.name != name:
+        raise TypeError(f"model registered as {name!r} ({eps[name].value}) calls itself {model.name!r}; "
+                        f"the entry-point name and the model's name must be the same")
+    return model

@@ -32,12 +32,19 @@ class Carried:
 
 def mode_of(previous: dict | None, out: Path, study, table: pd.DataFrame, fingerprint: dict,
             resume: bool | None, allow_changed_code: bool) -> str:
-    """'fresh', 'resume' or 'grow'; an InputError where the folder must not be used."""
+    """'fresh', 'resume' or 'grow'; an InputError where the folder must not be used.
+
+    resume=None: whatever the folder holds (nothing: fresh; this study: resume; a changed version: grow).
+    resume=True (`--resume`): only 'resume'; False: only 'fresh'. Anything else is an error, before any
+    compute or write."""
     if previous is None:
+        if resume is True:
+            raise InputError(f"--resume: output directory {str(out)!r} holds no earlier run to resume; check "
+                             f"--out, or leave out --resume to start a fresh run")
         return "fresh"
     if resume is False:
         raise InputError(f"output directory {str(out)!r} holds an earlier run of this study; resume it "
-                         f"(resume=True), choose another out, or pass force=True to start afresh")
+                         f"(resume=None or True), choose another out, or pass force=True to start afresh")
     prev_study = previous["study"]
     if prev_study.get("name") != study.name or previous.get("model") != study.model.name:
         raise InputError(f"output directory {str(out)!r} holds results of study {prev_study.get('name')!r} "
@@ -50,6 +57,10 @@ def mode_of(previous: dict | None, out: Path, study, table: pd.DataFrame, finger
                          f"rerun afresh with --force, choose another --out, or pass --allow-changed-code to "
                          f"resume anyway (the manifest then records both)")
     same = prev_study.get("sha256") == study.sha256 and previous["table_hash"] == table_hash(table["config_id"])
+    if not same and resume is True:
+        raise InputError(f"--resume: the study changed since the run in {str(out)!r} (another version of "
+                         f"{study.name!r}), so there is nothing to resume; leave out --resume to keep its rows "
+                         f"whose config_id is unchanged and compute the new ones, or pass --force to recompute all")
     return "resume" if same else "grow"
 
 

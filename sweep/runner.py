@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-from .model import Output
+from .model import DIVERGED, Output
 
 from .plan import Bucket
 from .study import CASE_LABEL
@@ -169,7 +169,7 @@ class BucketRunner:
         labels = np.empty(n, dtype=object)
         for c in np.unique(codes):   # per distinct code, not per row
             labels[codes == c] = model.status_codes.get(int(c), f"status_{int(c)}")
-        labels[(codes == 0) & bad] = "diverged"
+        labels[(codes == 0) & bad] = DIVERGED
         cols["status"] = labels
         return pd.DataFrame(cols)
 

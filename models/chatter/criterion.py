@@ -26,13 +26,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .linalg3 import mv
+from .linalg3 import mv, unit
 
-
-
-def _unit(v):
-    n = jnp.sqrt(jnp.sum(v * v))
-    return v / jnp.where(n > 0, n, 1.0)
 
 
 DEFORMATIONS = ("mode", "deflection", "lowest_mode")
@@ -51,14 +46,14 @@ def structural_modes(K, M):
 def deformation_ratio(Kinv, w2, V, f, kind: str):
     """A (unit, A . f >= 0) from the compliance Kinv and the modes (w2, V), all in the cutting frame."""
     if kind == "deflection":
-        return _unit(mv(Kinv, f))
+        return unit(mv(Kinv, f))
     if kind in ("mode", "lowest_mode"):
         if kind == "lowest_mode":
             v = V[:, 0]
         else:
             share = jnp.sum(f[:, None] * V, axis=0) ** 2 / w2
             v = mv(V, (jnp.arange(3) == jnp.argmax(share)).astype(V.dtype))
-        v = _unit(v)
+        v = unit(v)
         return jnp.where(jnp.dot(v, f) >= 0, v, -v)
     raise ValueError(f"deformation must be one of {DEFORMATIONS}, not {kind!r}")
 

@@ -71,11 +71,6 @@ class Cut(NamedTuple):
     f_z: jnp.ndarray    # m, feed per tooth
 
 
-def _unit(v):
-    n = jnp.sqrt(jnp.sum(v * v))
-    return v / jnp.where(n > 0, n, 1.0)
-
-
 def _spd3(A):
     """Sylvester's criterion for a symmetric 3x3 (strict)."""
     m1 = A[0, 0]

@@ -23,22 +23,17 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .linalg3 import rot
+from .linalg3 import rot, unit
 from .robot import Robot, cartesian
 
 WORKPIECE_FRAMES = ("tilt", "reference")
 FRAME_TOL = 1e-4  # "tilt": 1 + cos(angle to straight up) below this; "reference": |ref x z_w|^2 below this
 
 
-def _unit(v):
-    n = jnp.sqrt(jnp.sum(v * v))
-    return v / jnp.where(n > 0, n, 1.0)
-
-
 def workpiece_frame(axis, kind: str = "tilt", reference=(1.0, 0.0, 0.0)):
     """(W, ok): W [3,3] with columns x_w, y_w, z_w in base coordinates for a tool axis (spindle -> tip);
     ok False where the chosen rule is undefined (see the module docstring)."""
-    z = -_unit(axis)
+    z = -unit(axis)
     if kind == "tilt":
         # shortest rotation e_z -> z applied to e_x (Rodrigues): x = e_x + v x e_x + v x (v x e_x) / (1 + c)
         c = z[2]
@@ -48,12 +43,12 @@ def workpiece_frame(axis, kind: str = "tilt", reference=(1.0, 0.0, 0.0)):
         ex = jnp.array([1.0, 0.0, 0.0], z.dtype)
         x = ex + jnp.cross(v, ex) + jnp.cross(v, jnp.cross(v, ex)) / den
     elif kind == "reference":
-        ref = _unit(jnp.asarray(reference, z.dtype))
+        ref = unit(jnp.asarray(reference, z.dtype))
         x = ref - jnp.dot(ref, z) * z
         ok = jnp.sum(x * x) > FRAME_TOL
     else:
         raise ValueError(f"workpiece_frame must be one of {WORKPIECE_FRAMES}, not {kind!r}")
-    x = _unit(x - jnp.dot(x, z) * z)
+    x = unit(x - jnp.dot(x, z) * z)
     return jnp.stack([x, jnp.cross(z, x), z], axis=1), ok
 
 

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .linalg3 import unit
 from .robot import Robot, frames, link_poses, tool_rotation
 
 POS_TOL_M = 1e-4
@@ -40,24 +41,19 @@ BRANCH_NAMES = tuple(f"{'front' if b < 4 else 'back'}/{'elbow0' if (b // 2) % 2 
 IK_SELECT = ("reference", "margin", "eig")
 
 
-def _unit(v):
-    n = jnp.sqrt(jnp.sum(v * v))
-    return v / jnp.where(n > 0, n, 1.0)
-
-
 def _signed_angle(u, v, axis):
     """Angle rotating u onto v about axis (u, v taken in the plane normal to axis)."""
     return jnp.arctan2(jnp.dot(jnp.cross(u, v), axis), jnp.dot(u, v))
 
 
 def target_rotation(tip_m, axis, tool_angle_rad, flip_x: bool):
-    z = _unit(axis)
+    z = unit(axis)
     radial = jnp.stack([tip_m[0], tip_m[1], jnp.zeros_like(tip_m[0])])
     ref = radial - jnp.dot(radial, z) * z
     alt = jnp.array([1.0, 0.0, 0.0], z.dtype)
     alt = alt - jnp.dot(alt, z) * z
     nr = jnp.sqrt(jnp.sum(ref * ref))
-    x0 = _unit(jnp.where(nr > 1e-3, ref, alt))
+    x0 = unit(jnp.where(nr > 1e-3, ref, alt))
     if flip_x:
         x0 = -x0
     y0 = jnp.cross(z, x0)

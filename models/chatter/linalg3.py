@@ -21,6 +21,12 @@ def sym_inv3(G):
     return adj / det, det
 
 
+def unit(v):
+    """v / |v|; the zero vector stays zero (no NaN)."""
+    n = jnp.sqrt(jnp.sum(v * v))
+    return v / jnp.where(n > 0, n, 1.0)
+
+
 def mm(A, B):
     """A @ B for small matrices as multiply + reduce (fuses on GPU; no cuBLAS call, no TF32)."""
     return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
