@@ -17,25 +17,6 @@ def _table(**cols):
     return pd.DataFrame(data)
 
 
-def test_declarations_are_consistent():
-    pnames = [p.name for p in MODEL.params]
-    mnames = [m.name for m in MODEL.metrics]
-    assert len(set(pnames)) == len(pnames) and len(set(mnames)) == len(mnames)
-    assert not set(pnames) & set(mnames), "a metric column would shadow a parameter column"
-    assert MODEL.status_codes[0] == "ok"
-    for p in MODEL.params:
-        p.coerce(p.default)
-
-
-@pytest.mark.parametrize("name,value", [("teeth", 0), ("immersion", 0.0), ("immersion", 1.2),
-                                        ("feed_per_tooth_mm", 0.0), ("k_xx", -1e6), ("milling", "sideways"),
-                                        ("posture_mode", "cartesian"), ("deformation", "guess")])
-def test_param_bounds(name, value):
-    with pytest.raises(ParamError) as e:
-        MODEL.param(name).coerce(value)
-    assert name in str(e.value)
-
-
 def test_immersion_one_is_allowed():
     assert MODEL.param("immersion").coerce(1.0) == 1.0
 

@@ -1,0 +1,116 @@
+"""A model package that lives outside this repository, registered the way an installed package is: a folder
+holding the package and its `<dist>.dist-info` (METADATA + entry_points.txt in the group `sweep.models`);
+with the folder on sys.path (or PYTHONPATH), importlib.metadata finds the entry point.
+
+The model (`ext_decay`, x(t) = x0 exp(-t / tau_s)) is a plain class, not a ModelBase subclass: it implements
+the Model Protocol of sweep.model itself. `ext_broken` is registered too and lacks `build`.
+
+Fault injection for the Ray test lives here, not in the product: with DIE_ONCE_ENV set to a file path, the
+first process that traces the model's program creates that file and exits at once (a worker dying while
+compiling); every later trace (Ray's retry) runs normally.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+PACKAGE = "ext_decay_model"
+NAME = "ext_decay"
+DIE_ONCE_ENV = "EXT_DECAY_DIE_ONCE"
+
+_SOURCE = f'''
+import os
+
+import jax.numpy as jnp
+
+from sweep.model import DEFAULT_STATUS, Metric, Output, Param, Program
+
+
+def _die_once():
+    marker = os.environ.get({DIE_ONCE_ENV!r})
+    if not marker:
+        return
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return
+    os._exit(1)
+
+
+class Decay:
+    name = {NAME!r}
+    description = "x(t) = x0 exp(-t / tau_s), sampled at n_steps points"
+    params = (Param("x0_m", "m", 1.0, low=-10.0, high=10.0),
+              Param("tau_s", "s", 1.0, low=0.0, low_open=True, high=100.0),
+              Param("duration_s", "s", 2.0, low=0.0, low_open=True, high=100.0),
+              Param("n_steps", "-", 20, kind="int", static=True, low=2, high=10000))
+    metrics = (Metric("x_final_m", "m", "x at duration_s"),)
+    traces = (Metric("t_s", "s", "time"), Metric("x_m", "m", "x(t)"))
+    status_codes = DEFAULT_STATUS
+    time_trace = "t_s"
+
+    def param(self, name):
+        for p in self.params:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    @property
+    def static_names(self):
+        return tuple(p.name for p in self.params if p.static)
+
+    @property
+    def traced_names(self):
+        return tuple(p.name for p in self.params if not p.static)
+
+    def check(self, table):
+        return None
+
+    def plan_warnings(self, table):
+        return []
+
+    def figure_functions(self):
+        return {{}}
+
+    def build(self, static):
+        n = int(static["n_steps"])
+
+        def evaluate(traced, prepared=None):
+            _die_once()  # at trace time: only when the test sets the variable
+            t = jnp.linspace(0.0, 1.0, n) * traced["duration_s"]
+            x = traced["x0_m"] * jnp.exp(-t / traced["tau_s"])
+            return Output(metrics={{"x_final_m": x[-1]}}, traces={{"t_s": t, "x_m": x}})
+
+        return Program(evaluate=evaluate, bytes_per_config=64 * n)
+
+
+class Broken:
+    name = "ext_broken"
+    description = "registered, but no build()"
+    params = ()
+    metrics = ()
+    traces = ()
+    status_codes = DEFAULT_STATUS
+    time_trace = None
+
+
+MODEL = Decay()
+BROKEN = Broken()
+'''
+
+
+def install(folder: Path) -> Path:
+    """Write the package and its dist-info into `folder`; returns the folder to put on sys.path."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / PACKAGE).mkdir(exist_ok=True)
+    (folder / PACKAGE / "__init__.py").write_text(_SOURCE)
+    info = folder / f"{PACKAGE}-0.1.dist-info"
+    info.mkdir(exist_ok=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {PACKAGE}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[sweep.models]\n{NAME} = {PACKAGE}:MODEL\n"
+                                           f"ext_broken = {PACKAGE}:BROKEN\n")
+    return folder
+
+
+def exact_final(x0_m: float, tau_s: float, duration_s: float) -> float:
+    return x0_m * math.exp(-duration_s / tau_s)

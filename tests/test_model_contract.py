@@ -1,0 +1,119 @@
+"""The parameter contract every registered model keeps (one copy for all models; model tests check only
+what is specific to their model): declarations the engine relies on, defaults that pass their own checks,
+and a ParamError naming the field for every out-of-range or wrong-kind value, before any compute."""
+import math
+
+import pandas as pd
+import pytest
+
+from sweep import registry
+from sweep.model import Metric, Param, ParamError, Program, missing_members
+
+MODELS = registry.available()
+RESERVED = {"config_id", "row", "status", "case", "step"}  # columns the engine adds to the tables
+
+
+@pytest.fixture(scope="module", params=MODELS)
+def model(request):
+    return registry.get_model(request.param)
+
+
+def defaults_table(model) -> pd.DataFrame:
+    return pd.DataFrame([{p.name: p.default for p in model.params}])
+
+
+def test_the_builtin_models_are_registered():
+    assert {"chatter", "lobes", "oscillator", "tether"} <= set(MODELS)
+
+
+def test_interface_is_complete(model):
+    assert missing_members(model) == []
+    assert isinstance(model.name, str) and model.name and isinstance(model.description, str)
+    assert all(isinstance(p, Param) for p in model.params)
+    assert all(isinstance(m, Metric) for m in (*model.metrics, *model.traces))
+    assert model.static_names == tuple(p.name for p in model.params if p.static)
+    assert model.traced_names == tuple(p.name for p in model.params if not p.static)
+    for p in model.params:
+        assert model.param(p.name) is p
+    with pytest.raises(KeyError):
+        model.param("no_such_parameter")
+
+
+def test_defaults_pass_their_own_checks(model):
+    for p in model.params:
+        value = p.coerce(p.default)
+        assert p.coerce(value) == value, p.name  # canonical form is stable
+        if p.low is not None and p.high is not None:
+            assert p.low < p.high or (p.low == p.high and not (p.low_open or p.high_open)), p.name
+        if p.choices is not None:
+            assert len(set(p.choices)) == len(p.choices) and value in p.choices, p.name
+        if p.kind == "str":
+            assert p.static, p.name
+    model.check(defaults_table(model))
+    assert isinstance(model.plan_warnings(defaults_table(model)), list)
+
+
+def test_names_are_unique_and_carry_units(model):
+    params = [p.name for p in model.params]
+    metrics = [m.name for m in model.metrics]
+    traces = [m.name for m in model.traces]
+    for names in (params, metrics, traces):
+        assert len(set(names)) == len(names), names
+    assert not set(params) & set(metrics), "a metric column would shadow a parameter column"
+    assert not (set(params) | set(metrics)) & RESERVED and not set(traces) & RESERVED
+    for d in (*model.params, *model.metrics, *model.traces):
+        assert isinstance(d.unit, str) and d.unit.strip(), f"{d.name} declares no unit ('-' if dimensionless)"
+    for m in (*model.metrics, *model.traces):
+        assert m.dtype in ("float", "int", "bool") and isinstance(m.nan_ok, bool), m.name
+
+
+def test_status_codes_and_time_trace(model):
+    codes = dict(model.status_codes)
+    assert codes[0] == "ok"
+    assert all(isinstance(k, int) and isinstance(v, str) and v for k, v in codes.items())
+    assert len(set(codes.values())) == len(codes)
+    if model.traces:
+        assert model.time_trace in [m.name for m in model.traces]
+    else:
+        assert model.time_trace is None
+
+
+def test_build_of_the_default_structure_returns_a_program(model):
+    prog = model.build({name: model.param(name).default for name in model.static_names})
+    assert isinstance(prog, Program) and callable(prog.evaluate)
+    assert isinstance(prog.bytes_per_config, int) and prog.bytes_per_config > 0
+    assert set(prog.shared) <= set(model.traced_names)
+    assert (prog.prepare is None) == (not prog.shared)
+
+
+def test_figure_registry_maps_short_names_to_functions(model):
+    figs = model.figure_functions()
+    assert all(isinstance(k, str) and k and callable(f) for k, f in figs.items())
+
+
+def bad_values(p: Param) -> list:
+    """Values outside the bounds or choices of p, and one of the wrong kind."""
+    out = []
+    if p.choices is not None:
+        out.append(p.default + "_not_a_choice" if p.kind == "str" else max(p.choices) + 1)
+    if p.kind in ("int", "float"):
+        cast = int if p.kind == "int" else float
+        if p.low is not None:
+            out.append(cast(p.low) if p.low_open else cast(p.low - max(1, abs(p.low))))
+        if p.high is not None:
+            out.append(cast(p.high) if p.high_open else cast(p.high + max(1, abs(p.high))))
+    out.append({"float": "1.0", "int": 2.5, "bool": "yes", "str": 3, "array": "x"}[p.kind])
+    if p.kind == "float":
+        out.append(math.nan)
+    return out
+
+
+def test_every_bad_value_is_a_param_error_naming_the_field(model):
+    checked = 0
+    for p in model.params:
+        for v in bad_values(p):
+            with pytest.raises(ParamError) as e:
+                p.coerce(v)
+            assert e.value.field_name == p.name and p.name in str(e.value), (p.name, v)
+            checked += 1
+    assert checked >= len(model.params)
