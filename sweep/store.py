@@ -48,23 +48,12 @@ TMP_RE = re.compile(r"^\..+\.tmp-\d+$")
 ENGINE_DIRS = ("metrics", "traces", "figures")
 MAX_COMPONENT_BYTES = 255
 
-# Fault injection for the tests: called as FAULT_HOOK(point, name) at each step of a write, where point is
-# "tmp-written" (before a rename), "renamed" (after it) or "manifest" (before the manifest update of a
-# chunk), and name is "metrics/part-....parquet", "traces/part-....parquet", "manifest.json" or the chunk.
-FAULT_HOOK = None
-
-
 def now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 def table_hash(config_ids) -> str:
     return hashlib.sha256("\n".join(config_ids).encode()).hexdigest()
-
-
-def _fault(point: str, name: str) -> None:
-    if FAULT_HOOK is not None:
-        FAULT_HOOK(point, name)
 
 
 def _tmp_path(path: Path) -> Path:
@@ -81,18 +70,15 @@ def write_failed(path: Path, err: OSError) -> RunError:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write data to path so that path holds either its old content or all of data, never a mix."""
     tmp = _tmp_path(path)
-    label = f"{path.parent.name}/{path.name}" if path.parent.name in ("metrics", "traces") else path.name
     try:
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        _fault("tmp-written", label)
         os.replace(tmp, path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
         raise write_failed(path, e) from None
-    _fault("renamed", label)
 
 
 def parquet_bytes(df: pd.DataFrame) -> bytes:
@@ -336,7 +322,6 @@ class Store:
         return parts
 
     def mark_done(self, name: str, info: dict, parts: dict) -> None:
-        _fault("manifest", name)
         self.manifest["chunks"][name].update(state="done", finished_at=now(), parts=parts, **info)
         self.save_manifest()
 

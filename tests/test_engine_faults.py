@@ -13,8 +13,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import store_faults
 import sweep
-import sweep.store as store_mod
 from sweep.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,7 +70,7 @@ def kill_at(monkeypatch, when):
         calls.append((point, name))
         if when(point, name, len(calls)):
             raise Killed(f"{point} {name}")
-    monkeypatch.setattr(store_mod, "FAULT_HOOK", hook)
+    store_faults.install(monkeypatch.setattr, hook)
     return calls
 
 
@@ -94,7 +94,7 @@ def test_kill_at_a_write_step_then_resume(reference, tmp_path, monkeypatch, poin
     kill_at(monkeypatch, lambda p, n, k: p == point and n == target and k > 2)
     with pytest.raises(Killed):
         sweep.run(path, out=out, chunk=2, progress=False)
-    monkeypatch.setattr(store_mod, "FAULT_HOOK", None)
+    store_faults.install(monkeypatch.setattr, None)
     sweep.run(path, out=out, progress=False)
     same_as_reference(out, reference)
 
@@ -110,7 +110,7 @@ def test_kill_at_random_points_twice_then_resume(reference, tmp_path, monkeypatc
             sweep.run(path, out=out, chunk=2, progress=False)
         except Killed:
             pass
-    monkeypatch.setattr(store_mod, "FAULT_HOOK", None)
+    store_faults.install(monkeypatch.setattr, None)
     sweep.run(path, out=out, progress=False)
     same_as_reference(out, reference)
 
@@ -193,7 +193,7 @@ def test_a_foreign_part_renamed_into_place_before_the_manifest_update_is_recompu
     kill_at(monkeypatch, lambda p, n, k: p == "renamed" and n == "metrics/part-b000-c00002.parquet")
     with pytest.raises(Killed):
         sweep.run(path, out=out, chunk=2, progress=False)
-    monkeypatch.setattr(store_mod, "FAULT_HOOK", None)
+    store_faults.install(monkeypatch.setattr, None)
     shutil.copy(out / "metrics" / "part-b000-c00000.parquet", out / "metrics" / "part-b000-c00002.parquet")
     sweep.run(path, out=out, progress=False)
     assert "repaired b000-c00002: metrics part holds other configurations than this chunk's" in \
@@ -267,9 +267,9 @@ def test_disk_full_mid_run_keeps_the_saved_rows_and_resumes_once_space_is_back(r
         if point == "renamed" and name == "manifest.json" and not filled and (out / "metrics").exists() and \
                 len(list((out / "metrics").iterdir())) == 2:
             filled.append(fill(disk))
-    monkeypatch.setattr(store_mod, "FAULT_HOOK", hook)
+    store_faults.install(monkeypatch.setattr, hook)
     rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
-    monkeypatch.setattr(store_mod, "FAULT_HOOK", None)
+    store_faults.install(monkeypatch.setattr, None)
     assert filled and rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
     assert "the disk is full" in err and "4 of 12 rows are saved" in err and "rerun the same command" in err
     assert not [p for p in out.rglob("*") if ".tmp-" in p.name]
@@ -318,11 +318,12 @@ def test_sigkill_of_a_real_process_mid_write_resumes(reference, tmp_path):
     """The one fault the in-process hooks cannot stand in for: the kernel killing the process (no Python
     unwinding at all), here with the kill landing inside a part write (a stop signal held it there)."""
     path, out = copy_study(reference, tmp_path), tmp_path / "out"
-    script = ("import os, signal, sys, sweep, sweep.store as s\n"
+    script = (f"import os, signal, sys\nsys.path.insert(0, {str(ROOT / 'tests')!r})\n"
+              "import store_faults, sweep\n"
               "def hook(point, name):\n"
               "    if point == 'tmp-written' and name == 'metrics/part-b001-c00001.parquet':\n"
               "        print('paused', flush=True); os.kill(os.getpid(), signal.SIGSTOP)\n"
-              "s.FAULT_HOOK = hook\n"
+              "store_faults.install(setattr, hook)\n"
               f"sweep.run({str(path)!r}, out={str(out)!r}, chunk=2, progress=False)\n")
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     p = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)

@@ -13,8 +13,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import store_faults
 import sweep
-import sweep.store as store_mod
 from sweep.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -215,11 +215,11 @@ def test_a_grown_study_keeps_every_unchanged_row_and_computes_only_the_new_ones(
     grown_text = STUDY.replace("zeta = [0.0, 0.1, 0.5]", "zeta = [0.0, 0.05, 0.1, 0.5]")
     path.write_text(grown_text)
     # a kill in the middle of the first grown run, then the resume: the same as one uninterrupted grow
-    monkeypatch.setattr(store_mod, "FAULT_HOOK", lambda p, n: (_ for _ in ()).throw(KeyboardInterrupt())
+    store_faults.install(monkeypatch.setattr, lambda p, n: (_ for _ in ()).throw(KeyboardInterrupt())
                         if (p, n) == ("renamed", "metrics/part-b000-c00000.parquet") else None)
     with pytest.raises(sweep.Interrupted):
         sweep.run(path, out=out, progress=False)
-    monkeypatch.setattr(store_mod, "FAULT_HOOK", None)
+    store_faults.install(monkeypatch.setattr, None)
     err = capsys.readouterr().err
     assert "12 rows kept (same config_id), 0 rows no longer in the study dropped, 4 to compute" in err
     grown = sweep.run(path, out=out, progress=False)
