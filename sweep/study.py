@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from . import registry
-from .model import ParamError
+from .model import Model, ParamError
 
 from .errors import InputError
 from .overrides import apply_overrides
@@ -49,7 +49,7 @@ class Sample:
 class Study:
     path: Path
     text: str
-    model: Any
+    model: Model
     name: str
     description: str = ""
     fixed: dict[str, Any] = field(default_factory=dict)

@@ -9,7 +9,8 @@ import pytest
 import external_model as ext
 import sweep
 from sweep import registry
-from sweep.cli import main
+from sweep.cli import info, main
+from sweep.dryrun import plan_text
 from sweep.model import MODEL_MEMBERS, ModelBase, missing_members
 
 STUDY = {"model": ext.NAME, "name": "ext", "fixed": {"duration_s": 3.0},
@@ -35,6 +36,10 @@ def test_external_model_is_listed_and_runs(external, tmp_path):
     assert len(first) == 11 and first["t_s"].iloc[-1] == pytest.approx(3.0)
     m = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert m["model"] == ext.NAME and m["columns"]["time_trace"] == "t_s"
+    plan = plan_text(STUDY, tmp_path / "fresh")
+    assert "ext (model ext_decay)" in plan
+    assert "rows      8 (3 with traces) in 2 buckets" in plan and "warnings  none" in plan
+    assert ext.NAME in info()
 
 
 def test_a_model_without_a_member_of_the_interface_is_refused_naming_it(external):
