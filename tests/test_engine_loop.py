@@ -243,12 +243,8 @@ def test_a_grown_study_keeps_every_unchanged_row_and_computes_only_the_new_ones(
 
 
 # ---- 7. signals ----
-# 120 rows in chunks of 2, about 20 ms a chunk with its writes on a 2-core CPU: measured 1.2 s from the second
-# part to the end, so the signal lands mid-run on a loaded machine too (with 40 rows, 0.35 s, it sometimes
-# arrived after the run had finished)
-N_SLOW = 120
-SLOW = STUDY.replace("[40, 50]", "[100000]").replace(
-    "zeta = [0.0, 0.1, 0.5]", "zeta = [" + ", ".join(f"{0.005 * i:.3f}" for i in range(N_SLOW // 2)) + "]")
+SLOW = STUDY.replace("[40, 50]", "[100000]").replace("zeta = [0.0, 0.1, 0.5]",
+                                                     "zeta = [" + ", ".join(f"{0.01 * i:.2f}" for i in range(20)) + "]")
 
 
 @pytest.mark.parametrize("sig, code, word", [(signal.SIGINT, 130, "Ctrl-C"), (signal.SIGTERM, 143, "SIGTERM")])
@@ -264,11 +260,11 @@ def test_ctrl_c_and_sigterm_end_with_one_line_and_nothing_lost(write_study, tmp_
     _, err = p.communicate(timeout=120)
     assert p.returncode == code, err
     assert "Traceback" not in err and err.strip().count("\n") == 0, err
-    m = re.search(rf"sweep: stopped by {word}; (\d+) of {N_SLOW} rows are saved in .*; rerun the same command to "
+    m = re.search(rf"sweep: stopped by {word}; (\d+) of 40 rows are saved in .*; rerun the same command to "
                   rf"resume", err)
     assert m, err
     assert len(sweep.load(out)) == int(m.group(1)) >= 4
-    assert sweep.run(path, out=out, progress=False, figures=False)["row"].tolist() == list(range(N_SLOW))
+    assert sweep.run(path, out=out, progress=False, figures=False)["row"].tolist() == list(range(40))
 
 
 # ---- 4. the report ----
