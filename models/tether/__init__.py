@@ -4,13 +4,15 @@ See models/tether/README.md for the geometry, the parameters, the metrics and th
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pandas as pd
 
 from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
-from .build import Geometry
+from .build import Geometry, bridle_problem
+from .options import AntennaDrag, AttachAxes, Bridle, DragModel, Integrator, Jacobian, MatmulPrecision, Solver, choices
 from .status import LABELS as STATUS_LABELS
 
 TRACES = (
@@ -74,11 +76,11 @@ PARAMS = (
     P("drone_mass_kg", "kg", 5.0, "mass of the attachment body on the slide joint(s)", static=True,
       low=0.0, low_open=True, high=1000.0),
     P("attach_axes", "-", "x", "slide joints of the attachment point: 'x' or 'xyz'", kind="str",
-      choices=("x", "xyz")),
+      choices=choices(AttachAxes)),
     P("integrator", "-", "implicitfast", "MuJoCo integrator (both treat joint damping implicitly; RK4 is not offered: "
       "explicit damping on the armature-sized twist inertia diverges at any practical dt)", kind="str",
-      choices=("implicitfast", "Euler")),
-    P("solver", "-", "Newton", "constraint solver", kind="str", choices=("Newton", "CG")),
+      choices=choices(Integrator)),
+    P("solver", "-", "Newton", "constraint solver", kind="str", choices=choices(Solver)),
     P("solver_iterations", "-", 4, "constraint solver iterations (1 for reverse-mode gradients)", kind="int",
       static=True, low=1, high=100),
     P("ls_iterations", "-", 4, "line-search iterations", kind="int", static=True, low=1, high=100),
@@ -89,21 +91,21 @@ PARAMS = (
       low=0.0, low_open=True, high=0.9999),
     P("jacobian", "-", "dense", "MuJoCo opt.jacobian: 'dense' (default: the mass matrix of a chain is dense anyway; "
       "faster compile and run, see README), 'sparse', 'auto' (MJX: sparse from nv 60)", kind="str",
-      choices=("dense", "sparse", "auto")),
+      choices=choices(Jacobian)),
     P("bridle", "-", "connect", "'connect': flexible branches closed by connect equalities; 'rigid': bridle + "
       "antenna one rigid body on a ball joint at the split point (no constraint rows; see README)", kind="str",
-      choices=("connect", "rigid")),
+      choices=choices(Bridle)),
     P("matmul_precision", "-", "highest", "float32 matmul precision of the whole rollout: 'highest' (full "
       "float32; the default), 'high' (bf16x3 / TF32 where the platform offers it) or 'default' (the platform's: "
       "TF32 on NVIDIA GPUs, where the connect bridle diverges; see README)", kind="str",
-      choices=("highest", "high", "default")),
+      choices=choices(MatmulPrecision)),
     P("steps_per_iteration", "-", 1, "MuJoCo steps per iteration of the compiled inner loop (loop unrolling: "
       "speed only, the results are the same)", kind="int", static=True, low=1, high=50),
     P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
-      choices=("paper", "crossflow")),
+      choices=choices(DragModel)),
     P("antenna_drag", "-", "paper", "antenna drag law: 'paper' (front area 2 Ro h times |cos tilt|, Eq. 3 "
       "applied to the ring) or 'projected' (area the flow sees, edge + face)", kind="str",
-      choices=("paper", "projected")),
+      choices=choices(AntennaDrag)),
     P("dt_s", "s", 0.001, "time step", static=True, low=0.0, low_open=True, high=0.05),
     P("duration_s", "s", 60.0, "simulated time", static=True, low=0.0, low_open=True, high=1e5),
     P("record_dt_s", "s", 0.05, "interval of the recorded samples (a multiple of dt_s)", static=True,
@@ -147,15 +149,14 @@ PARAMS = (
     P("ext_force_t_s", "s", 0.0, "time from which ext_force_n acts", low=0.0),
 )
 
-STATIC_GEOM = ("n_links", "branch_links", "n_branches", "attach_radius_m", "tether_length_m", "branch_length_m",
-               "tether_diameter_m", "tether_mass_per_m", "antenna_mass_kg", "antenna_r_out_m", "antenna_r_in_m",
-               "antenna_height_m", "drone_mass_kg", "attach_axes",
-               "integrator", "dt_s", "solver", "solver_iterations", "ls_iterations",
-               "eq_timeconst_s", "eq_dmax", "bridle", "jacobian")
+STATIC_GEOM = tuple(f.name for f in dataclasses.fields(Geometry))   # the static params the MjModel is built from
+_DEFAULTS = {p.name: p.default for p in PARAMS}
+BRIDLE_FIELDS = ("attach_radius_m", "branch_length_m", "antenna_r_out_m", "antenna_r_in_m")  # bridle_problem's
 
 
 def geometry(static) -> Geometry:
-    return Geometry(**{k: static[k] for k in STATIC_GEOM})
+    """The Geometry of a set of static values; a field not given takes its Param default (the only defaults)."""
+    return Geometry(**{k: static[k] if k in static else _DEFAULTS[k] for k in STATIC_GEOM})
 
 
 def steps(static) -> tuple[int, int]:
@@ -180,41 +181,22 @@ class Tether(ModelBase):
         return {p.name: p.default for p in self.params}
 
     def check(self, table) -> None:
-        """Vectorised over the table (a million-row sweep is checked in well under a second); each error
-        names the first offending row."""
-        col = lambda k: (table[k] if k in table.columns else  # noqa: E731
-                         __import__("pandas").Series([self.param(k).default] * len(table), index=table.index))
-
-        def first_bad(mask, k, allowed, value=None):
-            mask = np.asarray(mask, dtype=bool)
-            if mask.any():
-                r = table.index[int(np.argmax(mask))]
-                v = col(k).loc[r] if value is None else value(r)
-                raise ParamError(k, v.item() if hasattr(v, "item") else v, allowed, f"row {r}")
-
-        for k in ("n_links", "dt_s", "duration_s"):
-            first_bad(~(col(k).to_numpy() > 0), k, f"{k} must be > 0")
-        first_bad(col("damping").to_numpy() < 0, "damping", "damping must be >= 0")
-        ro, ri = col("antenna_r_out_m").to_numpy(float), col("antenna_r_in_m").to_numpy(float)
-        bad = ~((0 <= ri) & (ri < ro))
-        if bad.any():
-            first_bad(bad, "antenna_r_in_m", f"antenna_r_in_m must be in [0, antenna_r_out_m = "
-                      f"{ro[int(np.argmax(bad))]})")
-        ar, bl = col("attach_radius_m").to_numpy(float), col("branch_length_m").to_numpy(float)
-        bad = ~((0 < ar) & (ar < bl))
-        if bad.any():
-            i = int(np.argmax(bad))
-            first_bad(bad, "attach_radius_m", f"attach_radius_m must be in (0, branch_length_m = {bl[i]}): "
-                      "a branch cannot reach a point farther than its length")
-        bad = ar > ro
-        if bad.any():
-            first_bad(bad, "attach_radius_m", f"attach_radius_m must be <= antenna_r_out_m = "
-                      f"{ro[int(np.argmax(bad))]}: the branches attach to the ring")
+        """The relations between fields (each field's own range is its Param's, checked before this), vectorised
+        over the table: a million-row sweep is checked in well under a second. Each error names the first
+        offending row."""
+        col = self._column(table)
+        geom = pd.DataFrame({k: col(k) for k in BRIDLE_FIELDS}).drop_duplicates()
+        for r, values in zip(geom.index, geom.itertuples(index=False)):   # in order of first appearance
+            bad = bridle_problem(*map(float, values))
+            if bad:
+                raise ParamError(*bad, f"row {r}")
         dt, rec = col("dt_s").to_numpy(float), col("record_dt_s").to_numpy(float)
         ratio = rec / dt
         bad = (rec < dt - 1e-12) | (np.abs(ratio - np.round(ratio)) > 1e-6)
         if bad.any():
-            first_bad(bad, "record_dt_s", f"record_dt_s must be a multiple of dt_s = {dt[int(np.argmax(bad))]}")
+            i = int(np.argmax(bad))
+            raise ParamError("record_dt_s", rec[i].item(), f"record_dt_s must be a multiple of dt_s = {dt[i]}",
+                             f"row {table.index[i]}")
         for k, check_one in (("schedule", self._schedule_problem), ("ext_force_n", self._force_problem)):
             values = col(k)
             for key, r in values.map(lambda v: repr(v)).drop_duplicates().items():  # distinct values only
@@ -223,9 +205,13 @@ class Tether(ModelBase):
                     v = np.asarray(values.loc[key], dtype=float).tolist()
                     raise ParamError(k, v, why, f"row {key}")
 
+    def _column(self, table):
+        """col(name) -> the table's column, or the Param default on every row where the table has none."""
+        return lambda k: (table[k] if k in table.columns else
+                          pd.Series([self.param(k).default] * len(table), index=table.index))
+
     def plan_warnings(self, table) -> list[str]:
-        col = lambda k: table[k] if k in table.columns else pd.Series([self.param(k).default] * len(table),  # noqa: E731
-                                                                      index=table.index)
+        col = self._column(table)
         out = []
         w, dur = col("final_window_s").astype(float), col("duration_s").astype(float)
         bad = w >= dur
@@ -235,7 +221,7 @@ class Tether(ModelBase):
                        "every final metric then averages over the whole run, start transient included; "
                        "shorten final_window_s or lengthen duration_s")
         dt = col("dt_s").astype(float)
-        soft = (col("bridle") == "connect") & (dt > col("eq_timeconst_s").astype(float) / 2)
+        soft = (col("bridle") == Bridle.CONNECT.value) & (dt > col("eq_timeconst_s").astype(float) / 2)
         if soft.any():
             i = soft.idxmax()
             out.append(f"{int(soft.sum())} connect-bridle rows have dt_s > eq_timeconst_s / 2 (row {i}: dt_s = {dt[i]}): "
@@ -258,24 +244,23 @@ class Tether(ModelBase):
         return "" if np.asarray(v, dtype=float).shape == (3,) else "ext_force_n must be [fx, fy, fz]"
 
     def build(self, static) -> Program:
-        import jax.numpy as jnp  # noqa: F401  (jax imported lazily: model import stays cheap)
+        import jax                 # imported here: importing the model (to plan or check a study) stays cheap
+        from mujoco import mjx
 
         from .build import build
-        from .rollout import make_rollout
+        from .rollout import RolloutConfig, float_dtype, make_rollout
 
         static = {**{p.name: p.default for p in self.params if p.static}, **dict(static)}
-        g = geometry(static)
-        bad = g.problem()
-        if bad:
-            raise ParamError(*bad)
+        g = geometry(static)       # raises ParamError for a structure that cannot be built
         b = build(g)
         n_samples, decim = steps(static)
+        config = RolloutConfig(
+            dt_s=float(g.dt_s), decim=decim, n_samples=n_samples, unroll=int(static["steps_per_iteration"]),
+            drag_model=DragModel(static["drag_model"]), antenna_drag=AntennaDrag(static["antenna_drag"]),
+            matmul_precision=MatmulPrecision(static["matmul_precision"]),
+            final_window_s=float(static["final_window_s"]), fdt=float_dtype())
         ext_link = min(int(math.floor(float(static["ext_force_pos"]) * g.n_links)), g.n_links - 1)
-        evaluate_raw, mx = make_rollout(b, n_samples=n_samples, decim=decim, drag_model=static["drag_model"],
-                                        antenna_drag=static["antenna_drag"],
-                                        matmul_precision=static["matmul_precision"],
-                                        unroll=int(static["steps_per_iteration"]),
-                                        ext_link=ext_link, final_window_s=float(static["final_window_s"]))
+        evaluate_raw, mx = make_rollout(b, config, ext_link)
         traced = self.traced_names
         defaults = self.defaults()
 
@@ -284,9 +269,8 @@ class Tether(ModelBase):
             metrics, status, tr = evaluate_raw(p)
             return Output(metrics=metrics, status=status, traces=tr)
 
-        import jax
         data_bytes = sum(int(np.prod(x.shape)) * 4 for x in jax.tree_util.tree_leaves(
-            jax.eval_shape(lambda: __import__("mujoco.mjx", fromlist=["mjx"]).make_data(mx))))
+            jax.eval_shape(lambda: mjx.make_data(mx))))
         trace_bytes = n_samples * len(TRACES) * 4
         return Program(evaluate=evaluate, bytes_per_config=int(12 * data_bytes + 2 * trace_bytes + 65536),
                        info={**b.info, "n_samples": n_samples, "decim": decim, "xml": b.xml})

@@ -15,6 +15,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .options import AntennaDrag, DragModel
+
 EPS_V2 = 1e-8   # (m/s)^2 added under the square root of |V|^2: smooth, differentiable at V = 0
 
 # Cylinder curve: White's correlation Cd = 1 + 10 Re^(-2/3) (sub-critical, 1 < Re < 2e5), blended smoothly
@@ -46,15 +48,15 @@ def cd_or_override(re, override):
     return jnp.where(override > 0, override, cd_cylinder(re))
 
 
-def tether_drag(v_rel, axis, length, d, rho, nu, cd_override, cf, model: str):
+def tether_drag(v_rel, axis, length, d, rho, nu, cd_override, cf, model: DragModel):
     """Drag force on straight tether elements. v_rel [..., 3] air velocity relative to the element centre,
     axis [..., 3] unit element axis, length [...]. Returns [..., 3] forces (N)."""
-    if model == "paper":
+    if model is DragModel.PAPER:
         speed = vnorm(v_rel)
         cd = cd_or_override(reynolds(speed, d, nu), cd_override)
         xi = jnp.abs(axis[..., 2])                      # |cos(angle to the world vertical)|
         return (0.5 * rho * d * length * cd * xi * speed)[..., None] * v_rel
-    if model == "crossflow":
+    if model is DragModel.CROSSFLOW:
         vt_s = jnp.sum(v_rel * axis, axis=-1)
         vt = vt_s[..., None] * axis
         vn = v_rel - vt
@@ -63,13 +65,10 @@ def tether_drag(v_rel, axis, length, d, rho, nu, cd_override, cf, model: str):
         fn = (0.5 * rho * d * length * cd * sn)[..., None] * vn
         ft = (0.5 * rho * jnp.pi * d * length * cf * jnp.sqrt(vt_s**2 + EPS_V2))[..., None] * vt
         return fn + ft
-    raise ValueError(f"drag_model must be 'paper' or 'crossflow', not {model!r}")
+    raise TypeError(f"tether drag model must be a DragModel, not {model!r}")
 
 
-ANTENNA_DRAG_LAWS = ("paper", "projected")
-
-
-def antenna_drag(v_rel, normal, r_out, r_in, height, rho, nu, cd_override, law: str):
+def antenna_drag(v_rel, normal, r_out, r_in, height, rho, nu, cd_override, law: AntennaDrag):
     """Drag on the ring, along the flow, at the ring centre (no moment of its own). v_rel [3] air velocity
     relative to the ring centre, normal [3] unit ring axis (world). The ring's Re uses its outer radius.
 
@@ -80,14 +79,14 @@ def antenna_drag(v_rel, normal, r_out, r_in, height, rho, nu, cd_override, law: 
     """
     speed = vnorm(v_rel)
     a_front = 2.0 * r_out * height
-    if law == "paper":
+    if law is AntennaDrag.PAPER:
         area = a_front * jnp.abs(normal[..., 2])
-    elif law == "projected":
+    elif law is AntennaDrag.PROJECTED:
         c = jnp.sum(v_rel * normal, axis=-1) / speed
         a_face = jnp.pi * (r_out**2 - r_in**2)
         area = a_front * jnp.sqrt(jnp.maximum(1.0 - c * c, 0.0) + 1e-12) + a_face * jnp.sqrt(c * c + 1e-12)
     else:
-        raise ValueError(f"antenna_drag must be one of {ANTENNA_DRAG_LAWS}, not {law!r}")
+        raise TypeError(f"antenna drag law must be an AntennaDrag, not {law!r}")
     cd = cd_or_override(reynolds(speed, r_out, nu), cd_override)
     return (0.5 * rho * cd * area * speed)[..., None] * v_rel
 

@@ -23,35 +23,50 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sweep.model import ParamError
+from .options import AttachAxes, Bridle, Integrator, Jacobian, Solver
+
 G = 9.81
+
+ENUM_FIELDS = {"attach_axes": AttachAxes, "integrator": Integrator, "solver": Solver, "jacobian": Jacobian,
+               "bridle": Bridle}
 
 
 @dataclass(frozen=True)
 class Geometry:
-    n_links: int = 28
-    branch_links: int = 2
-    n_branches: int = 4
-    attach_radius_m: float = 0.6
-    tether_length_m: float = 5.0
-    branch_length_m: float = 1.0
-    tether_diameter_m: float = 0.003
-    tether_mass_per_m: float = 0.01
-    antenna_mass_kg: float = 2.4
-    antenna_r_out_m: float = 1.2
-    antenna_r_in_m: float = 1.1
-    antenna_height_m: float = 0.1
-    drone_mass_kg: float = 5.0
-    attach_axes: str = "x"          # "x" | "xyz"
-    integrator: str = "implicitfast"
-    dt_s: float = 0.001
-    solver: str = "Newton"          # "Newton" | "CG"
-    solver_iterations: int = 4
-    ls_iterations: int = 4
-    eq_timeconst_s: float = 0.002   # connect solref time constant (MuJoCo clamps it to >= 2 dt_s)
-    eq_dmax: float = 0.999          # connect solimp impedance (dmin = dmax)
-    jacobian: str = "dense"         # MuJoCo opt.jacobian: "dense", "sparse", "auto" (MJX: sparse from nv 60)
-    bridle: str = "connect"         # "connect": flexible branches closed by connect equalities;
-                                    # "rigid": bridle + antenna one rigid body on a ball joint at the split
+    """The structure one MjModel is built from. No defaults here: they are the model's Param declarations
+    (models.tether.geometry fills them in). The choices are converted to their enums on construction, and a
+    Geometry that cannot be built raises ParamError (the one feasibility test of the model)."""
+    n_links: int
+    branch_links: int
+    n_branches: int
+    attach_radius_m: float
+    tether_length_m: float
+    branch_length_m: float
+    tether_diameter_m: float
+    tether_mass_per_m: float
+    antenna_mass_kg: float
+    antenna_r_out_m: float
+    antenna_r_in_m: float
+    antenna_height_m: float
+    drone_mass_kg: float
+    attach_axes: AttachAxes
+    integrator: Integrator
+    dt_s: float
+    solver: Solver
+    solver_iterations: int
+    ls_iterations: int
+    eq_timeconst_s: float    # connect solref time constant (MuJoCo clamps it to >= 2 dt_s)
+    eq_dmax: float           # connect solimp impedance (dmin = dmax)
+    jacobian: Jacobian       # MuJoCo opt.jacobian (MJX "auto": sparse from nv 60)
+    bridle: Bridle
+
+    def __post_init__(self):
+        for name, kind in ENUM_FIELDS.items():
+            object.__setattr__(self, name, kind(getattr(self, name)))
+        bad = bridle_problem(self.attach_radius_m, self.branch_length_m, self.antenna_r_out_m, self.antenna_r_in_m)
+        if bad:
+            raise ParamError(*bad)
 
     # ---- derived ----
     @property
@@ -91,30 +106,20 @@ class Geometry:
         ixx = m * ((ro**2 + ri**2) / 4 + h**2 / 12)
         return np.array([ixx, ixx, izz])
 
-    def problem(self) -> tuple[str, object, str] | None:
-        """None if the structure can be built, else (field, value, reason)."""
-        if self.n_branches < 2:
-            return "n_branches", self.n_branches, "n_branches must be >= 2 (one branch cannot hold the antenna level)"
-        if not (self.antenna_r_out_m > 0 and self.antenna_height_m > 0):
-            bad = "antenna_r_out_m" if not self.antenna_r_out_m > 0 else "antenna_height_m"
-            return bad, getattr(self, bad), f"{bad} must be > 0"
-        if not (0 <= self.antenna_r_in_m < self.antenna_r_out_m):
-            return ("antenna_r_in_m", self.antenna_r_in_m,
-                    f"antenna_r_in_m must be in [0, antenna_r_out_m = {self.antenna_r_out_m})")
-        if not (0 < self.attach_radius_m < self.branch_length_m):
-            return ("attach_radius_m", self.attach_radius_m,
-                    f"attach_radius_m must be in (0, branch_length_m = {self.branch_length_m}) so that a branch "
-                    "reaches its attachment point")
-        if self.attach_radius_m > self.antenna_r_out_m:
-            return ("attach_radius_m", self.attach_radius_m,
-                    f"attach_radius_m must be <= antenna_r_out_m = {self.antenna_r_out_m}: the branches attach "
-                    "to the ring")
-        return None
 
-    def feasible(self) -> str | None:
-        """None if the bridle geometry can be built, else a reason."""
-        bad = self.problem()
-        return bad[2] if bad else None
+def bridle_problem(attach_radius_m: float, branch_length_m: float, antenna_r_out_m: float,
+                   antenna_r_in_m: float) -> tuple[str, float, str] | None:
+    """None if the ring and the bridle can be built, else (field, value, reason). Only the relations between
+    fields: each field's own range is its Param's."""
+    if not antenna_r_in_m < antenna_r_out_m:
+        return "antenna_r_in_m", antenna_r_in_m, f"antenna_r_in_m must be in [0, antenna_r_out_m = {antenna_r_out_m})"
+    if not attach_radius_m < branch_length_m:
+        return ("attach_radius_m", attach_radius_m, f"attach_radius_m must be in (0, branch_length_m = "
+                f"{branch_length_m}): a branch cannot reach a point farther than its length")
+    if attach_radius_m > antenna_r_out_m:
+        return ("attach_radius_m", attach_radius_m, f"attach_radius_m must be <= antenna_r_out_m = "
+                f"{antenna_r_out_m}: the branches attach to the ring")
+    return None
 
 
 def _f(x) -> str:
@@ -172,90 +177,99 @@ class Built:
     branch_end_local: np.ndarray     # [n_branches, 3] lower end of that link, in its body frame
     attach_local: np.ndarray         # [n_branches, 3] antenna-frame attachment points
     subtree_mass: float              # tether + antenna mass (everything below the drone)
-    virt_center: np.ndarray = None   # [E, 3] rigid-bridle drag elements: centres in the antenna body frame
-    virt_axis: np.ndarray = None     # [E, 3] their unit axes (antenna body frame)
-    virt_len: np.ndarray = None      # [E]
-    damp_mult: np.ndarray = None     # per ball dof: multiplier of `damping` (and per ball joint of stiffness)
-    stiff_mult: np.ndarray = None
+    virt_center: np.ndarray          # [E, 3] rigid-bridle drag elements: centres in the antenna body frame
+    virt_axis: np.ndarray            # [E, 3] their unit axes (antenna body frame)
+    virt_len: np.ndarray             # [E]
+    damp_mult: np.ndarray            # per ball dof: multiplier of `damping` (and per ball joint of stiffness)
+    stiff_mult: np.ndarray
     info: dict = field(default_factory=dict)
 
 
-def make_xml(g: Geometry) -> str:
-    why = g.feasible()
-    if why:
-        raise ValueError(why)
-    d = g.tether_diameter_m
-    Lm, Lb = g.main_link_len, g.branch_link_len
-    mm, mb = g.tether_mass_per_m * Lm, g.tether_mass_per_m * Lb
-    down = np.array([0.0, 0.0, -1.0])
-    lines = []
-    ind = "  "
+IND = "  "
+DOWN = np.array([0.0, 0.0, -1.0])
 
-    def link(name, pos, u, L, m, depth):
-        p = ind * depth
-        lines.append(f'{p}<body name="{name}" pos="{_f(pos)}">')
-        lines.append(f'{p}  <joint name="j_{name}" type="ball"/>')
-        lines.append(f'{p}  {_rod_inertial(m, L, d, u)}')
-        lines.append(f'{p}  <geom type="capsule" size="{d / 2:.6g}" fromto="0 0 0 {_f(u * L)}" rgba="0.2 0.2 0.2 1"/>')
 
-    depth = 2
-    # main tether
-    for i in range(g.n_links):
-        link(f"m{i}", np.zeros(3) if i == 0 else down * Lm, down, Lm, mm, depth + i)
-    depth_split = depth + g.n_links
-    dirs = g.branch_dirs()
+def _link_open(name: str, pos, u, L: float, m: float, d: float, depth: int) -> list[str]:
+    """Opening lines of one rigid link body (ball joint at its upper end); the caller closes it."""
+    p = IND * depth
+    return [f'{p}<body name="{name}" pos="{_f(pos)}">',
+            f'{p}  <joint name="j_{name}" type="ball"/>',
+            f'{p}  {_rod_inertial(m, L, d, u)}',
+            f'{p}  <geom type="capsule" size="{d / 2:.6g}" fromto="0 0 0 {_f(u * L)}" rgba="0.2 0.2 0.2 1"/>']
+
+
+def _antenna_open(g: Geometry, depth: int, pos, joint_pos, inertial: str) -> list[str]:
+    """The antenna body with its ball joint, inertial, ring and fin geoms (massless); the caller closes it."""
+    p = IND * depth
+    return [f'{p}<body name="antenna" pos="{_f(pos)}">',
+            f'{p}  <joint name="j_antenna" type="ball" pos="{_f(joint_pos)}"/>',
+            f'{p}  {inertial}',
+            f'{p}  <geom type="cylinder" size="{g.antenna_r_out_m} {g.antenna_height_m / 2}" '
+            f'rgba="0.8 0.5 0.1 0.4" mass="0"/>',
+            f'{p}  <geom type="box" size="0.15 0.005 0.1" pos="{-g.antenna_r_out_m - 0.15} 0 0" '
+            f'rgba="0.1 0.5 0.8 1" mass="0"/>']
+
+
+def _rigid_antenna(g: Geometry, depth: int) -> list[str]:
+    """Bridle + antenna as one body on a ball joint at the split point (the end of the last main link)."""
+    split = np.array([0.0, 0.0, g.branch_drop_m + g.antenna_height_m / 2])   # in the antenna frame
+    com, full, mass = rigid_bridle_inertia(g)
+    inertial = f'<inertial pos="{_f(com)}" mass="{mass:.9g}" fullinertia="{_f(full)}"/>'
+    lines = _antenna_open(g, depth, DOWN * g.main_link_len - split, split, inertial)
+    p = IND * depth
     att = g.attach_points_local()
-    branch_xml = []
-    eqs = []
-    if g.bridle == "rigid":
-        p = ind * depth_split
-        split = np.array([0.0, 0.0, g.branch_drop_m + g.antenna_height_m / 2])   # in the antenna frame
-        com, full, mass = rigid_bridle_inertia(g)
-        lines.append(f'{p}<body name="antenna" pos="{_f(down * Lm - split)}">')
-        lines.append(f'{p}  <joint name="j_antenna" type="ball" pos="{_f(split)}"/>')
-        lines.append(f'{p}  <inertial pos="{_f(com)}" mass="{mass:.9g}" fullinertia="{_f(full)}"/>')
-        lines.append(f'{p}  <geom type="cylinder" size="{g.antenna_r_out_m} {g.antenna_height_m / 2}" '
-                     f'rgba="0.8 0.5 0.1 0.4" mass="0"/>')
-        lines.append(f'{p}  <geom type="box" size="0.15 0.005 0.1" pos="{-g.antenna_r_out_m - 0.15} 0 0" '
-                     f'rgba="0.1 0.5 0.8 1" mass="0"/>')
-        for j in range(g.n_branches):
-            lines.append(f'{p}  <geom type="capsule" size="{d / 2:.6g}" fromto="{_f(split)} {_f(att[j])}" '
-                         f'rgba="0.2 0.2 0.2 1" mass="0"/>')
-        lines.append(f"{p}</body>")
-    for j in range(g.n_branches if g.bridle == "connect" else 0):
-        u = dirs[j]
-        start = len(lines)
-        for k in range(g.branch_links):
-            link(f"b{j}_{k}", down * Lm if k == 0 else u * Lb, u, Lb, mb, depth_split + k)
-        last = f"b{j}_{g.branch_links - 1}"
-        if j == 0:
-            p = ind * (depth_split + g.branch_links)
-            ia = g.antenna_inertia()
-            lines.append(f'{p}<body name="antenna" pos="{_f(u * Lb - att[0])}">')
-            lines.append(f'{p}  <joint name="j_antenna" type="ball" pos="{_f(att[0])}"/>')
-            lines.append(f'{p}  <inertial pos="0 0 0" mass="{g.antenna_mass_kg:.9g}" diaginertia="{_f(ia)}"/>')
-            lines.append(f'{p}  <geom type="cylinder" size="{g.antenna_r_out_m} {g.antenna_height_m / 2}" '
-                         f'rgba="0.8 0.5 0.1 0.4" mass="0"/>')
-            lines.append(f'{p}  <geom type="box" size="0.15 0.005 0.1" pos="{-g.antenna_r_out_m - 0.15} 0 0" '
-                         f'rgba="0.1 0.5 0.8 1" mass="0"/>')
-            lines.append(f"{p}</body>")
-        else:
-            eqs.append(f'    <connect body1="{last}" body2="antenna" anchor="{_f(u * Lb)}" '
-                       f'solref="{g.eq_timeconst_s} 1" solimp="{g.eq_dmax} {g.eq_dmax} 0.001 0.5 2"/>')
-        for k in reversed(range(g.branch_links)):
-            lines.append(ind * (depth_split + k) + "</body>")
-        branch_xml.append(lines[start:])
-        del lines[start:]
-    # assemble: main chain opened, branches inside the last main link, then close the main chain
-    body_lines = lines
-    inner = [ln for b in branch_xml for ln in b]
-    closes = [ind * (depth + i) + "</body>" for i in reversed(range(g.n_links))]
-    slides = {"x": ["1 0 0"], "xyz": ["1 0 0", "0 1 0", "0 0 1"]}[g.attach_axes]
-    slide_xml = "\n".join(f'      <joint name="slide{i}" type="slide" axis="{a}"/>' for i, a in enumerate(slides))
-    integ = {"implicitfast": "implicitfast", "euler": "Euler", "Euler": "Euler", "RK4": "RK4", "rk4": "RK4"}[g.integrator]
-    xml = f"""<mujoco model="tether">
+    d = g.tether_diameter_m
+    lines += [f'{p}  <geom type="capsule" size="{d / 2:.6g}" fromto="{_f(split)} {_f(att[j])}" '
+              f'rgba="0.2 0.2 0.2 1" mass="0"/>' for j in range(g.n_branches)]
+    return lines + [f"{p}</body>"]
+
+
+def _branch(g: Geometry, j: int, depth: int) -> list[str]:
+    """Branch j of the connect bridle from the split point; branch 0 carries the antenna (the kinematic tree)."""
+    u = g.branch_dirs()[j]
+    Lb = g.branch_link_len
+    lines = []
+    for k in range(g.branch_links):
+        lines += _link_open(f"b{j}_{k}", DOWN * g.main_link_len if k == 0 else u * Lb, u, Lb,
+                            g.tether_mass_per_m * Lb, g.tether_diameter_m, depth + k)
+    if j == 0:
+        att0 = g.attach_points_local()[0]
+        inertial = (f'<inertial pos="0 0 0" mass="{g.antenna_mass_kg:.9g}" '
+                    f'diaginertia="{_f(g.antenna_inertia())}"/>')
+        lines += _antenna_open(g, depth + g.branch_links, u * Lb - att0, att0, inertial)
+        lines.append(IND * (depth + g.branch_links) + "</body>")
+    return lines + [IND * (depth + k) + "</body>" for k in reversed(range(g.branch_links))]
+
+
+def _connect(g: Geometry, j: int) -> str:
+    """The connect equality closing branch j (j >= 1) at its attachment point on the antenna."""
+    end = g.branch_dirs()[j] * g.branch_link_len
+    return (f'    <connect body1="b{j}_{g.branch_links - 1}" body2="antenna" anchor="{_f(end)}" '
+            f'solref="{g.eq_timeconst_s} 1" solimp="{g.eq_dmax} {g.eq_dmax} 0.001 0.5 2"/>')
+
+
+def make_xml(g: Geometry) -> str:
+    depth = 2
+    Lm = g.main_link_len
+    main = []
+    for i in range(g.n_links):
+        main += _link_open(f"m{i}", np.zeros(3) if i == 0 else DOWN * Lm, DOWN, Lm, g.tether_mass_per_m * Lm,
+                           g.tether_diameter_m, depth + i)
+    depth_split = depth + g.n_links
+    if g.bridle is Bridle.RIGID:
+        main += _rigid_antenna(g, depth_split)
+        inner, eqs = [], []
+    else:
+        inner = [ln for j in range(g.n_branches) for ln in _branch(g, j, depth_split)]
+        eqs = [_connect(g, j) for j in range(1, g.n_branches)]
+    closes = [IND * (depth + i) + "</body>" for i in reversed(range(g.n_links))]
+    slide_xml = "\n".join(f'      <joint name="slide{i}" type="slide" axis="{a}"/>'
+                          for i, a in enumerate(g.attach_axes.axes))
+    equality = "  <equality>\n" + "\n".join(eqs) + "\n  </equality>" if eqs else ""
+    nl = "\n"
+    return f"""<mujoco model="tether">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{g.dt_s:.9g}" integrator="{integ}" gravity="0 0 {-G}" solver="{g.solver}"
+  <option timestep="{g.dt_s:.9g}" integrator="{g.integrator}" gravity="0 0 {-G}" solver="{g.solver}"
           iterations="{g.solver_iterations}" ls_iterations="{g.ls_iterations}" cone="pyramidal"
           jacobian="{g.jacobian}">
     <flag contact="disable" frictionloss="disable"/>
@@ -266,15 +280,25 @@ def make_xml(g: Geometry) -> str:
 {slide_xml}
       <inertial pos="0 0 0" mass="{g.drone_mass_kg:.9g}" diaginertia="0.1 0.1 0.1"/>
       <geom type="box" size="0.2 0.2 0.05" rgba="0.3 0.3 0.3 1"/>
-{chr(10).join(body_lines)}
-{chr(10).join(inner)}
-{chr(10).join(closes)}
+{nl.join(main)}
+{nl.join(inner)}
+{nl.join(closes)}
     </body>
   </worldbody>
-{"  <equality>" + chr(10) + chr(10).join(eqs) + chr(10) + "  </equality>" if eqs else ""}
+{equality}
 </mujoco>
 """
-    return xml
+
+
+def _rigid_drag_elements(g: Geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centres, unit axes, lengths) in the antenna body frame of the straight branch links that the rigid
+    bridle carries for the drag: the same elements as the flexible bridle's links at rest."""
+    dirs = g.branch_dirs()
+    split = np.array([0.0, 0.0, g.branch_drop_m + g.antenna_height_m / 2])
+    pairs = [(j, k) for j in range(g.n_branches) for k in range(g.branch_links)]
+    centres = np.array([split + dirs[j] * g.branch_link_len * (k + 0.5) for j, k in pairs]).reshape(-1, 3)
+    axes = np.array([dirs[j] for j, _ in pairs]).reshape(-1, 3)
+    return centres, axes, np.array([g.branch_link_len] * len(pairs))
 
 
 def build(g: Geometry) -> Built:
@@ -284,27 +308,22 @@ def build(g: Geometry) -> Built:
     mj = mujoco.MjModel.from_xml_string(xml)
     bid = lambda n: mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
     jid = lambda n: mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
-    rigid = g.bridle == "rigid"
+    rigid = g.bridle is Bridle.RIGID
     nbr = 0 if rigid else g.n_branches
     names = [f"m{i}" for i in range(g.n_links)] + [f"b{j}_{k}" for j in range(nbr) for k in range(g.branch_links)]
     dirs = g.branch_dirs()
-    axes = [np.array([0.0, 0.0, -1.0])] * g.n_links + [dirs[j] for j in range(nbr)
-                                                        for _ in range(g.branch_links)]
+    axes = [DOWN] * g.n_links + [dirs[j] for j in range(nbr) for _ in range(g.branch_links)]
     lens = [g.main_link_len] * g.n_links + [g.branch_link_len] * (nbr * g.branch_links)
-    split = np.array([0.0, 0.0, g.branch_drop_m + g.antenna_height_m / 2])
-    vc = [split + dirs[j] * g.branch_link_len * (k + 0.5) for j in range(g.n_branches) for k in range(g.branch_links)]
-    va = [dirs[j] for j in range(g.n_branches) for _ in range(g.branch_links)]
-    vl = [g.branch_link_len] * (g.n_branches * g.branch_links)
-    ball_names = [f"j_{n}" for n in names] + ["j_antenna"]
-    ball_jnts = np.array([jid(n) for n in ball_names])
+    ball_jnts = np.array([jid(f"j_{n}") for n in names] + [jid("j_antenna")])
     ball_dofs = np.concatenate([mj.jnt_dofadr[j] + np.arange(3) for j in ball_jnts])
-    n_sl = len({"x": [0], "xyz": [0, 1, 2]}[g.attach_axes])
-    slide_dofs = np.array([mj.jnt_dofadr[jid(f"slide{i}")] for i in range(n_sl)])
-    ends = [bid(f"b{j}_{g.branch_links - 1}") for j in range(1, nbr)]
+    slide_dofs = np.array([mj.jnt_dofadr[jid(f"slide{i}")] for i in range(len(g.attach_axes.axes))])
     # the antenna's ball joint replaces the n_branches parallel branch-top joints of the flexible bridle
     mult = np.ones(len(ball_jnts))
     if rigid:
         mult[-1] = g.n_branches
+        virt = _rigid_drag_elements(g)
+    else:
+        virt = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
     drone = bid("drone")
     return Built(
         geom=g, xml=xml, mj=mj,
@@ -313,13 +332,11 @@ def build(g: Geometry) -> Built:
         antenna_body=bid("antenna"), drone_body=drone,
         slide_dofs=slide_dofs, ball_dofs=ball_dofs, ball_jnts=ball_jnts,
         top_ball_qpos=int(mj.jnt_qposadr[jid("j_m0")]),
-        branch_end_body=np.array(ends),
+        branch_end_body=np.array([bid(f"b{j}_{g.branch_links - 1}") for j in range(1, nbr)]),
         branch_end_local=np.array([dirs[j] * g.branch_link_len for j in range(1, nbr)]).reshape(-1, 3),
         attach_local=g.attach_points_local()[1:nbr].reshape(-1, 3),
         subtree_mass=float(mj.body_subtreemass[drone] - mj.body_mass[drone]),
-        virt_center=np.array(vc).reshape(-1, 3) if rigid else np.zeros((0, 3)),
-        virt_axis=np.array(va).reshape(-1, 3) if rigid else np.zeros((0, 3)),
-        virt_len=np.array(vl) if rigid else np.zeros(0),
+        virt_center=virt[0], virt_axis=virt[1], virt_len=virt[2],
         damp_mult=np.repeat(mult, 3), stiff_mult=mult,
         info={"nq": mj.nq, "nv": mj.nv, "nbody": mj.nbody, "neq": mj.neq},
     )

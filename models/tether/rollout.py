@@ -30,10 +30,10 @@ from mujoco import mjx
 from . import aero
 from .build import G, Built
 from .metrics import RAD2DEG, final_mean, overshoot, settling_time, zyx_angles_deg
+from .options import AntennaDrag, DragModel, MatmulPrecision
 from .status import GAP_LIMIT_M, QVEL_LIMIT, Status
 
 N_SHAPE = 11      # points along the main tether in the final-shape metrics
-MATMUL_PRECISIONS = ("highest", "high", "default")
 
 
 def float_dtype():
@@ -59,19 +59,28 @@ class SampleState(NamedTuple):
 
 
 @dataclass(frozen=True)
-class Tables:
-    """Index tables and constants of one built structure (numpy/jnp constants, never traced)."""
-    b: Built
-    dt: float
-    decim: int
-    drag_model: str
-    ext_body: int
-    fdt: object
-    unroll: int = 1
-    antenna_drag: str = "paper"
+class RolloutConfig:
+    """The static (structural, never traced) settings of a rollout besides the built structure."""
+    dt_s: float                  # MuJoCo time step
+    decim: int                   # MuJoCo steps per recorded sample
+    n_samples: int               # recorded samples
+    unroll: int                  # MuJoCo steps per iteration of the compiled inner loop
+    drag_model: DragModel
+    antenna_drag: AntennaDrag
+    matmul_precision: MatmulPrecision
+    final_window_s: float        # window of the final means
+    fdt: object                  # float dtype of the rollout (float_dtype())
+    settle_tol_deg: float = 0.5  # band of the settling time
 
     def arr(self, x):
         return jnp.asarray(x, dtype=self.fdt)
+
+
+@dataclass(frozen=True)
+class Tables:
+    """Index tables and constants of one built structure (numpy constants, never traced)."""
+    b: Built
+    ext_body: int                # body that ext_force_n acts on
 
     @property
     def n_slide(self) -> int:
@@ -126,50 +135,54 @@ def com_vel(tab: Tables, d):
     return d.cvel[:, 3:] + jnp.cross(w, d.xipos - root), w
 
 
-def aero_forces(tab: Tables, d, p, wind):
+def _tether_drag(cfg: RolloutConfig, tab: Tables, v_rel, axis, length, p):
+    """aero.tether_drag of elements of the tether with the traced coefficients, scaled by tether_drag_scale."""
+    return aero.tether_drag(v_rel, axis, length, tab.b.geom.tether_diameter_m, p["air_density"],
+                            p["air_viscosity"], p["cd_tether"], p["cf_tether"], cfg.drag_model) \
+        * p["tether_drag_scale"]
+
+
+def aero_forces(cfg: RolloutConfig, tab: Tables, d, p, wind):
     """xfrc_applied [nbody, 6] of the drag on the links, the ring, the fin and the rigid bridle's elements."""
     b, g = tab.b, tab.b.geom
     v, w = com_vel(tab, d)
-    air = jnp.array([1.0, 0.0, 0.0], dtype=tab.fdt) * wind
+    air = jnp.array([1.0, 0.0, 0.0], dtype=cfg.fdt) * wind
     links = b.link_body
-    axis = jnp.einsum("nij,nj->ni", d.xmat[links], tab.arr(b.link_axis_local))
-    f_link = aero.tether_drag(air - v[links], axis, tab.arr(b.link_len), g.tether_diameter_m, p["air_density"],
-                              p["air_viscosity"], p["cd_tether"], p["cf_tether"], tab.drag_model) \
-        * p["tether_drag_scale"]
+    axis = jnp.einsum("nij,nj->ni", d.xmat[links], cfg.arr(b.link_axis_local))
+    f_link = _tether_drag(cfg, tab, air - v[links], axis, cfg.arr(b.link_len), p)
     # antenna ring (force at the ring centre = body origin) and fin; moments about the body COM
     ant = b.antenna_body
     Ra, com = d.xmat[ant], d.xipos[ant]
     r_c = d.xpos[ant] - com
     f_ant = aero.antenna_drag(air - (v[ant] + jnp.cross(w[ant], r_c)), Ra[:, 2], g.antenna_r_out_m,
                               g.antenna_r_in_m, g.antenna_height_m, p["air_density"], p["air_viscosity"],
-                              p["cd_antenna"], tab.antenna_drag)
-    r_fin = r_c + Ra @ tab.arr([-1.0, 0.0, 0.0]) * p["fin_arm_m"]
+                              p["cd_antenna"], cfg.antenna_drag)
+    r_fin = r_c + Ra @ cfg.arr([-1.0, 0.0, 0.0]) * p["fin_arm_m"]
     f_fin = aero.fin_force(air - (v[ant] + jnp.cross(w[ant], r_fin)), Ra[:, 1], p["fin_area_m2"],
                            p["fin_lift_slope"], p["cd_fin"], p["air_density"])
     f_a = f_ant + f_fin
     t_a = jnp.cross(r_c, f_ant) + jnp.cross(r_fin, f_fin)
     if len(b.virt_len):
         # rigid bridle: the branch elements move with the antenna body
-        r_v = d.xpos[ant] + tab.arr(b.virt_center) @ Ra.T - com
-        f_v = aero.tether_drag(air - (v[ant] + jnp.cross(w[ant], r_v)), tab.arr(b.virt_axis) @ Ra.T,
-                               tab.arr(b.virt_len), g.tether_diameter_m, p["air_density"], p["air_viscosity"],
-                               p["cd_tether"], p["cf_tether"], tab.drag_model) * p["tether_drag_scale"]
+        r_v = d.xpos[ant] + cfg.arr(b.virt_center) @ Ra.T - com
+        f_v = _tether_drag(cfg, tab, air - (v[ant] + jnp.cross(w[ant], r_v)), cfg.arr(b.virt_axis) @ Ra.T,
+                           cfg.arr(b.virt_len), p)
         f_a = f_a + jnp.sum(f_v, axis=0)
         t_a = t_a + jnp.sum(jnp.cross(r_v, f_v), axis=0)
-    xfrc = jnp.zeros((b.mj.nbody, 6), dtype=tab.fdt)
+    xfrc = jnp.zeros((b.mj.nbody, 6), dtype=cfg.fdt)
     xfrc = xfrc.at[links, :3].set(f_link)
     xfrc = xfrc.at[ant, :3].add(f_a)
     return xfrc.at[ant, 3:].add(t_a)
 
 
-def pid_force(tab: Tables, p, s: StepState, vref):
+def pid_force(cfg: RolloutConfig, tab: Tables, p, s: StepState, vref):
     """(slide forces, new integral) of the velocity loop on the slide dof(s)."""
     vel = s.data.qvel[tab.b.slide_dofs]
     e = jnp.zeros(tab.n_slide, dtype=vel.dtype).at[0].set(vref) - vel
     fmax = p["pid_force_max_n"]
     wind_up = fmax / jnp.maximum(p["pid_ki"], 1e-6)
-    integral = jnp.clip(s.pid_integral + e * tab.dt, -wind_up, wind_up)
-    f = p["pid_kp"] * e + p["pid_ki"] * integral - p["pid_kd"] * (vel - s.slide_vel_prev) / tab.dt
+    integral = jnp.clip(s.pid_integral + e * cfg.dt_s, -wind_up, wind_up)
+    f = p["pid_kp"] * e + p["pid_ki"] * integral - p["pid_kd"] * (vel - s.slide_vel_prev) / cfg.dt_s
     if tab.n_slide == 3:
         m_all = tab.b.subtree_mass + tab.b.geom.drone_mass_kg
         f = f.at[2].add(m_all * G)        # weight feed-forward on the vertical slide (unclipped)
@@ -178,44 +191,44 @@ def pid_force(tab: Tables, p, s: StepState, vref):
     return f, integral
 
 
-def mj_step(tab: Tables, m, p, s: StepState, _=None):
+def mj_step(cfg: RolloutConfig, tab: Tables, m, p, s: StepState, _=None):
     """One MuJoCo step with the drag, the external force and the PID; returns (state, total applied force)."""
-    t = s.step.astype(tab.fdt) * tab.dt
+    t = s.step.astype(cfg.fdt) * cfg.dt_s
     vref, wind = inputs(t, p)
     # the first step sees the zeroed kinematic fields of make_data: no drag from them
-    xfrc = jnp.where(s.step > 0, aero_forces(tab, s.data, p, wind), 0.0)
-    ext_on = (t >= p["ext_force_t_s"]).astype(tab.fdt)
+    xfrc = jnp.where(s.step > 0, aero_forces(cfg, tab, s.data, p, wind), 0.0)
+    ext_on = (t >= p["ext_force_t_s"]).astype(cfg.fdt)
     xfrc = xfrc.at[tab.ext_body, :3].add(p["ext_force_n"] * ext_on)
-    f, integral = pid_force(tab, p, s, vref)
-    qfrc = jnp.zeros(tab.b.mj.nv, dtype=tab.fdt).at[tab.b.slide_dofs].set(f)
+    f, integral = pid_force(cfg, tab, p, s, vref)
+    qfrc = jnp.zeros(tab.b.mj.nv, dtype=cfg.fdt).at[tab.b.slide_dofs].set(f)
     d = mjx.step(m, s.data.replace(xfrc_applied=xfrc, qfrc_applied=qfrc))
     vel = s.data.qvel[tab.b.slide_dofs]
     return StepState(d, integral, vel, s.step + 1), jnp.sum(xfrc[:, :3], axis=0)
 
 
-def momentum(tab: Tables, d):
+def momentum(cfg: RolloutConfig, tab: Tables, d):
     v, _ = com_vel(tab, d)
     sub = np.arange(tab.b.drone_body + 1, tab.b.mj.nbody)            # every body below the drone
-    return jnp.sum(tab.arr(tab.b.mj.body_mass[sub])[:, None] * v[sub], axis=0)
+    return jnp.sum(cfg.arr(tab.b.mj.body_mass[sub])[:, None] * v[sub], axis=0)
 
 
-def energy(tab: Tables, d, p):
+def energy(cfg: RolloutConfig, tab: Tables, d, p):
     v, w = com_vel(tab, d)
     wl = jnp.einsum("nji,nj->ni", d.ximat, w)            # body-frame angular velocity
-    mass, inertia = tab.arr(tab.b.mj.body_mass), tab.arr(tab.b.mj.body_inertia)
+    mass, inertia = cfg.arr(tab.b.mj.body_mass), cfg.arr(tab.b.mj.body_inertia)
     ke = 0.5 * jnp.sum(mass * jnp.sum(v * v, -1)) + 0.5 * jnp.sum(inertia * wl * wl)
     ke = ke + 0.5 * p["armature"] * jnp.sum(d.qvel[tab.b.ball_dofs] ** 2)
-    return ke - jnp.sum(mass * (d.xipos @ tab.arr([0.0, 0.0, -G])))
+    return ke - jnp.sum(mass * (d.xipos @ cfg.arr([0.0, 0.0, -G])))
 
 
-def bridle_gap(tab: Tables, d):
+def bridle_gap(cfg: RolloutConfig, tab: Tables, d):
     """Largest distance between a branch end and its attachment point on the antenna (m)."""
     b = tab.b
     if not len(b.branch_end_body):
-        return jnp.zeros((), tab.fdt)
+        return jnp.zeros((), cfg.fdt)
     ends = b.branch_end_body
-    p_end = d.xpos[ends] + jnp.einsum("nij,nj->ni", d.xmat[ends], tab.arr(b.branch_end_local))
-    p_att = d.xpos[b.antenna_body] + tab.arr(b.attach_local) @ d.xmat[b.antenna_body].T
+    p_end = d.xpos[ends] + jnp.einsum("nij,nj->ni", d.xmat[ends], cfg.arr(b.branch_end_local))
+    p_att = d.xpos[b.antenna_body] + cfg.arr(b.attach_local) @ d.xmat[b.antenna_body].T
     return jnp.max(_safe_norm(p_end - p_att))
 
 
@@ -227,22 +240,23 @@ def failed_test(d, gap):
     return jnp.where(finite, code, Status.NONFINITE).astype(jnp.int32)
 
 
-def record(tab: Tables, m, p, s: SampleState, _=None):
+def record(cfg: RolloutConfig, tab: Tables, m, p, s: SampleState, _=None):
     """decim MuJoCo steps, then one sample of the traces and the divergence tests."""
     b = tab.b
-    inner, f_tot = jax.lax.scan(partial(mj_step, tab, m, p), s.inner, None, length=tab.decim,
-                                unroll=min(tab.unroll, tab.decim))
+    inner, f_tot = jax.lax.scan(partial(mj_step, cfg, tab, m, p), s.inner, None, length=cfg.decim,
+                                unroll=min(cfg.unroll, cfg.decim))
     d = inner.data
-    t = inner.step.astype(tab.fdt) * tab.dt
-    P = momentum(tab, d)
-    g_vec = tab.arr([0.0, 0.0, -G])
-    f_top = (P - s.momentum_prev) / (tab.decim * tab.dt) - b.subtree_mass * g_vec - jnp.mean(f_tot, axis=0)
+    t = inner.step.astype(cfg.fdt) * cfg.dt_s
+    P = momentum(cfg, tab, d)
+    g_vec = cfg.arr([0.0, 0.0, -G])
+    # force of the attachment on the tether: momentum balance of everything below the drone over the sample
+    f_top = (P - s.momentum_prev) / (cfg.decim * cfg.dt_s) - b.subtree_mass * g_vec - jnp.mean(f_tot, axis=0)
     pitch, roll, yaw = zyx_angles_deg(d.xmat[b.antenna_body])
     vref, wind = inputs(t, p)
-    gap = bridle_gap(tab, d)
+    gap = bridle_gap(cfg, tab, d)
     code = failed_test(d, gap)
     first = (s.status == Status.OK) & (code != Status.OK)
-    top_axis = d.xmat[b.link_body[0]] @ tab.arr([0.0, 0.0, -1.0])
+    top_axis = d.xmat[b.link_body[0]] @ cfg.arr([0.0, 0.0, -1.0])
     ant, drone = b.antenna_body, b.drone_body
     rec = {
         "t_s": t,
@@ -254,7 +268,7 @@ def record(tab: Tables, m, p, s: SampleState, _=None):
         "offset_y_m": d.xpos[ant, 1] - d.xpos[drone, 1],
         "tension_n": _safe_norm(f_top),
         "top_angle_deg": jnp.arctan2(top_axis[0], -top_axis[2]) * RAD2DEG,
-        "energy_j": energy(tab, d, p),
+        "energy_j": energy(cfg, tab, d, p),
         "bridle_gap_mm": gap * 1000.0,
     }
     new = SampleState(inner, P, jnp.where(first, code, s.status), jnp.where(first, t, s.diverged_at_s),
@@ -262,40 +276,45 @@ def record(tab: Tables, m, p, s: SampleState, _=None):
     return new, rec
 
 
-def initial_state(tab: Tables, m, p) -> SampleState:
+def initial_state(cfg: RolloutConfig, tab: Tables, m, p) -> SampleState:
     b = tab.b
-    qpos0 = tab.arr(b.mj.qpos0)
+    qpos0 = cfg.arr(b.mj.qpos0)
     q = b.top_ball_qpos
     qpos0 = qpos0.at[q:q + 4].set(_quat_zyx(p["init_yaw_deg"] / RAD2DEG, p["init_pitch_deg"] / RAD2DEG,
                                             p["init_roll_deg"] / RAD2DEG))
     # no mjx.forward here (it would double the compiled graph): the first step sees the zeroed kinematic
     # fields of make_data, so its aero forces are masked to zero (step 0), and its momentum is zero.
     d = mjx.make_data(m).replace(qpos=qpos0)
-    zeros = jnp.zeros(tab.n_slide, dtype=tab.fdt)
-    return SampleState(StepState(d, zeros, zeros, jnp.int32(0)), jnp.zeros(3, tab.fdt),
-                       jnp.int32(Status.OK), jnp.array(jnp.nan, tab.fdt), jnp.zeros((), tab.fdt))
+    zeros = jnp.zeros(tab.n_slide, dtype=cfg.fdt)
+    return SampleState(StepState(d, zeros, zeros, jnp.int32(0)), jnp.zeros(3, cfg.fdt),
+                       jnp.int32(Status.OK), jnp.array(jnp.nan, cfg.fdt), jnp.zeros((), cfg.fdt))
 
 
-def final_metrics(tab: Tables, p, end: SampleState, tr, final_window_s: float, settle_tol_deg: float) -> dict:
+def final_shape(cfg: RolloutConfig, tab: Tables, d):
+    """[N_SHAPE, 3] points evenly along the main tether, relative to the attachment point."""
     b = tab.b
-    d = end.inner.data
-    t, W = tr["t_s"], final_window_s
-    pf = final_mean(t, tr["pitch_deg"], W)
-    # final shape of the main tether, relative to the attachment point
     main = b.link_body[: b.n_main]
-    tip = d.xpos[main[-1]] + d.xmat[main[-1]] @ tab.arr([0.0, 0.0, -b.geom.main_link_len])
+    tip = d.xpos[main[-1]] + d.xmat[main[-1]] @ cfg.arr([0.0, 0.0, -b.geom.main_link_len])
     nodes = jnp.concatenate([d.xpos[main], tip[None]], 0) - d.xpos[b.drone_body]
     s = np.linspace(0.0, float(b.n_main), N_SHAPE)
     i0 = np.clip(np.floor(s).astype(np.int32), 0, b.n_main - 1)
-    fr = tab.arr(s - i0)[:, None]
-    shape = nodes[i0] * (1 - fr) + nodes[i0 + 1] * fr
+    fr = cfg.arr(s - i0)[:, None]
+    return nodes[i0] * (1 - fr) + nodes[i0 + 1] * fr
+
+
+def final_metrics(cfg: RolloutConfig, tab: Tables, p, end: SampleState, tr) -> dict:
+    b = tab.b
+    d = end.inner.data
+    t, W = tr["t_s"], cfg.final_window_s
+    pf = final_mean(t, tr["pitch_deg"], W)
+    shape = final_shape(cfg, tab, d)
     ant_rel = d.xpos[b.antenna_body] - d.xpos[b.drone_body]
     metrics = {
         "pitch_final_deg": pf,
         "roll_final_deg": final_mean(t, tr["roll_deg"], W),
         "yaw_final_deg": final_mean(t, tr["yaw_deg"], W),
         "pitch_overshoot_deg": overshoot(jnp.concatenate([p["init_pitch_deg"][None], tr["pitch_deg"]]), pf),
-        "settling_time_s": settling_time(t, tr["pitch_deg"], pf, settle_tol_deg),
+        "settling_time_s": settling_time(t, tr["pitch_deg"], pf, cfg.settle_tol_deg),
         "trail_offset_m": -final_mean(t, tr["offset_x_m"], W),
         "lateral_offset_m": final_mean(t, tr["offset_y_m"], W),
         "tension_top_n": final_mean(t, tr["tension_n"], W),
@@ -311,30 +330,31 @@ def final_metrics(tab: Tables, p, end: SampleState, tr, final_window_s: float, s
     return metrics
 
 
-def make_rollout(b: Built, *, n_samples: int, decim: int, drag_model: str, ext_link: int,
-                 final_window_s: float, settle_tol_deg: float = 0.5, matmul_precision: str = "highest",
-                 unroll: int = 1, antenna_drag: str = "paper"):
-    """evaluate(traced params) -> (metrics, status, traces) for one configuration, and the mjx.Model.
-    unroll: MuJoCo steps per iteration of the inner loop (the compiled loop body holds that many steps)."""
-    if matmul_precision not in MATMUL_PRECISIONS:
-        raise ValueError(f"matmul_precision must be one of {MATMUL_PRECISIONS}, not {matmul_precision!r}")
+def with_joint_params(cfg: RolloutConfig, tab: Tables, mx, p):
+    """The mjx.Model with the traced joint damping, stiffness and armature set."""
+    b = tab.b
+    return mx.replace(
+        dof_damping=mx.dof_damping.at[b.ball_dofs].set(p["damping"] * cfg.arr(b.damp_mult)),
+        jnt_stiffness=mx.jnt_stiffness.at[b.ball_jnts].set(p["stiffness"] * cfg.arr(b.stiff_mult)),
+        dof_armature=mx.dof_armature.at[b.ball_dofs].set(p["armature"]),
+    )
+
+
+def evaluate(cfg: RolloutConfig, tab: Tables, mx, p):
+    """(metrics, status, traces) of one configuration: p maps every traced parameter to its value."""
+    with jax.default_matmul_precision(cfg.matmul_precision.jax_precision):
+        p = {k: jnp.asarray(v, dtype=cfg.fdt) for k, v in p.items()}
+        m = with_joint_params(cfg, tab, mx, p)
+        end, tr = jax.lax.scan(partial(record, cfg, tab, m, p), initial_state(cfg, tab, m, p), None,
+                               length=cfg.n_samples)
+        metrics = final_metrics(cfg, tab, p, end, tr)
+        status = jnp.where((end.status == Status.OK) & ~jnp.all(jnp.isfinite(tr["pitch_deg"])),
+                           Status.NONFINITE, end.status).astype(jnp.int32)
+        return metrics, status, tr
+
+
+def make_rollout(b: Built, cfg: RolloutConfig, ext_link: int):
+    """(evaluate(traced params) -> (metrics, status, traces) for one configuration, the mjx.Model)."""
     mx = _put_model(b.mj)
-    tab = Tables(b=b, dt=float(b.geom.dt_s), decim=decim, drag_model=drag_model,
-                 ext_body=int(b.link_body[ext_link]), fdt=float_dtype(), unroll=unroll,
-                 antenna_drag=antenna_drag)
-
-    def evaluate(p):
-        with jax.default_matmul_precision(None if matmul_precision == "default" else matmul_precision):
-            p = {k: jnp.asarray(v, dtype=tab.fdt) for k, v in p.items()}
-            m = mx.replace(
-                dof_damping=mx.dof_damping.at[b.ball_dofs].set(p["damping"] * tab.arr(b.damp_mult)),
-                jnt_stiffness=mx.jnt_stiffness.at[b.ball_jnts].set(p["stiffness"] * tab.arr(b.stiff_mult)),
-                dof_armature=mx.dof_armature.at[b.ball_dofs].set(p["armature"]),
-            )
-            end, tr = jax.lax.scan(partial(record, tab, m, p), initial_state(tab, m, p), None, length=n_samples)
-            metrics = final_metrics(tab, p, end, tr, final_window_s, settle_tol_deg)
-            status = jnp.where((end.status == Status.OK) & ~jnp.all(jnp.isfinite(tr["pitch_deg"])),
-                               Status.NONFINITE, end.status).astype(jnp.int32)
-            return metrics, status, tr
-
-    return evaluate, mx
+    tab = Tables(b=b, ext_body=int(b.link_body[ext_link]))
+    return partial(evaluate, cfg, tab, mx), mx

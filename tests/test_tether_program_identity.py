@@ -1,0 +1,88 @@
+"""The lowered tether rollout is the physics: its StableHLO text must not change under a refactor.
+
+The hashes below are of `jax.jit(jax.vmap(program.evaluate)).lower(batch).as_text()` (no debug or location
+info; the module's own name left out) for the smoke structure and the paper structure (1 s), both bridle modes,
+float32, a batch of two default rows. Regenerate them ONLY when the physics, a default or the numerics change on
+purpose (and say so in the commit):
+
+    python tests/test_tether_program_identity.py
+
+The text depends on the JAX and MuJoCo versions and on the backend, so the hashes are stored per
+(jax, mujoco, platform); under another combination there is nothing recorded to compare with and the test is
+skipped with that reason.
+"""
+from __future__ import annotations
+
+import hashlib
+import re
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from models.tether import MODEL
+
+SMOKE = dict(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=5.0, record_dt_s=0.02)
+PAPER_1S = dict(duration_s=1.0)
+CASES = {
+    "smoke-connect": {**SMOKE, "bridle": "connect"},
+    "smoke-rigid": {**SMOKE, "bridle": "rigid"},
+    "paper-1s-connect": {**PAPER_1S, "bridle": "connect"},
+    "paper-1s-rigid": {**PAPER_1S, "bridle": "rigid"},
+}
+
+# (jax, mujoco, platform) -> {case: sha256 of the lowered text}
+HASHES = {
+    ('0.7.0', '3.3.7', 'cpu'): {
+        'smoke-connect': 'e04f5063abde6411ad4acb81c4361002a902db2137dda2c44ba6832337582921',
+        'smoke-rigid': '6a6ac96c2854e021364bd01f925409601fb249849070a1351759d64fb51f05ba',
+        'paper-1s-connect': '665fe40769ad340b72e5f6cdd25ccf07fa3c53251a6dc4e8b61eb5630986cedc',
+        'paper-1s-rigid': '2a29937e34abc483ee8bc6e5fb58b745024333c2e2672dcf7192248622b29abe',
+    },
+}
+
+
+def versions() -> tuple[str, str, str]:
+    return jax.__version__, mujoco.__version__, jax.default_backend()
+
+
+def lowered_text(static_over: dict) -> str:
+    s = {p.name: p.default for p in MODEL.params if p.static}
+    s.update(static_over)
+    prog = MODEL.build(s)
+    base = {p.name: p.default for p in MODEL.params if not p.static}
+    batch = {k: jnp.asarray(np.stack([np.asarray(v, np.float32)] * 2)) for k, v in base.items()}
+    text = jax.jit(jax.vmap(prog.evaluate)).lower(batch).as_text(debug_info=False)
+    return re.sub(r"^module @\S+", "module", text, count=1, flags=re.M)
+
+
+def digest(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_lowered_rollout_unchanged(case):
+    recorded = HASHES.get(versions())
+    if recorded is None:
+        pytest.skip(f"no hashes recorded for jax/mujoco/platform {versions()}")
+    assert digest(lowered_text(CASES[case])) == recorded[case], (
+        f"the lowered {case} rollout changed: physics, defaults or numerics differ from the recorded program")
+
+
+if __name__ == "__main__":
+    out_dir = Path(sys.argv[1]) if len(sys.argv) > 1 else None
+    print(f"    {versions()!r}: {{")
+    for name, over in CASES.items():
+        text = lowered_text(over)
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / f"{name}.mlir").write_text(text)
+        print(f"        {name!r}: {digest(text)!r},", flush=True)
+    print("    },")
