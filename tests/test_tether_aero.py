@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from models.tether import aero
+from models.tether.options import AntennaDrag
 
 RHO, NU, CD = 1.225, 1.5e-5, 0.4
 RO, RI, H = 1.2, 1.1, 0.1
@@ -31,7 +32,9 @@ def test_paper_law_front_area_times_cos_tilt(pitch, roll, speed):
     n = ring_axis(pitch, roll)
     tilt = math.acos(n[2])
     expected = 0.5 * RHO * CD * (2 * RO * H) * abs(math.cos(tilt)) * speed * v
-    np.testing.assert_allclose(drag("paper", v, n), expected, rtol=1e-5, atol=1e-6)
+    # measured: largest relative error 2.5e-8 (the float32 rounding of the inputs); bound: 2 float32 ulps. The
+    # force is a scalar times v, so its zero components are exactly zero
+    np.testing.assert_allclose(drag(AntennaDrag.PAPER, v, n), expected, rtol=2.4e-7, atol=0.0)
 
 
 @pytest.mark.parametrize("pitch", [0.0, 10.0, 30.0, 60.0])
@@ -39,19 +42,25 @@ def test_projected_law_edge_plus_face(pitch):
     v = np.array([-10.0, 0.0, 0.0])
     p = math.radians(pitch)
     area = 2 * RO * H * abs(math.cos(p)) + math.pi * (RO**2 - RI**2) * abs(math.sin(p))
-    np.testing.assert_allclose(drag("projected", v, ring_axis(pitch)), 0.5 * RHO * CD * area * 10.0 * v,
-                               rtol=1e-5, atol=1e-5)
+    # measured: largest relative error 2.9e-6 (level ring: the 1e-12 that keeps sqrt(c^2) differentiable at c = 0
+    # adds 1e-6 of the face area); bound 3.4x that
+    np.testing.assert_allclose(drag(AntennaDrag.PROJECTED, v, ring_axis(pitch)), 0.5 * RHO * CD * area * 10.0 * v,
+                               rtol=1e-5, atol=0.0)
 
 
 def test_paper_law_falls_and_projected_law_grows_with_pitch():
     """The feedback of the projected law (the face comes into the flow) that the paper's law does not have."""
     v = np.array([-10.0, 0.0, 0.0])
-    fp = [-drag("paper", v, ring_axis(a))[0] for a in (0.0, 15.0, 30.0)]
-    fq = [-drag("projected", v, ring_axis(a))[0] for a in (0.0, 15.0, 30.0)]
+    fp = [-drag(AntennaDrag.PAPER, v, ring_axis(a))[0] for a in (0.0, 15.0, 30.0)]
+    fq = [-drag(AntennaDrag.PROJECTED, v, ring_axis(a))[0] for a in (0.0, 15.0, 30.0)]
     assert fp[0] > fp[1] > fp[2] > 0
     assert fq[0] < fq[1] < fq[2]
 
 
-def test_unknown_law():
-    with pytest.raises(ValueError, match="antenna_drag"):
-        drag("flat", [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
+def test_a_law_given_as_a_string_is_refused():
+    """The laws are enums, converted once when the model builds a structure: a string that reaches the drag
+    functions would otherwise be compared by identity and fall through."""
+    with pytest.raises(TypeError, match="AntennaDrag"):
+        drag("paper", [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
+    with pytest.raises(TypeError, match="DragModel"):
+        aero.tether_drag(jnp.ones((1, 3)), jnp.ones((1, 3)), jnp.ones(1), 0.003, RHO, NU, CD, 0.01, "paper")

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from models.tether import MODEL
+from models.tether import MODEL, geometry
 from models.tether.build import Geometry, build
 
 TILT_MAX_DEG = 0.05     # the bound the model promises for any feasible bridle at rest
@@ -47,10 +47,7 @@ def rest_c(g: Geometry, duration_s: float):
 @pytest.mark.parametrize("n_branches", [2, 3, 6])
 @pytest.mark.parametrize("attach_radius_m", [0.01, 0.6])
 def test_rest_tilt_float64(n_branches, attach_radius_m):
-    s = defaults(True)
-    g = Geometry(**{k: s[k] for k in ("dt_s", "eq_timeconst_s", "eq_dmax", "solver", "solver_iterations",
-                                      "ls_iterations", "integrator", "jacobian")},
-                 n_links=4, branch_links=2, n_branches=n_branches, attach_radius_m=attach_radius_m)
+    g = geometry(dict(n_links=4, branch_links=2, n_branches=n_branches, attach_radius_m=attach_radius_m))
     pitch, roll, gap_mm = rest_c(g, 3.0)
     # measured (defaults, dt 1 ms): largest |roll| 0.0146 deg (2 branches at 0.01 m), gaps <= 0.0054 mm;
     # with 0.005 s / 0.99: 0.84 deg

@@ -5,8 +5,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import dataclasses
+
 from sweep.model import ParamError
-from models.tether import MODEL
+from models.tether import MODEL, STATIC_GEOM, geometry
+from models.tether.build import Geometry, build
+from models.tether.options import Bridle, Integrator
 
 
 def table(**over):
@@ -27,19 +31,20 @@ def test_param_bounds(name, value):
     assert e.value.field_name == name
 
 
-@pytest.mark.parametrize("name,value", [("n_links", 0), ("dt_s", 0.0), ("duration_s", -1.0), ("damping", -0.5)])
-def test_check_rejects_nonpositive(name, value):
-    with pytest.raises(ParamError) as e:
-        MODEL.check(table(**{name: value}))
-    assert e.value.field_name == name
-
-
 @pytest.mark.parametrize("r", [1.0, 1.5, 0.0])
 def test_infeasible_bridle(r):
     with pytest.raises(ParamError) as e:
-        MODEL.check(table(attach_radius_m=r))
+        MODEL.param("attach_radius_m").coerce(r)   # 0 is outside the Param's range (0, 100]
+        MODEL.check(table(attach_radius_m=r))      # 1.0 and 1.5 do not fit the 1 m branches
     assert e.value.field_name == "attach_radius_m"
-    assert "branch" in str(e.value)
+    assert "branch" in str(e.value) if r > 0 else "(0.0, 100.0]" in str(e.value)
+
+
+def test_check_names_the_first_infeasible_row():
+    t = pd.concat([table(), table(attach_radius_m=1.5), table(antenna_r_in_m=1.3)], ignore_index=True)
+    with pytest.raises(ParamError) as e:
+        MODEL.check(t)
+    assert (e.value.field_name, e.value.value, e.value.where) == ("attach_radius_m", 1.5, "row 1")
 
 
 def test_infeasible_bridle_at_build():
@@ -57,11 +62,12 @@ def test_infeasible_bridle_at_build():
     (dict(antenna_height_m=0.0), "antenna_height_m"),
 ])
 def test_infeasible_antenna(over, field):
+    """Each field's own range is its Param's (checked first, as a study's table is made); the relations between
+    fields are check()'s."""
     with pytest.raises(ParamError) as e:
-        t = table(**over)
         for k, v in over.items():
             MODEL.param(k).coerce(v)
-        MODEL.check(t)
+        MODEL.check(table(**over))
     assert e.value.field_name == field
 
 
@@ -79,15 +85,13 @@ def test_small_antenna_and_disc_are_feasible():
 
 
 def test_antenna_inertia_follows_geometry():
-    from models.tether.build import Geometry, build
-
-    g = Geometry(n_links=2, branch_links=1, n_branches=3, attach_radius_m=0.05, antenna_r_out_m=0.2,
-                 antenna_r_in_m=0.0, antenna_height_m=0.04, antenna_mass_kg=1.0)
+    g = geometry(dict(n_links=2, branch_links=1, n_branches=3, attach_radius_m=0.05, antenna_r_out_m=0.2,
+                      antenna_r_in_m=0.0, antenna_height_m=0.04, antenna_mass_kg=1.0))
     b = build(g)
     # solid disc: Ixx = m (R^2/4 + h^2/12), Izz = m R^2 / 2
     np.testing.assert_allclose(b.mj.body_inertia[b.antenna_body], [0.04 / 4 + 0.0016 / 12] * 2 + [0.02],
                                rtol=1e-6)
-    ia = Geometry().antenna_inertia()       # the paper's ring: 1.59 / 3.18 kg m^2
+    ia = geometry({}).antenna_inertia()     # the paper's ring: 1.59 / 3.18 kg m^2
     np.testing.assert_allclose(ia, [2.4 * ((1.44 + 1.21) / 4 + 0.01 / 12)] * 2 + [2.4 * (1.44 + 1.21) / 2])
 
 
@@ -140,3 +144,15 @@ def test_plan_warns_of_a_final_window_longer_than_the_run_and_a_softened_bridle(
     w = MODEL.plan_warnings(pd.DataFrame({"duration_s": [60.0], "dt_s": [0.005], "bridle": ["connect"]}))
     assert len(w) == 1 and "eq_timeconst_s" in w[0]
     assert MODEL.plan_warnings(pd.DataFrame({"duration_s": [60.0], "dt_s": [0.005], "bridle": ["rigid"]})) == []
+
+
+def test_the_param_declarations_are_the_only_defaults_of_the_structure():
+    """Geometry declares no defaults of its own (a second set once disagreed with the Params), every field is a
+    static Param, and the choices arrive as enums."""
+    assert all(f.default is dataclasses.MISSING for f in dataclasses.fields(Geometry))
+    static = {p.name for p in MODEL.params if p.static}
+    assert set(STATIC_GEOM) <= static
+    g = geometry({"bridle": "rigid"})
+    assert g.bridle is Bridle.RIGID and g.integrator is Integrator.IMPLICITFAST
+    assert g.eq_timeconst_s == MODEL.param("eq_timeconst_s").default == 0.002
+    assert g.eq_dmax == MODEL.param("eq_dmax").default == 0.999

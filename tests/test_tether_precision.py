@@ -8,6 +8,7 @@ import re
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from models.tether import MODEL
 from models.tether.status import LABELS, Status
@@ -53,13 +54,15 @@ def test_float64_is_honoured_and_divergence_is_flagged_with_its_test_and_time():
     p32, p64 = np.asarray(out32.metrics["pitch_final_deg"])[:2], np.asarray(out64.metrics["pitch_final_deg"])
     assert out64.metrics["pitch_final_deg"].dtype == np.float64 and out64.traces["pitch_deg"].dtype == np.float64
     assert out32.metrics["pitch_final_deg"].dtype == np.float32
-    assert np.all(np.abs(p32 - p64) < 1e-3) and np.any(p32 != p64)   # measured: about 1e-5 deg
+    # measured: 3.2e-6 and 1.2e-6 deg apart (pitches 4.80 and 2.86 deg); bound 3.1x
+    assert np.all(np.abs(p32 - p64) < 1e-5) and np.any(p32 != p64)
     assert (np.asarray(out64.status) == Status.OK).all()
 
     status = np.asarray(out32.status)
     at = np.asarray(out32.metrics["diverged_at_s"])
     assert (status[:2] == Status.OK).all() and np.isnan(at[:2]).all()
-    assert status[2] in (Status.NONFINITE, Status.QVEL_LIMIT, Status.BRIDLE_GAP)
-    assert 0.0 < at[2] <= SMALL["duration_s"] + 1e-6
+    # measured: non-finite already at the first recorded sample
+    assert status[2] == Status.NONFINITE
+    assert at[2] == pytest.approx(SMALL["record_dt_s"], rel=1e-6)
     assert LABELS[Status(int(status[2]))].startswith("diverged: ")
     assert set(MODEL.status_codes) == {int(s) for s in Status}

@@ -2,7 +2,8 @@
 
 The hashes below are of `jax.jit(jax.vmap(program.evaluate)).lower(batch).as_text()` (no debug or location
 info; the module's own name left out) for the smoke structure and the paper structure (1 s), both bridle modes,
-float32, a batch of two default rows. Regenerate them ONLY when the physics, a default or the numerics change on
+float32, a batch of two default rows (the paper structure's lowering takes ~30 s on a 2-core CPU: those two cases
+are marked slow). Regenerate them ONLY when the physics, a default or the numerics change on
 purpose (and say so in the commit):
 
     python tests/test_tether_program_identity.py
@@ -67,7 +68,8 @@ def digest(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c.startswith("paper") else c
+                                  for c in CASES])
 def test_lowered_rollout_unchanged(case):
     recorded = HASHES.get(versions())
     if recorded is None:

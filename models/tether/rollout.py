@@ -18,6 +18,7 @@ rollout runs in float64.
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
@@ -91,8 +92,6 @@ def _put_model(mj):
     """mjx.put_model with the JAX implementation asked for explicitly where the argument exists (newer MJX
     may default to Warp on CUDA, where Model.replace of traced fields under vmap is not what this rollout
     needs)."""
-    import inspect
-
     if "impl" in inspect.signature(mjx.put_model).parameters:
         return mjx.put_model(mj, impl="jax")
     return mjx.put_model(mj)
