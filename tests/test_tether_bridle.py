@@ -49,8 +49,8 @@ def rest_c(g: Geometry, duration_s: float):
 def test_rest_tilt_float64(n_branches, attach_radius_m):
     g = geometry(dict(n_links=4, branch_links=2, n_branches=n_branches, attach_radius_m=attach_radius_m))
     pitch, roll, gap_mm = rest_c(g, 3.0)
-    # measured (defaults, dt 1 ms): largest |roll| 0.0146 deg (2 branches at 0.01 m), gaps <= 0.0054 mm;
-    # with 0.005 s / 0.99: 0.84 deg
+    # measured (defaults, dt 1 ms): largest |roll| 0.0151 deg (2 branches at 0.01 m), |pitch| 0.0067 deg, gaps
+    # <= 0.0068 mm; bounds 3.3x and 2.9x. With 0.005 s / 0.99: 0.84 deg
     assert abs(pitch) < TILT_MAX_DEG and abs(roll) < TILT_MAX_DEG, (pitch, roll, gap_mm)
     assert gap_mm < 0.02
 
@@ -65,9 +65,10 @@ def test_rest_tilt_small_bridle_mjx_float32():
     p["init_pitch_deg"] = jnp.float32(0.0)
     out = jax.tree_util.tree_map(np.asarray, jax.jit(prog.evaluate)(p))
     assert int(out.status) == 0
-    # measured (20 s): roll 0.0022 deg, pitch -0.0013 deg, gap 0.0066 mm; with 0.005 s / 0.99: roll 0.142 deg,
-    # pitch -0.082 deg, gap 0.25 mm
-    assert abs(out.metrics["roll_final_deg"]) < TILT_MAX_DEG
-    assert abs(out.metrics["pitch_final_deg"]) < TILT_MAX_DEG
-    assert np.abs(out.traces["roll_deg"]).max() < TILT_MAX_DEG
-    assert out.metrics["bridle_gap_max_mm"] < 0.05
+    # measured (6 s, as 20 s): final roll 0.0022 deg, pitch -0.0012 deg, largest |roll| 0.0024 deg, gap 0.0067 mm
+    # (bounds 4.1x and 3x, well inside the promise TILT_MAX_DEG); with 0.005 s / 0.99: roll 0.142 deg, pitch
+    # -0.082 deg, gap 0.25 mm
+    assert abs(out.metrics["roll_final_deg"]) < 0.01
+    assert abs(out.metrics["pitch_final_deg"]) < 0.01
+    assert np.abs(out.traces["roll_deg"]).max() < 0.01
+    assert out.metrics["bridle_gap_max_mm"] < 0.02

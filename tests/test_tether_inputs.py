@@ -41,10 +41,11 @@ def test_infeasible_bridle(r):
 
 
 def test_check_names_the_first_infeasible_row():
-    t = pd.concat([table(), table(attach_radius_m=1.5), table(antenna_r_in_m=1.3)], ignore_index=True)
+    t = pd.concat([table(), table(attach_radius_m=0.5), table(attach_radius_m=1.5), table(attach_radius_m=1.2)],
+                  ignore_index=True)
     with pytest.raises(ParamError) as e:
         MODEL.check(t)
-    assert (e.value.field_name, e.value.value, e.value.where) == ("attach_radius_m", 1.5, "row 1")
+    assert (e.value.field_name, e.value.value, e.value.where) == ("attach_radius_m", 1.5, "row 2")
 
 
 def test_infeasible_bridle_at_build():

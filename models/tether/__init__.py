@@ -185,11 +185,10 @@ class Tether(ModelBase):
         over the table: a million-row sweep is checked in well under a second. Each error names the first
         offending row."""
         col = self._column(table)
-        geom = pd.DataFrame({k: col(k) for k in BRIDLE_FIELDS}).drop_duplicates()
-        for r, values in zip(geom.index, geom.itertuples(index=False)):   # in order of first appearance
-            bad = bridle_problem(*map(float, values))
-            if bad:
-                raise ParamError(*bad, f"row {r}")
+        bad = bridle_problem(*(col(k).to_numpy(float) for k in BRIDLE_FIELDS))
+        if bad:
+            i, name, value, reason = bad
+            raise ParamError(name, value, reason, f"row {table.index[i]}")
         dt, rec = col("dt_s").to_numpy(float), col("record_dt_s").to_numpy(float)
         ratio = rec / dt
         bad = (rec < dt - 1e-12) | (np.abs(ratio - np.round(ratio)) > 1e-6)

@@ -66,7 +66,7 @@ class Geometry:
             object.__setattr__(self, name, kind(getattr(self, name)))
         bad = bridle_problem(self.attach_radius_m, self.branch_length_m, self.antenna_r_out_m, self.antenna_r_in_m)
         if bad:
-            raise ParamError(*bad)
+            raise ParamError(*bad[1:])
 
     # ---- derived ----
     @property
@@ -107,18 +107,24 @@ class Geometry:
         return np.array([ixx, ixx, izz])
 
 
-def bridle_problem(attach_radius_m: float, branch_length_m: float, antenna_r_out_m: float,
-                   antenna_r_in_m: float) -> tuple[str, float, str] | None:
-    """None if the ring and the bridle can be built, else (field, value, reason). Only the relations between
-    fields: each field's own range is its Param's."""
-    if not antenna_r_in_m < antenna_r_out_m:
-        return "antenna_r_in_m", antenna_r_in_m, f"antenna_r_in_m must be in [0, antenna_r_out_m = {antenna_r_out_m})"
-    if not attach_radius_m < branch_length_m:
-        return ("attach_radius_m", attach_radius_m, f"attach_radius_m must be in (0, branch_length_m = "
-                f"{branch_length_m}): a branch cannot reach a point farther than its length")
-    if attach_radius_m > antenna_r_out_m:
-        return ("attach_radius_m", attach_radius_m, f"attach_radius_m must be <= antenna_r_out_m = "
-                f"{antenna_r_out_m}: the branches attach to the ring")
+def bridle_problem(attach_radius_m, branch_length_m, antenna_r_out_m, antenna_r_in_m
+                   ) -> tuple[int, str, float, str] | None:
+    """None if the ring and the bridle can be built, else (index of the first configuration that cannot, field,
+    value, reason). Scalars or arrays of one value per configuration (vectorised: a million-row table is
+    checked in milliseconds). Only the relations between fields: each field's own range is its Param's."""
+    ar, bl, ro, ri = np.broadcast_arrays(*(np.atleast_1d(np.asarray(x, dtype=float)) for x in (
+        attach_radius_m, branch_length_m, antenna_r_out_m, antenna_r_in_m)))
+    tests = (
+        ("antenna_r_in_m", ri, ~(ri < ro), lambda i: f"antenna_r_in_m must be in [0, antenna_r_out_m = {ro[i]})"),
+        ("attach_radius_m", ar, ~(ar < bl), lambda i: f"attach_radius_m must be in (0, branch_length_m = {bl[i]}): "
+         "a branch cannot reach a point farther than its length"),
+        ("attach_radius_m", ar, ar > ro, lambda i: f"attach_radius_m must be <= antenna_r_out_m = {ro[i]}: the "
+         "branches attach to the ring"),
+    )
+    for name, values, bad, reason in tests:
+        if bad.any():
+            i = int(np.argmax(bad))
+            return i, name, values[i].item(), reason(i)
     return None
 
 
