@@ -47,4 +47,6 @@ def test_gradient_wrt_damping_matches_finite_difference():
     g = float(jax.jit(jax.grad(f))(jnp.float32(5.0)))
     fd = (float(jax.jit(f)(jnp.float32(5.5))) - float(jax.jit(f)(jnp.float32(4.5)))) / 1.0
     assert np.isfinite(g)
-    assert g == pytest.approx(fd, rel=0.1, abs=1e-3)
+    # measured (CPU float32): grad -5.599e-3, central difference -5.451e-3 (rel 2.7e-2: the truncation error of
+    # the 1.0 step; a 0.2 step gives 6.4e-4, near the float32 noise of the difference); bound 3.7x
+    assert g == pytest.approx(fd, rel=0.1)

@@ -182,7 +182,7 @@ class Tether(ModelBase):
 
     def check(self, table) -> None:
         """The relations between fields (each field's own range is its Param's, checked before this), vectorised
-        over the table: a million-row sweep is checked in well under a second. Each error names the first
+        over the table: a million-row sweep is checked in under a second on a 2-core CPU. Each error names the first
         offending row."""
         col = self._column(table)
         bad = bridle_problem(*(col(k).to_numpy(float) for k in BRIDLE_FIELDS))
@@ -197,12 +197,19 @@ class Tether(ModelBase):
             raise ParamError("record_dt_s", rec[i].item(), f"record_dt_s must be a multiple of dt_s = {dt[i]}",
                              f"row {table.index[i]}")
         for k, check_one in (("schedule", self._schedule_problem), ("ext_force_n", self._force_problem)):
-            values = col(k)
-            for key, r in values.map(lambda v: repr(v)).drop_duplicates().items():  # distinct values only
-                why = check_one(values.loc[key])
+            values = col(k).to_numpy()
+            # distinct values only: a sweep's rows share a few list objects, so the objects are told apart by
+            # identity first (cheap) and only those are compared by value
+            ids = np.fromiter(map(id, values), dtype=np.int64, count=len(values))
+            seen = set()
+            for i in np.sort(np.unique(ids, return_index=True)[1]):
+                key = repr(values[i])
+                if key in seen:
+                    continue
+                seen.add(key)
+                why = check_one(values[i])
                 if why:
-                    v = np.asarray(values.loc[key], dtype=float).tolist()
-                    raise ParamError(k, v, why, f"row {key}")
+                    raise ParamError(k, np.asarray(values[i], dtype=float).tolist(), why, f"row {table.index[i]}")
 
     def _column(self, table):
         """col(name) -> the table's column, or the Param default on every row where the table has none."""
