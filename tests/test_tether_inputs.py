@@ -157,3 +157,13 @@ def test_the_param_declarations_are_the_only_defaults_of_the_structure():
     assert g.bridle is Bridle.RIGID and g.integrator is Integrator.IMPLICITFAST
     assert g.eq_timeconst_s == MODEL.param("eq_timeconst_s").default == 0.002
     assert g.eq_dmax == MODEL.param("eq_dmax").default == 0.999
+
+
+@pytest.mark.parametrize("name,value", [("integrator", "RK4"), ("bridle", "none")])
+def test_a_choice_outside_the_enum_is_a_param_error_at_build(name, value):
+    """MODEL.build called directly (no study table): the conversion to the enum names the field and the choices."""
+    s = {p.name: p.default for p in MODEL.params if p.static}
+    s.update(n_links=3, branch_links=1, **{name: value})
+    with pytest.raises(ParamError) as e:
+        MODEL.build(s)
+    assert e.value.field_name == name and str(list(MODEL.param(name).choices)) in str(e.value)

@@ -12,7 +12,8 @@ import pandas as pd
 
 from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
 from .build import Geometry, bridle_problem
-from .options import AntennaDrag, AttachAxes, Bridle, DragModel, Integrator, Jacobian, MatmulPrecision, Solver, choices
+from .options import (AntennaDrag, AttachAxes, Bridle, DragModel, Integrator, Jacobian, MatmulPrecision, Solver,
+                      choices, option)
 from .status import LABELS as STATUS_LABELS
 
 TRACES = (
@@ -262,8 +263,9 @@ class Tether(ModelBase):
         n_samples, decim = steps(static)
         config = RolloutConfig(
             dt_s=float(g.dt_s), decim=decim, n_samples=n_samples, unroll=int(static["steps_per_iteration"]),
-            drag_model=DragModel(static["drag_model"]), antenna_drag=AntennaDrag(static["antenna_drag"]),
-            matmul_precision=MatmulPrecision(static["matmul_precision"]),
+            drag_model=option(DragModel, "drag_model", static["drag_model"]),
+            antenna_drag=option(AntennaDrag, "antenna_drag", static["antenna_drag"]),
+            matmul_precision=option(MatmulPrecision, "matmul_precision", static["matmul_precision"]),
             final_window_s=float(static["final_window_s"]), fdt=float_dtype())
         ext_link = min(int(math.floor(float(static["ext_force_pos"]) * g.n_links)), g.n_links - 1)
         evaluate_raw, mx = make_rollout(b, config, ext_link)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sweep.model import ParamError
-from .options import AttachAxes, Bridle, Integrator, Jacobian, Solver
+from .options import AttachAxes, Bridle, Integrator, Jacobian, Solver, option
 
 G = 9.81
 
@@ -63,7 +63,7 @@ class Geometry:
 
     def __post_init__(self):
         for name, kind in ENUM_FIELDS.items():
-            object.__setattr__(self, name, kind(getattr(self, name)))
+            object.__setattr__(self, name, option(kind, name, getattr(self, name)))
         bad = bridle_problem(self.attach_radius_m, self.branch_length_m, self.antenna_r_out_m, self.antenna_r_in_m)
         if bad:
             raise ParamError(*bad[1:])

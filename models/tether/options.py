@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import enum
 
+from sweep.model import ParamError
+
 
 class AttachAxes(enum.StrEnum):
     """Slide joints of the attachment point (the drone)."""
@@ -68,3 +70,11 @@ class MatmulPrecision(enum.StrEnum):
 def choices(kind: type[enum.StrEnum]) -> tuple[str, ...]:
     """The Param choices of an option: its values, in declaration order."""
     return tuple(member.value for member in kind)
+
+
+def option(kind: type[enum.StrEnum], name: str, value) -> enum.StrEnum:
+    """The member of `kind` that the value of parameter `name` names (ParamError naming the choices if none)."""
+    try:
+        return kind(value)
+    except ValueError:
+        raise ParamError(name, value, f"{name} must be one of {list(choices(kind))}") from None
