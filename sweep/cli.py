@@ -1,4 +1,4 @@
-"""`sweep run | plan | show | ls | compare | report | info | tune` (tune: see sweep/tune.py)."""
+"""`sweep run | plan | show | ls | compare | report | info | tune` (tune: see sweep/tune/)."""
 from __future__ import annotations
 
 import argparse

@@ -84,15 +84,17 @@ def quiet_import(fn, *args):
     return out
 
 
-def _suggest(name: str, options) -> str:
+def did_you_mean(name: str, options) -> str:
+    """' (did you mean 'x'?)' naming the closest of options to a misspelt name, or ''."""
     close = difflib.get_close_matches(name, list(options), n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _check_keys(table: dict, allowed: set, where: str) -> None:
+def check_keys(table: dict, allowed: set, where: str) -> None:
+    """InputError at `where` for the first key of table that is not in allowed."""
     for key in table:
         if key not in allowed:
-            raise InputError(f"{where}: unknown key {key!r}{_suggest(key, allowed)}; "
+            raise InputError(f"{where}: unknown key {key!r}{did_you_mean(key, allowed)}; "
                              f"allowed keys are {sorted(allowed)}")
 
 
@@ -100,11 +102,12 @@ def _param(model, name: str, where: str):
     names = [p.name for p in model.params]
     if name not in names:
         raise InputError(f"{where}: {name!r} is not a parameter of model {model.name!r}"
-                         f"{_suggest(name, names)}; its parameters are {names}")
+                         f"{did_you_mean(name, names)}; its parameters are {names}")
     return model.param(name)
 
 
-def _coerce(model, name: str, value: Any, where: str) -> Any:
+def coerce_value(model, name: str, value: Any, where: str) -> Any:
+    """The value of model parameter `name` in canonical form; InputError at `where` if it is not allowed."""
     p = _param(model, name, where)
     try:
         return p.coerce(value)
@@ -198,7 +201,7 @@ def parse_study(text: str, path: Path = Path("<string>"), overrides=None) -> Stu
 
 def build_study(raw: dict, text: str, path: Path) -> Study:
     src = str(path)
-    _check_keys(raw, TOP_KEYS, src)
+    check_keys(raw, TOP_KEYS, src)
     if "model" not in raw:
         raise InputError(f"{src}: the key `model` is required; available models are {registry.available()}")
     try:
@@ -226,7 +229,7 @@ def build_study(raw: dict, text: str, path: Path) -> Study:
     if not isinstance(fixed, dict):
         raise InputError(f"{src}: [fixed] must be a table of parameter = value")
     for k, v in fixed.items():
-        study.fixed[k] = _coerce(model, k, v, f"{src} [fixed]")
+        study.fixed[k] = coerce_value(model, k, v, f"{src} [fixed]")
         claim(k, "fixed")
 
     grid = raw.get("grid", {})
@@ -239,7 +242,7 @@ def build_study(raw: dict, text: str, path: Path) -> Study:
         if not vals:
             raise InputError(f"{src} [grid]: {k} = [] is empty, so the sweep would have no rows; "
                              f"give at least one value")
-        study.grid[k] = [_coerce(model, k, v, f"{src} [grid]") for v in vals]
+        study.grid[k] = [coerce_value(model, k, v, f"{src} [grid]") for v in vals]
         seen_vals = {}
         for i, v in enumerate(study.grid[k]):
             key = repr(v)
@@ -261,7 +264,7 @@ def build_study(raw: dict, text: str, path: Path) -> Study:
                     raise InputError(f"{where}: case = {v!r} must be a string label")
                 row[k] = v
                 continue
-            row[k] = _coerce(model, k, v, where)
+            row[k] = coerce_value(model, k, v, where)
             claim(k, "cases")
         study.cases.append(row)
 
@@ -271,7 +274,7 @@ def build_study(raw: dict, text: str, path: Path) -> Study:
     out = raw.get("output", {})
     if not isinstance(out, dict):
         raise InputError(f"{src}: [output] must be a table")
-    _check_keys(out, OUTPUT_KEYS, f"{src} [output]")
+    check_keys(out, OUTPUT_KEYS, f"{src} [output]")
     traces = out.get("traces", False)
     if isinstance(traces, bool) or (isinstance(traces, int) and traces >= 0):
         study.traces = traces
@@ -303,7 +306,7 @@ def _parse_figures(model, figures, src: str) -> tuple[str, ...]:
         if n not in registry:
             avail = sorted(registry) or "none (the model declares no figures)"
             raise InputError(f"{src}: figures = {n[:60]!r} is not a figure of model {model.name!r}"
-                             f"{_suggest(n, registry)}; its figures are {avail} (figures are named, never "
+                             f"{did_you_mean(n, registry)}; its figures are {avail} (figures are named, never "
                              f"imported from a study)")
     return tuple(dict.fromkeys(names))
 
@@ -312,7 +315,7 @@ def _parse_sample(model, sample, src: str, claim) -> Sample:
     where = f"{src} [sample]"
     if not isinstance(sample, dict):
         raise InputError(f"{where} must be a table")
-    _check_keys(sample, SAMPLE_KEYS, where)
+    check_keys(sample, SAMPLE_KEYS, where)
     method = sample.get("method", "random")
     if method not in SAMPLE_METHODS:
         raise InputError(f"{where}: method = {method!r} must be one of {list(SAMPLE_METHODS)}")
@@ -335,7 +338,7 @@ def _parse_sample(model, sample, src: str, claim) -> Sample:
             choices = spec["choices"]
             if not isinstance(choices, list) or not choices:
                 raise InputError(f"{w}: {k}.choices = {choices!r} must be a non-empty list")
-            ranges[k] = Range(choices=tuple(_coerce(model, k, c, w) for c in choices))
+            ranges[k] = Range(choices=tuple(coerce_value(model, k, c, w) for c in choices))
             continue
         if p.kind not in ("float", "int"):
             raise InputError(f"{w}: {k} is a {p.kind} parameter; sample it with {{ choices = [...] }}")
@@ -345,7 +348,7 @@ def _parse_sample(model, sample, src: str, claim) -> Sample:
             lo, hi, log = spec["low"], spec["high"], spec.get("log", False)
         else:
             raise InputError(f"{w}: {k} = {spec!r} must be [low, high] or {{ low = ., high = ., log = true }}")
-        lo, hi = _coerce(model, k, lo, w), _coerce(model, k, hi, w)
+        lo, hi = coerce_value(model, k, lo, w), coerce_value(model, k, hi, w)
         if not lo <= hi:
             raise InputError(f"{w}: {k} = [{lo!r}, {hi!r}]: low must not exceed high")
         if not isinstance(log, bool):

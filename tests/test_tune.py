@@ -1,15 +1,22 @@
-"""sweep tune, model-agnostic parts, on the analytic oscillator: recovery, gradient vs finite
-difference, file targets, bad input. (The tether's own tuning tests are in test_tune_tether.py.)"""
+"""sweep tune, model-agnostic parts, on the analytic oscillator: recovery of known parameters, gradient vs
+finite difference, file targets, the settle optimum against a closed-form search, the optax step (skip of
+non-finite steps, bounds), the [tune] table, bad input. (The tether's own tuning tests are in
+test_tune_tether.py.) Measured errors are quoted where a tolerance is set (CPU, float32)."""
+import copy
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from sweep.cli import main
+from sweep.errors import InputError
+from sweep.model import Metric, ModelBase, Param
 from sweep.space import expand
-from sweep.study import load_study
-from sweep.tune import make_objective, parse_tune, tune
+from sweep.study import Study, load_study, parse_study
+from sweep.tune import Objective, TuneSpec, make_objective, parse_tune, tune
+from sweep.tune.optimise import make_optimizer, make_step
 
 BASE = """
 model = "oscillator"
@@ -33,13 +40,13 @@ zeta = { init = 0.05, low = 0.01, high = 2.0 }
 def test_fit_recovers_the_target_parameter(write_study, tmp_path):
     hist = tune(write_study(TUNE), tmp_path / "o", progress=False)
     best = json.loads((tmp_path / "o" / "best.json").read_text())
-    assert abs(best["best"]["zeta"] - 0.3) < 0.003
+    assert abs(best["best"]["zeta"] - 0.3) < 5e-4  # measured 1.4e-4
     assert set(hist.columns) == {"step", "restart", "zeta", "loss", "grad_norm", "skipped"}
     assert not hist["skipped"].any()
     assert len(hist) == 61 * 3 and hist.groupby("restart")["loss"].first().iloc[0] > 100 * best["best_loss"]
     assert hist.loc[(hist.step == 0) & (hist.restart == 0), "zeta"].item() == pytest.approx(0.05)
     assert (tmp_path / "o" / "figures" / "fit.png").stat().st_size > 1000
-    assert (tmp_path / "o" / "figures" / "loss.png").exists()
+    assert (tmp_path / "o" / "figures" / "loss.png").stat().st_size > 1000
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "o" / "history.parquet"), hist)
 
 
@@ -54,11 +61,12 @@ def test_gradient_matches_central_difference(write_study):
     g = np.asarray(jax.grad(obj.loss)(u))
     h = 1e-2
     fd = [(float(obj.loss(u + h * e)) - float(obj.loss(u - h * e))) / (2 * h) for e in np.eye(2, dtype=np.float32)]
-    np.testing.assert_allclose(g, fd, rtol=2e-2)
+    np.testing.assert_allclose(g, fd, rtol=1e-3)  # measured 3.6e-4 and 1.8e-5 (the difference's truncation)
     assert np.all(np.abs(g) > 1e-3)
 
 
 def test_target_file(write_study, tmp_path):
+    """The target is the closed form at zeta 0.4 on 121 samples; the model is RK4 on 301 samples."""
     from models.oscillator import exact_position
     t = np.linspace(0, 6, 121)
     pd.DataFrame({"t_s": t, "x_m": np.asarray(exact_position(2.0, 0.4, 1.0, t))}).to_csv(tmp_path / "meas.csv",
@@ -66,7 +74,7 @@ def test_target_file(write_study, tmp_path):
     text = TUNE.replace("target = { zeta = 0.3 }", 'target = "meas.csv"')
     tune(write_study(text), tmp_path / "o", progress=False)
     best = json.loads((tmp_path / "o" / "best.json").read_text())
-    assert abs(best["best"]["zeta"] - 0.4) < 0.01
+    assert abs(best["best"]["zeta"] - 0.4) < 4e-4  # measured 8.2e-5
 
 
 @pytest.mark.parametrize("change, message", [
@@ -75,9 +83,13 @@ def test_target_file(write_study, tmp_path):
     (("init = 0.05", "init = 5.0"), ["init = 5.0", "outside its bounds", "[0.01, 2.0]"]),
     (("low = 0.01", "low = 3.0"), ["low = 3.0", "below high"]),
     (('target = { zeta = 0.3 }', 'target = "nofile.csv"'), ["nofile.csv", "not found"]),
+    (('target = { zeta = 0.3 }', 'target = { n_steps = 100 }'), ["target sets ['n_steps']", "static"]),
+    (('target = { zeta = 0.3 }', 'target = { zeta = 30.0 }'), ["target", "zeta = 30.0", "[-10.0, 10.0]"]),
     (('channels = ["x_m"]', 'channels = ["pitch_deg"]'), ["channels", "x_m"]),
+    (('channels = ["x_m"]', 'channels = ["t_s"]'), ["channels = ['t_s']", "['x_m']"]),
     (('learning_rate = 0.1', 'optimizer = "newton"'), ["optimizer", "newton"]),
     (('steps = 60', 'steps = 0'), ["steps = 0", "> 0"]),
+    (('steps = 60', 'stepz = 60'), ["unknown key 'stepz'", "did you mean 'steps'"]),
 ])
 def test_bad_tune_input(capsys, write_study, tmp_path, change, message):
     text = TUNE.replace(*change)
@@ -98,9 +110,101 @@ def test_target_file_without_columns(capsys, write_study, tmp_path):
     assert rc == 2 and "lacks the columns ['t_s', 'x_m']" in err
 
 
+def test_parse_builds_new_values_and_leaves_the_study_as_parsed():
+    study = parse_study(TUNE.replace("target = { zeta = 0.3 }", "target = { zeta = 1 }"))
+    raw_before = copy.deepcopy(study.raw)
+    spec = parse_tune(study)
+    assert spec.target == {"zeta": 1.0} and isinstance(spec.target["zeta"], float)
+    assert study.raw == raw_before and isinstance(study.tune["target"]["zeta"], int)
+    assert spec.names == ("zeta",) and spec.channels == ("x_m",) and spec.log.tolist() == [True]
+
+
+class TimeSecond(ModelBase):
+    """Traces listed with the time channel second and under another name: the default channel is the
+    first trace that is not the model's time_trace."""
+
+    name = "time_second"
+    time_trace = "time_s"
+    params = (Param("k", "-", 1.0, low=0.1, high=10.0),)
+    traces = (Metric("x_m", "m"), Metric("time_s", "s"), Metric("v_m_s", "m/s"))
+
+
+def tune_study(model, tune_table: dict) -> Study:
+    return Study(path=Path("<test>"), text="", model=model, name="t", tune=tune_table)
+
+
+def test_default_channel_is_the_first_trace_that_is_not_the_time_channel():
+    params = {"k": {"init": 1.0, "low": 0.5, "high": 2.0}}
+    spec = parse_tune(tune_study(TimeSecond(), {"target": {"k": 1.5}, "params": params}))
+    assert spec.channels == ("x_m",)
+    with pytest.raises(InputError, match=r"channels = \['time_s'\] .* \['x_m', 'v_m_s'\]"):
+        parse_tune(tune_study(TimeSecond(), {"target": {"k": 1.5}, "channels": ["time_s"], "params": params}))
+
+
+def test_target_file_columns_follow_the_time_channel(tmp_path):
+    from sweep.tune import load_target_file
+
+    pd.DataFrame({"time_s": [0.0, 0.5, 1.0], "x_m": [1.0, 0.5, 0.2]}).to_csv(tmp_path / "m.csv", index=False)
+    df = load_target_file("m.csv", ("x_m",), tmp_path, "time_s")
+    assert list(df.columns) == ["time_s", "x_m"] and df["x_m"].tolist() == [1.0, 0.5, 0.2]
+    with pytest.raises(InputError, match=r"lacks the columns \['t_s'\]"):
+        load_target_file("m.csv", ("x_m",), tmp_path, "t_s")
+
+
+def test_a_model_without_time_channel_refuses_file_targets_and_settle():
+    class NoTime(TimeSecond):
+        time_trace = None
+
+    params = {"k": {"init": 1.0, "low": 0.5, "high": 2.0}}
+    with pytest.raises(InputError, match="declares no time channel"):
+        parse_tune(tune_study(NoTime(), {"target": "m.csv", "params": params}))
+    with pytest.raises(InputError, match="declares no time channel"):
+        parse_tune(tune_study(NoTime(), {"objective": "settle", "params": params}))
+
+
+def step_fixture(lr=0.3, steps=5):
+    """A one-parameter objective in u: (u - 3)^2 below 0.5, +inf above (its gradient there is 0, finite);
+    bounds [-1, 0.7]."""
+    import jax.numpy as jnp
+
+    loss = lambda u: jnp.where(u[0] > 0.5, jnp.inf, (u[0] - 3.0) ** 2)  # noqa: E731
+    ident = lambda u: u  # noqa: E731
+    obj = Objective(loss, ident, ident, None, None, jnp.asarray([-1.0]), jnp.asarray([0.7]))
+    spec = TuneSpec(names=("u",), init=np.zeros(1), low=np.asarray([-1.0]), high=np.asarray([0.7]),
+                    log=np.asarray([False]), optimizer="adam", learning_rate=lr, steps=steps, restarts=2, seed=0,
+                    objective="fit_trace", channels=("y",), target=None, penalty_weight=0.0)
+    return obj, make_optimizer(spec)
+
+
+def test_step_skips_non_finite_losses_keeping_parameters_and_state_and_projects_into_bounds():
+    import jax
+    import jax.numpy as jnp
+
+    obj, opt = step_fixture()
+    step = make_step(obj, opt)
+    u = jnp.asarray([[0.0], [0.45]])
+    s1 = step(u, jax.vmap(opt.init)(u))
+    # adam's first step has length lr (2e-6 short: its float32 bias correction 1 - 0.999); restart 1
+    # overshoots the bound 0.7 and is put on it
+    assert s1.skipped.tolist() == [False, False]
+    np.testing.assert_allclose(np.asarray(s1.u[:, 0]), [0.3, 0.7], atol=1e-5)
+    assert float(s1.u[1, 0]) == np.float32(0.7)
+    s2 = step(s1.u, s1.state)  # restart 1 sits at 0.7 > 0.5: loss inf, gradient 0
+    assert s2.skipped.tolist() == [False, True] and np.isinf(float(s2.loss[1]))
+    assert float(s2.u[1, 0]) == float(s1.u[1, 0])
+    for before, after in zip(jax.tree.leaves(s1.state.inner_state), jax.tree.leaves(s2.state.inner_state)):
+        np.testing.assert_array_equal(np.asarray(after)[1], np.asarray(before)[1])
+    s3 = step(s2.u, s2.state)  # restart 0 has crossed 0.5 now
+    assert float(s2.u[0, 0]) > 0.5 and s3.skipped.tolist() == [True, True]
+    np.testing.assert_array_equal(np.asarray(s3.u), np.asarray(s2.u))
+    for before, after in zip(jax.tree.leaves(s2.state.inner_state), jax.tree.leaves(s3.state.inner_state)):
+        np.testing.assert_array_equal(np.asarray(after), np.asarray(before))
+
+
 def test_non_finite_gradient_skips_the_step_and_keeps_the_state(write_study, tmp_path):
     """Restart 0 starts where the loss is non-finite (x0·exp(1.9·30·2) overflows float32): its steps are
-    skipped and its parameter stays put; restart 1 (seed 0: starts at zeta -0.09) still converges."""
+    skipped and its parameter stays put; restart 1 (seed 0: starts at zeta -0.09) runs unskipped and its loss
+    falls from 2161 to 0.0076 in 30 steps (adam's step stays small after the first, huge gradient)."""
     text = BASE.replace("omega_rad_s = 2.0", "omega_rad_s = 30.0").replace("duration_s = 6.0", "duration_s = 2.0") \
         .replace("n_steps = 300", "n_steps = 2000") + """
 [tune]
@@ -115,14 +219,35 @@ zeta = { init = -1.9, low = -2.0, high = 1.0, log = false }
 """
     hist = tune(write_study(text), tmp_path / "o", progress=False)
     r0 = hist[hist.restart == 0]
-    assert r0["skipped"].all() and np.allclose(r0["zeta"], -1.9)
+    assert r0["skipped"].all() and (r0["zeta"] == np.float32(-1.9)).all()
+    assert not np.isfinite(r0["loss"]).any()
     r1 = hist[hist.restart == 1]
-    assert not r1["skipped"].iloc[-5:].any() and r1["loss"].iloc[-1] < r1["loss"].iloc[0]
+    assert not r1["skipped"].any() and r1["loss"].iloc[-1] < 1e-5 * r1["loss"].iloc[0]  # measured 3.5e-6
 
 
-def test_settle_objective_finds_near_critical_damping_and_the_penalty_pulls_it_down(write_study, tmp_path):
-    """ITSE of x(t) to 0 for x'' + 2 zeta w x' + w^2 x = 0 is smallest near zeta ~ 0.7 (classical result:
-    the ITSE-optimal second-order system has zeta about 0.7); a heavy penalty on zeta lowers the optimum."""
+def settle_optimum(weight: float) -> float:
+    """The zeta minimising the settle loss with x from the closed form (float64, underdamped) on the same
+    301 samples, by a grid search refined twice: the reference the gradient search must find."""
+    t = np.linspace(0.0, 6.0, 301)
+    w = 2.0
+
+    def loss(z):
+        z = np.asarray(z)[:, None]
+        wd = w * np.sqrt(1.0 - z**2)
+        x = np.exp(-z * w * t) * (np.cos(wd * t) + z * w / wd * np.sin(wd * t))
+        return np.sum(t * x**2, axis=1) / np.sum(t) + weight * (z[:, 0] / 3.0) ** 2
+
+    lo, hi = 0.02, 0.99
+    for _ in range(3):
+        grid = np.linspace(lo, hi, 1001)
+        z = grid[np.argmin(loss(grid))]
+        lo, hi = z - 2 * (grid[1] - grid[0]), z + 2 * (grid[1] - grid[0])
+    return float(z)
+
+
+def test_settle_objective_finds_the_closed_form_optimum_with_and_without_penalty(write_study, tmp_path):
+    """The settle loss of x'' + 2 zeta w x' + w^2 x = 0 from x = 1 has its optimum at zeta 0.5946 without
+    penalty and at 0.1509 with penalty_weight 20 (closed-form grid search above)."""
     def best(weight):
         text = BASE + f"""
 [tune]
@@ -139,6 +264,5 @@ zeta = {{ init = 0.1, low = 0.02, high = 3.0 }}
         tune(write_study(text, f"s{weight}"), out, progress=False)
         return json.loads((out / "best.json").read_text())["best"]["zeta"]
 
-    z0, z1 = best(0.0), best(20.0)
-    assert 0.55 < z0 < 0.9, z0
-    assert z1 < z0 - 0.05, (z0, z1)
+    for weight in (0.0, 20.0):
+        assert abs(best(weight) - settle_optimum(weight)) < 3e-4, weight  # measured 6e-6 and 6e-5

@@ -1,0 +1,37 @@
+"""`sweep tune`: fit traced parameters of a model by gradient search (optax) through its evaluate().
+
+The study's [fixed] table gives the one configuration; [tune] names what to tune:
+
+    [tune]
+    optimizer = "adam"          # any optax factory taking learning_rate: adam, adamw, sgd, ...
+    learning_rate = 0.05
+    steps = 60
+    restarts = 4                # run in parallel (vmapped); restart 0 starts at init, the others spread
+    seed = 0                    #   uniformly (in log space where log = true) inside the bounds
+    objective = "fit_trace"     # or "settle"
+    channels = ["pitch_deg"]    # trace channels compared (fit_trace) / settled (settle: the first);
+                                #   default: the first trace channel that is not the time channel
+    target = "data/flight.csv"  # file with the time channel (the model's time_trace, e.g. t_s) and the
+                                #   channels, or a table of traced parameter values:
+    # target = { damping = 20.0 }  which simulates the target trace with the model itself
+    penalty_weight = 0.0        # settle: weight of sum((p / high)^2), see `settle_loss`
+    settle_to = 0.0             # settle: the value the channel should settle to (default: its final mean)
+    [tune.params]
+    damping = { init = 5.0, low = 0.5, high = 100.0, log = true }
+
+Parameters are optimised in log space where log = true (the default for positive bounds) and projected
+back into [low, high] after every step (optax.projections.projection_box). A non-finite loss or gradient
+skips that restart's update (optax.apply_if_finite: its parameters and optimiser state are kept, the
+history row says `skipped`) instead of corrupting the state.
+
+Modules: spec (the [tune] table -> TuneSpec), target (a target file), objective (the loss),
+optimise (the optax loop), figure (loss.png, fit.png), run (the command: checks, outputs).
+"""
+from .objective import Objective, make_objective, settle_loss, trace_loss
+from .optimise import optimise
+from .run import tune
+from .spec import TuneSpec, TunedParam, parse_tune
+from .target import load_target_file
+
+__all__ = ["Objective", "TuneSpec", "TunedParam", "load_target_file", "make_objective", "optimise",
+           "parse_tune", "settle_loss", "trace_loss", "tune"]

@@ -1,0 +1,182 @@
+"""The [tune] table of a study, validated into a `TuneSpec` before any compute (the raw table is only read)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from ..errors import InputError
+from ..study import Study, check_keys, coerce_value, did_you_mean
+
+TUNE_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "target",
+             "penalty_weight", "settle_to", "params"}
+PARAM_KEYS = {"init", "low", "high", "log"}
+OBJECTIVES = ("fit_trace", "settle")
+
+
+@dataclass(frozen=True)
+class TunedParam:
+    """One tuned parameter: its start and bounds (model units), optimised in log space if `log`."""
+
+    name: str
+    init: float
+    low: float
+    high: float
+    log: bool
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """What to tune and how. Arrays are ordered as `names`; `target` is a file name or a
+    {parameter: value} table (fit_trace only)."""
+
+    names: tuple[str, ...]
+    init: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    log: np.ndarray
+    optimizer: str
+    learning_rate: float
+    steps: int
+    restarts: int
+    seed: int
+    objective: str
+    channels: tuple[str, ...]
+    target: str | Mapping[str, float] | None
+    penalty_weight: float
+    settle_to: float | None = None
+
+
+def number(value, where: str, positive: bool = False, integer: bool = False):
+    """`value` if it is a finite number (an int if `integer`, > 0 if `positive`), else InputError."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    if ok and integer:
+        ok = isinstance(value, int)
+    if not ok or (positive and value <= 0):
+        kind = "an integer" if integer else "a number"
+        raise InputError(f"{where} = {value!r} must be {kind}{' > 0' if positive else ''}")
+    return value
+
+
+def tunable_names(model) -> list[str]:
+    return [p.name for p in model.params if not p.static and p.kind == "float"]
+
+
+def check_tunable(study: Study, name: str, where: str) -> None:
+    """A tuned parameter must be a traced float of the model, not also given in [fixed]."""
+    model, tunable = study.model, tunable_names(study.model)
+    all_names = [p.name for p in model.params]
+    if name not in all_names:
+        raise InputError(f"{where}: {name!r} is not a parameter of model {model.name!r}"
+                         f"{did_you_mean(name, all_names)}; tunable parameters are {tunable}")
+    p = model.param(name)
+    if p.static or p.kind != "float":
+        raise InputError(f"{where}: {name} is a {'static (structural)' if p.static else p.kind} parameter and "
+                         f"cannot be tuned by gradient; tunable parameters are {tunable}")
+    if name in study.fixed:
+        raise InputError(f"{where}: {name} is also in [fixed]; give it in one place only")
+
+
+def parse_param(study: Study, name: str, spec) -> TunedParam:
+    """One entry of [tune.params]: { init = ., low = ., high = . [, log = true] }."""
+    where = f"{study.path} [tune.params] {name}"
+    check_tunable(study, name, where)
+    if not isinstance(spec, dict) or not {"init", "low", "high"} <= set(spec) or not set(spec) <= PARAM_KEYS:
+        raise InputError(f"{where} = {spec!r} must be {{ init = ., low = ., high = . [, log = true] }}")
+    init, low, high = (number(spec[k], f"{where}.{k}") for k in ("init", "low", "high"))
+    for k, v in (("low", low), ("high", high)):
+        coerce_value(study.model, name, v, f"{where}.{k}")
+    if not low < high:
+        raise InputError(f"{where}: low = {low!r} must be below high = {high!r}")
+    if not low <= init <= high:
+        raise InputError(f"{where}: init = {init!r} is outside its bounds [{low!r}, {high!r}]")
+    log = spec.get("log", low > 0)
+    if not isinstance(log, bool) or (log and low <= 0):
+        raise InputError(f"{where}: log = {log!r}: log space needs low > 0")
+    return TunedParam(name, init, low, high, log)
+
+
+def parse_params(study: Study, params) -> list[TunedParam]:
+    if not isinstance(params, dict) or not params:
+        raise InputError(f"{study.path} [tune]: [tune.params] must name at least one parameter, e.g. "
+                         f"damping = {{ init = 5.0, low = 0.5, high = 100.0 }}")
+    return [parse_param(study, name, spec) for name, spec in params.items()]
+
+
+def parse_channels(model, channels, src: str) -> tuple[str, ...]:
+    """The fitted (fit_trace) or settled (settle: the first) trace channels; by default the model's first
+    trace channel that is not its time channel."""
+    candidates = [m.name for m in model.traces if m.name != model.time_trace]
+    if channels is None:
+        channels = candidates[:1]
+    if isinstance(channels, str):
+        channels = [channels]
+    if not isinstance(channels, list) or not channels or any(c not in candidates for c in channels):
+        raise InputError(f"{src}: channels = {channels!r} must be a non-empty list of the model's trace "
+                         f"channels {candidates}")
+    return tuple(channels)
+
+
+def parse_target(study: Study, raw: Mapping, channels: tuple[str, ...], src: str) -> str | dict | None:
+    """fit_trace's target: a file name (kept as given) or a new {traced parameter: coerced value} table."""
+    if raw.get("objective", "fit_trace") != "fit_trace":
+        return raw.get("target")
+    target, model = raw.get("target"), study.model
+    if isinstance(target, str):
+        if model.time_trace is None:
+            raise InputError(f"{src}: target = {target[:100]!r}: model {model.name!r} declares no time channel "
+                             f"to align a file with; give target as a table of parameter values")
+        return target
+    if not isinstance(target, dict):
+        raise InputError(f"{src}: target = {target!r} must be a CSV/parquet file with {model.time_trace} and "
+                         f"{list(channels)} columns, or a table of parameter values such as {{ damping = 20.0 }}")
+    values = {k: coerce_value(model, k, v, f"{src}: target") for k, v in target.items()}
+    static = [k for k in values if model.param(k).static]
+    if static:
+        raise InputError(f"{src}: target sets {static}, static (structural) parameters; the target trace is "
+                         f"simulated with the study's own structure, so give only traced parameters")
+    return values
+
+
+def parse_optimizer(optimizer, src: str) -> str:
+    import optax
+
+    if not isinstance(optimizer, str) or not callable(getattr(optax, optimizer, None)):
+        raise InputError(f"{src}: optimizer = {optimizer!r} is not an optax optimizer (adam, adamw, sgd, ...)")
+    return optimizer
+
+
+def parse_objective(model, raw: Mapping, src: str) -> str:
+    objective = raw.get("objective", "fit_trace")
+    if objective not in OBJECTIVES:
+        raise InputError(f"{src}: objective = {objective!r} must be one of {list(OBJECTIVES)}")
+    if objective == "settle" and model.time_trace is None:
+        raise InputError(f"{src}: objective = 'settle' weights by time, and model {model.name!r} declares no "
+                         f"time channel")
+    return objective
+
+
+def parse_tune(study: Study) -> TuneSpec:
+    """The validated [tune] table of `study` (see the package docstring for its keys and defaults)."""
+    src, raw = f"{study.path} [tune]", study.tune
+    if raw is None:
+        raise InputError(f"{study.path}: a tune study needs a [tune] table (see `sweep tune --help` / README)")
+    check_keys(raw, TUNE_KEYS, src)
+    params = parse_params(study, raw.get("params"))
+    objective = parse_objective(study.model, raw, src)
+    channels = parse_channels(study.model, raw.get("channels"), src)
+    target = parse_target(study, raw, channels, src)
+    optimizer = parse_optimizer(raw.get("optimizer", "adam"), src)
+    settle_to = raw.get("settle_to")
+    return TuneSpec(
+        names=tuple(p.name for p in params), init=np.array([p.init for p in params], float),
+        low=np.array([p.low for p in params], float), high=np.array([p.high for p in params], float),
+        log=np.array([p.log for p in params]), optimizer=optimizer,
+        learning_rate=float(number(raw.get("learning_rate", 0.05), f"{src}: learning_rate", positive=True)),
+        steps=int(number(raw.get("steps", 50), f"{src}: steps", positive=True, integer=True)),
+        restarts=int(number(raw.get("restarts", 1), f"{src}: restarts", positive=True, integer=True)),
+        seed=int(number(raw.get("seed", 0), f"{src}: seed", integer=True)), objective=objective,
+        channels=channels, target=target,
+        penalty_weight=float(number(raw.get("penalty_weight", 0.0), f"{src}: penalty_weight")),
+        settle_to=None if settle_to is None else float(number(settle_to, f"{src}: settle_to")))
