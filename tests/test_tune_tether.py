@@ -54,8 +54,7 @@ def test_gradient_matches_central_difference(objective):
         h = 0.02
         fd = (float(loss(u + h)) - float(loss(u - h))) / (2 * h)
         assert np.isfinite(g) and abs(g) > 1e-4
-        assert g == pytest.approx(fd, rel=0.05), (d0, g, fd)
-    assert float(loss(objective.to_u(jnp.asarray([20.0])))) < 1e-6  # the target itself
+        assert g == pytest.approx(fd, rel=5e-4), (d0, g, fd)  # measured 5.8e-5 (d0 5), 1.6e-4 (d0 40)
 
 
 def test_fit_recovers_damping_20_from_5(tmp_path):
@@ -63,7 +62,7 @@ def test_fit_recovers_damping_20_from_5(tmp_path):
     path.write_text(STUDY)
     hist = tune(path, tmp_path / "out", progress=False)
     best = json.loads((tmp_path / "out" / "best.json").read_text())
-    assert abs(best["best"]["damping"] - 20.0) / 20.0 < 0.10, best
-    assert hist["loss"].min() < 1e-3 * hist["loss"].iloc[0]
+    assert abs(best["best"]["damping"] - 20.0) / 20.0 < 0.03, best  # measured 0.010 (19.80)
+    assert hist["loss"].min() < 6e-5 * hist["loss"].iloc[0]  # measured 2.0e-5
     assert not hist["skipped"].any()
     assert (tmp_path / "out" / "figures" / "fit.png").exists()

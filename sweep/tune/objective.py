@@ -68,10 +68,15 @@ class Simulator:
     names: tuple[str, ...]
 
     def traced(self, p) -> dict:
+        """The configuration's traced parameters with the tuned ones (ordered as `names`) set to p."""
         return {**self.base, **{n: p[i].astype(self.base[n].dtype) for i, n in enumerate(self.names)}}
 
+    def evaluate(self, traced: dict):
+        """The model's Output for one full set of traced parameters (the one call into the model)."""
+        return self.program.evaluate(traced)
+
     def __call__(self, p):
-        return self.program.evaluate(self.traced(p))
+        return self.evaluate(self.traced(p))
 
 
 def simulator(study: Study, spec: TuneSpec, table: pd.DataFrame) -> Simulator:
@@ -107,7 +112,7 @@ def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame, target_df:
     is_log, high = jnp.asarray(spec.log), jnp.asarray(spec.high)
     to_u = lambda p: jnp.where(is_log, jnp.log(p), p)  # noqa: E731
     to_p = lambda u: jnp.where(is_log, jnp.exp(u), u)  # noqa: E731
-    run_traces = jax.jit(lambda traced: sim.program.evaluate(traced).traces)
+    run_traces = jax.jit(lambda traced: sim.evaluate(traced).traces)
     forward = lambda p: run_traces(sim.traced(p))  # noqa: E731
     target = None
     if spec.objective == "fit_trace":
