@@ -266,3 +266,25 @@ zeta = {{ init = 0.1, low = 0.02, high = 3.0 }}
 
     for weight in (0.0, 20.0):
         assert abs(best(weight) - settle_optimum(weight)) < 3e-4, weight  # measured 6e-6 and 6e-5
+
+
+def test_every_restart_diverging_is_one_paragraph_not_a_traceback(capsys, write_study, tmp_path):
+    """A tune whose every loss is non-finite ends with exit 2, a message saying what to change, and the
+    history on disk (the run happened; the input was valid)."""
+    from sweep.cli import main
+
+    text = BASE.replace("omega_rad_s = 2.0", "omega_rad_s = 30.0").replace("duration_s = 6.0", "duration_s = 2.0") \
+        .replace("n_steps = 300", "n_steps = 2000") + """
+[tune]
+steps = 3
+restarts = 1
+channels = ["x_m"]
+target = { zeta = 0.5 }
+[tune.params]
+zeta = { init = -1.9, low = -2.0, high = -1.8, log = false }
+"""
+    rc = main(["tune", str(write_study(text)), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "every loss of every restart was non-finite" in err and "Traceback" not in err
+    assert (tmp_path / "o" / "history.parquet").is_file()

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from .. import devices as dev
-from ..errors import InputError
+from ..errors import InputError, RunError
 from ..space import expand
 from ..store import Store, atomic_write_bytes, atomic_write_parquet, check_out_path, now, only_leftovers
 from ..study import Study, load_study
@@ -64,7 +64,9 @@ def tune(study_path, out=None, *, device: str | None = None, progress: bool = Tr
 def best_row(hist: pd.DataFrame) -> pd.Series:
     finite = hist[np.isfinite(hist["loss"])]
     if finite.empty:
-        raise RuntimeError("every loss was non-finite: the model diverged for all restarts")
+        raise RunError(f"every loss of every restart was non-finite ({len(hist)} steps): the model diverged "
+                       f"from every start; the history is in history.parquet. Start closer to the target "
+                       f"([tune.params] init), narrow the bounds, or shorten the run")
     return finite.loc[finite["loss"].idxmin()]
 
 
@@ -87,8 +89,8 @@ def write_results(out: Path, study: Study, spec: TuneSpec, obj: Objective, hist:
                   compile_s: float, t0: float) -> None:
     import jax.numpy as jnp
 
-    best = best_row(hist)
     atomic_write_parquet(out / "history.parquet", hist)
+    best = best_row(hist)
     result = result_record(study, spec, best, compile_s, t0)
     atomic_write_bytes(out / "best.json", json.dumps(result, indent=1, default=str).encode())
     fitted = {c: np.asarray(v) for c, v in obj.forward(jnp.asarray(list(result["best"].values()))).items()}
