@@ -38,7 +38,8 @@ def bare(raw: dict, runners_cache: dict) -> tuple[float, int]:
 
     from sweep import devices as dev
     from sweep.plan import choose_chunk_size, make_buckets
-    from sweep.runner import BucketRunner, traced_inputs
+    from sweep.batch import stack_traced
+    from sweep.runner import BucketRunner
     from sweep.space import expand
     from sweep.study import as_study
 
@@ -55,7 +56,7 @@ def bare(raw: dict, runners_cache: dict) -> tuple[float, int]:
             padded = rows if len(rows) == b.chunk_size else \
                 __import__("numpy").concatenate([rows, rows[-1:].repeat(b.chunk_size - len(rows))])
             t = time.process_time() if CPU else time.perf_counter()
-            out, _, _ = runner.evaluate(traced_inputs(s.model, table.iloc[padded]))
+            out, _, _ = runner.evaluate(stack_traced(s.model, table.iloc[padded]))
             jax.device_get((out.metrics, out.status))
             total += (time.process_time() if CPU else time.perf_counter()) - t
     return total, len(table)

@@ -99,7 +99,8 @@ def bench_one(n: int, duration: float, n_links: int, extra: str, repeat_if_under
     import numpy as np
 
     from sweep.plan import make_buckets
-    from sweep.runner import BucketRunner, traced_inputs
+    from sweep.batch import stack_traced
+    from sweep.runner import BucketRunner
     from sweep.space import expand
     from sweep.study import parse_study
 
@@ -109,14 +110,14 @@ def bench_one(n: int, duration: float, n_links: int, extra: str, repeat_if_under
     t = time.perf_counter()
     runner = BucketRunner(study.model, bucket, jax.local_devices())
     build_s = time.perf_counter() - t
-    traced = traced_inputs(study.model, table)
+    traced = stack_traced(study.model, table)
     out, compile_s, run1 = runner.evaluate(traced)
     run_s = run1
     if run1 < repeat_if_under_s:
         _, _, run_s = runner.evaluate(traced)
     status = np.asarray(out.status)
     pitch = np.asarray(out.metrics["pitch_final_deg"])
-    compiled = next(iter(runner._compiled.values()))
+    compiled = next(iter(runner.batched.executables.values()))
     mem = None
     try:
         ma = compiled.memory_analysis()

@@ -144,7 +144,8 @@ def check_against_mjx(static: dict, damping: float, wind: float, duration: float
     import jax
 
     from sweep.plan import make_buckets
-    from sweep.runner import BucketRunner, traced_inputs
+    from sweep.batch import stack_traced
+    from sweep.runner import BucketRunner
     from sweep.space import expand
     from sweep.study import parse_study
 
@@ -153,7 +154,7 @@ def check_against_mjx(static: dict, damping: float, wind: float, duration: float
     study = parse_study('model = "tether"\n[fixed]\n' + "\n".join(f"{k} = {v!r}" for k, v in fixed.items()))
     table = expand(study)
     runner = BucketRunner(study.model, make_buckets(study.model, table)[0], jax.local_devices())
-    out, _, _ = runner.evaluate(traced_inputs(study.model, table))
+    out, _, _ = runner.evaluate(stack_traced(study.model, table))
     b, _, _ = _setup(static)
     n_steps = int(round(duration / b.geom.dt_s))
     _, finite, pitch = _worker((static, np.array([damping]), np.array([wind]), n_steps))

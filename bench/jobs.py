@@ -40,7 +40,8 @@ def worker(spec: dict) -> None:
     import jax
 
     from sweep.plan import make_buckets
-    from sweep.runner import BucketRunner, traced_inputs
+    from sweep.batch import stack_traced
+    from sweep.runner import BucketRunner
 
     model, table = make_table(spec)
     buckets = make_buckets(model, table)
@@ -48,7 +49,7 @@ def worker(spec: dict) -> None:
         raise SystemExit(f"job {spec['name']}: {len(buckets)} buckets, expected one structure")
     t0 = time.perf_counter()
     runner = BucketRunner(model, buckets[0], jax.local_devices())
-    traced = traced_inputs(model, table)
+    traced = stack_traced(model, table)
     build_s = time.perf_counter() - t0
     compile_s = runner.compile(traced)
     info = dict(runner.program.info or {})
@@ -67,7 +68,7 @@ def worker(spec: dict) -> None:
              **{f"param_{c}": table[c].to_numpy() for c in ("damping", "wind_speed", "flight_speed")})
     mem = None
     try:
-        ma = next(iter(runner._compiled.values())).memory_analysis()
+        ma = next(iter(runner.batched.executables.values())).memory_analysis()
         mem = int(ma.temp_size_in_bytes + ma.argument_size_in_bytes + ma.output_size_in_bytes)
     except Exception:  # memory analysis is not offered by every backend
         pass

@@ -279,7 +279,7 @@ def _run_bucket(ctx: RunContext, b, runner, todo: list[int], prog: Progress) -> 
     key = dev.program_key(ctx.study.model.name, b.static, b.chunk_size, ctx.devices,
                           ctx.store.manifest["fingerprint"])
     for c in todo:
-        if not runner._compiled:
+        if not runner.batched.executables:
             prog.compiling(b)
         rows = b.chunk_rows(c)
         res = runner.run_chunk(ctx.table, rows, b.chunk_size, ctx.trace_rows)

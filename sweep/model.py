@@ -15,8 +15,9 @@ A model is a small object with
     a short name to a figure function fn(out_dir, metrics, traces) -> [paths]; a study names figures by
     these short names only (study files import nothing).
 
-`Program.evaluate(traced) -> Output` is a pure function of ONE configuration's traced parameters
-(a dict of scalars or fixed-shape arrays); the engine wraps it in `jax.jit(jax.vmap(...))`.
+`Program.evaluate(traced, prepared) -> Output` is a pure function of ONE configuration's traced parameters
+(a dict of scalars or fixed-shape arrays) and its slice of the shared/prepare result (None for a program
+without a prepare step); the engine wraps it in `jax.jit(jax.vmap(...))` (sweep/batch.py).
 Static parameters (structure: link counts, integrators, model variants) pick the program; traced ones
 (numbers) flow through `vmap`. The engine never looks inside a model.
 """
@@ -168,7 +169,8 @@ class Output(NamedTuple):
 class Program:
     """The compiled structure for one set of static parameters.
 
-    evaluate: pure function traced-params dict -> Output, for ONE configuration.
+    evaluate: pure function (traced-params dict, prepared) -> Output, for ONE configuration; always called
+        with two arguments, prepared = None when the program has no prepare step.
     bytes_per_config: rough device-memory need of one configuration while evaluating (for chunk sizing).
     shared / prepare (optional): work that depends only on the traced parameters named in `shared`
         (e.g. robot posture) is done once per distinct combination in a chunk instead of once per row:

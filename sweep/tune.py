@@ -218,11 +218,11 @@ def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame, target_df:
     import jax.numpy as jnp
 
     from .plan import make_buckets
-    from .runner import traced_inputs
+    from .batch import evaluate_one, stack_traced
 
     model = study.model
     program = quiet_import(model.build, dict(make_buckets(model, table)[0].static))
-    base = {k: jnp.asarray(v[0]) for k, v in traced_inputs(model, table.iloc[[0]]).items()}
+    base = {k: jnp.asarray(v[0]) for k, v in stack_traced(model, table.iloc[[0]]).items()}
     names = spec.names
     is_log = jnp.asarray(spec.log)
     to_u = lambda p: jnp.where(is_log, jnp.log(p), p)  # noqa: E731
@@ -233,7 +233,7 @@ def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame, target_df:
         traced = dict(base)
         for i, n in enumerate(names):
             traced[n] = p[i].astype(base[n].dtype)
-        return program.evaluate(traced)
+        return evaluate_one(program, traced)
 
     forward = jax.jit(lambda p: simulate(p).traces)
     t_model = np.asarray(forward(jnp.asarray(spec.init))["t_s"])
@@ -241,7 +241,7 @@ def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame, target_df:
     if spec.objective == "fit_trace":
         if target_df is None:
             traced = {**base, **{k: jnp.asarray(v, base[k].dtype) for k, v in spec.target.items() if k in base}}
-            tgt = jax.jit(lambda tr: program.evaluate(tr).traces)(traced)
+            tgt = jax.jit(lambda tr: evaluate_one(program, tr).traces)(traced)
             target = {c: jnp.asarray(tgt[c]) for c in spec.channels}
             mask = jnp.ones_like(target[spec.channels[0]])
         else:

@@ -149,7 +149,7 @@ def test_shared_prepare_matches_per_row_evaluation():
             heavy = lambda a: jnp.sin(a) ** 2 + a  # noqa: E731
             shared = Program(evaluate=lambda p, prep: Output({"y": prep["h"] * p["b"]}), shared=("a",),
                              prepare=lambda s: {"h": heavy(s["a"])})
-            plain = Program(evaluate=lambda p: Output({"y": heavy(p["a"]) * p["b"]}))
+            plain = Program(evaluate=lambda p, prep: Output({"y": heavy(p["a"]) * p["b"]}))
             return shared if static.get("mode") == "shared" else plain
 
     import jax
@@ -164,4 +164,4 @@ def test_shared_prepare_matches_per_row_evaluation():
     a = shared.run_chunk(table, rows, 64, None).metrics
     b = plain.run_chunk(table, rows, 64, None).metrics
     np.testing.assert_allclose(a["y"], b["y"], rtol=1e-6)
-    assert list(shared._compiled) == [("shared", 4)]  # 3 distinct values padded to 4, not 64
+    assert list(shared.batched.executables) == [("shared", 64, 4)]  # 3 distinct values padded to 4, not 64

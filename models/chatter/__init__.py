@@ -265,8 +265,7 @@ class Chatter(ModelBase):
 
         crit_opts = dict(deformation=opts["deformation"], eq12_sign=opts["eq12_sign"])
 
-        def evaluate(p, prepared=None):
-            post = prepare(p) if prepared is None else prepared
+        def evaluate(p, post):
             cut = ev.cutting(p, n_phi, up, sampled=opts["eig_cut"] == "worst")
             if mode == "tcp":
                 post, branch, n_ok = ev.select_branch(post, branch_score(post, cut, p))

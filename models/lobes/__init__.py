@@ -245,8 +245,8 @@ class Lobes(ModelBase):
                 extra["cut"] = chatter_ev.cutting(p, 64, st.up, sampled=False)   # Eq. 12 is exact, not sampled
             return prep, extra
 
-        def evaluate(p, prepared=None):
-            prep, extra = prepare(p) if prepared is None else prepared
+        def evaluate(p, prepared):
+            prep, extra = prepared
             out, status = ev.row(prep, p["depth_mm"], st)
             out["f1_hz"] = prep.dyn.f_lo_hz
             reach = status != ev.UNREACHABLE

@@ -97,7 +97,7 @@ class Oscillator(ModelBase):
     def build(self, static):
         n_steps = int(static["n_steps"])
 
-        def evaluate(p):
+        def evaluate(p, prepared):  # no prepare step: prepared is None
             omega, zeta, x0, dur = p["omega_rad_s"], p["zeta"], p["x0_m"], p["duration_s"]
             (x, v), xs = _rk4_rollout(omega, zeta, x0, dur, n_steps)
             metrics = {

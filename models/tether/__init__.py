@@ -279,7 +279,7 @@ class Tether(ModelBase):
         traced = self.traced_names
         defaults = self.defaults()
 
-        def evaluate(traced_params):
+        def evaluate(traced_params, prepared):  # no prepare step: prepared is None
             p = {k: traced_params.get(k, defaults[k]) for k in traced}
             metrics, status, tr = evaluate_raw(p)
             return Output(metrics=metrics, status=status, traces=tr)

@@ -1,0 +1,272 @@
+"""The one batched path from parameter rows to a model's outputs: the runner, the benchmarks and the tests
+all evaluate through it.
+
+    stack_traced(model, rows)            rows -> {traced name: array[N, ...]} (defaults filled in, cast to the
+                                         float / int width of the x64 setting)
+    batched_program(model, static)       -> BatchedProgram: jit(vmap(evaluate)) of one static combination,
+                                         with the shared/prepare step, the batch axis sharded over devices
+    evaluate_rows(model, rows, **fixed)  rows of any static mix -> Output of host arrays, in row order
+    evaluate_one(program, traced)        one unbatched configuration (for jax.grad), prepare step included
+    metrics_frame(output)                Output -> DataFrame of the metrics and the status code
+
+A BatchedProgram compiles once per (padded batch size, padded number of distinct shared combinations);
+`__call__` pads a batch to a power of two (a multiple of the device count) so arbitrary sizes reuse a
+handful of executables, and cuts the outputs back to the rows given.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from .model import Output
+
+MIN_ROWS_PADDED = 64  # evaluate_rows pads small calls to this many rows: one executable serves them all
+
+
+def next_pow2(n: int) -> int:
+    return 1 << int(np.ceil(np.log2(max(1, n))))
+
+
+def _dtypes():
+    import jax
+
+    return (np.float64, np.int64) if jax.config.jax_enable_x64 else (np.float32, np.int32)
+
+
+def stack_traced(model, rows) -> dict[str, np.ndarray]:
+    """{name: array[N, ...]} of the model's traced parameters over `rows` (a DataFrame, or a sequence of
+    dicts of parameter values); a parameter missing from the rows takes its default. Floats and arrays
+    are cast to float64/float32 and ints to int64/int32 as jax_enable_x64 is on or off; bools stay bool."""
+    fdt, idt = _dtypes()
+    frame = isinstance(rows, pd.DataFrame)
+    if not frame:
+        rows = list(rows)
+    n = len(rows)
+    out = {}
+    for p in model.params:
+        if p.static:
+            continue
+        if frame:
+            col = rows[p.name] if p.name in rows else pd.Series([p.default] * n, dtype=object)
+        else:
+            col = pd.Series([r.get(p.name, p.default) for r in rows], dtype=object)
+        if p.kind == "array":
+            out[p.name] = np.stack([np.asarray(v, dtype=fdt) for v in col]) if n else np.zeros((0,), fdt)
+        elif p.kind == "int":
+            out[p.name] = col.to_numpy().astype(idt)
+        elif p.kind == "bool":
+            out[p.name] = col.to_numpy().astype(bool)
+        else:
+            out[p.name] = col.to_numpy().astype(fdt)
+    return out
+
+
+def evaluate_one(program, traced: Mapping[str, Any]) -> Output:
+    """`program.evaluate` of ONE configuration (unbatched; for jax.grad and friends), with its own
+    prepare step when the program has one."""
+    prepared = None
+    if program.prepare is not None:
+        prepared = program.prepare({k: traced[k] for k in program.shared})
+    return program.evaluate(traced, prepared)
+
+
+def _normalise(out: Output, n: int) -> Output:
+    import jax.numpy as jnp
+
+    status = out.status if out.status is not None else jnp.zeros((n,), jnp.int32)
+    return Output(metrics=out.metrics, status=status.astype(jnp.int32), traces=out.traces or {})
+
+
+@dataclass
+class BatchedProgram:
+    """jit(vmap(program.evaluate)) for one static combination, the batch axis sharded over `devices`
+    (a 1-D mesh named "batch"; with one device the plain single-device program).
+
+    With `program.prepare`, the distinct combinations of the `program.shared` columns of a batch are
+    found on the host, padded to a power of two (at most the batch size) and prepared once each
+    (replicated on every device); each row gets its combination's slice of the result."""
+
+    model: Any
+    program: Any
+    devices: Sequence
+    compile_s: float = 0.0
+    _compiled: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+        self.devices = list(self.devices)
+        mesh = Mesh(np.array(self.devices), ("batch",))
+        self.batch = NamedSharding(mesh, P("batch"))
+        self.replicated = NamedSharding(mesh, P())
+
+    @property
+    def executables(self) -> dict:
+        """The compiled executables so far, by (kind, batch size[, distinct shared combinations])."""
+        return dict(self._compiled)
+
+    def _function(self):
+        import jax
+
+        prog = self.program
+        if prog.prepare is None:
+            def batched(traced):
+                n = jax.tree.leaves(traced)[0].shape[0] if traced else 1
+                return _normalise(jax.vmap(prog.evaluate)(traced, None), n)
+            return batched
+
+        def batched_shared(traced, shared_u, inv):
+            prepared = jax.vmap(prog.prepare)(shared_u)
+            per_row = jax.tree.map(lambda a: a[inv], prepared)
+            return _normalise(jax.vmap(prog.evaluate)(traced, per_row), inv.shape[0])
+        return batched_shared
+
+    def _compile(self, key, args, shardings):
+        import jax
+
+        if key not in self._compiled:
+            t = time.perf_counter()
+            fn = jax.jit(self._function(), in_shardings=shardings, out_shardings=self.batch)
+            self._compiled[key] = fn.lower(*args).compile()
+            self.compile_s += time.perf_counter() - t
+        return self._compiled[key]
+
+    def _executable(self, traced: Mapping[str, np.ndarray]):
+        """(compiled program, device arguments) for a batch whose size is a multiple of the device count;
+        compiles on the first use of its shape."""
+        import jax
+
+        n = len(next(iter(traced.values()))) if traced else 1
+        if self.program.prepare is None:
+            args = (jax.device_put(dict(traced), self.batch),)
+            return self._compile(("plain", n), args, (self.batch,)), args
+        names = list(self.program.shared)
+        shared_cols = np.stack([np.asarray(traced[k]) for k in names], axis=1)
+        uniq, inv = np.unique(shared_cols, axis=0, return_inverse=True)
+        n_u = min(next_pow2(len(uniq)), len(shared_cols))
+        uniq = np.concatenate([uniq, np.repeat(uniq[-1:], n_u - len(uniq), axis=0)])
+        shared_u = {k: uniq[:, j].astype(np.asarray(traced[k]).dtype) for j, k in enumerate(names)}
+        args = (jax.device_put(dict(traced), self.batch), jax.device_put(shared_u, self.replicated),
+                jax.device_put(inv.reshape(-1).astype(np.int32), self.batch))
+        return self._compile(("shared", n, n_u), args, (self.batch, self.replicated, self.batch)), args
+
+    def compile(self, traced: Mapping[str, np.ndarray]) -> float:
+        """Compile for a batch like `traced` (its size a multiple of the device count) without running it;
+        returns the seconds spent."""
+        c0 = self.compile_s
+        self._executable(traced)
+        return self.compile_s - c0
+
+    def run(self, traced: Mapping[str, np.ndarray]) -> tuple[Output, float, float]:
+        """Evaluate a batch as given (no padding; its size a multiple of the device count): device outputs,
+        compile seconds spent now, run seconds (ended by block_until_ready)."""
+        import jax
+
+        c0 = self.compile_s
+        compiled, args = self._executable(traced)
+        t = time.perf_counter()
+        out = jax.block_until_ready(compiled(*args))
+        return out, self.compile_s - c0, time.perf_counter() - t
+
+    def padded_size(self, n: int, min_rows: int = 1) -> int:
+        d = len(self.devices)
+        size = next_pow2(max(n, min_rows))
+        return -(-size // d) * d
+
+    def __call__(self, traced_batch: Mapping[str, Any], *, min_rows: int = 1) -> Output:
+        """The batched Output of N rows (device arrays with leading axis N): the batch is padded by
+        repeating its last row to `padded_size(N, min_rows)` and the outputs cut back to N."""
+        import jax
+
+        traced = {k: np.asarray(v) for k, v in traced_batch.items()}
+        n = len(next(iter(traced.values()))) if traced else 1
+        size = self.padded_size(n, min_rows)
+        if size > n:
+            traced = {k: np.concatenate([v, np.repeat(v[-1:], size - n, axis=0)]) for k, v in traced.items()}
+        out, _, _ = self.run(traced)
+        return jax.tree.map(lambda a: a[:n], out) if size > n else out
+
+
+def static_values(model, static: Mapping[str, Any]) -> dict:
+    """The full static combination: `static` over the defaults; a name that is not a static parameter
+    raises KeyError."""
+    names = model.static_names
+    unknown = sorted(set(static) - set(names))
+    if unknown:
+        raise KeyError(f"model {model.name!r}: not static parameters: {unknown}; its static parameters are "
+                       f"{list(names)}")
+    return {**{k: model.param(k).default for k in names}, **dict(static)}
+
+
+def batched_program(model, static: Mapping[str, Any], *, devices=None) -> BatchedProgram:
+    """Build the model's program for one static combination (missing names take their defaults) and
+    wrap it: `batched_program(model, static)(stack_traced(model, rows))` evaluates the rows."""
+    import jax
+
+    program = model.build(static_values(model, static))
+    return BatchedProgram(model, program, list(devices) if devices is not None else list(jax.local_devices()))
+
+
+@lru_cache(maxsize=64)
+def _cached(model, static_json: str, x64: bool, devices: tuple) -> BatchedProgram:
+    return batched_program(model, json.loads(static_json), devices=devices)
+
+
+def evaluate_rows(model, rows, /, *, devices=None, **fixed) -> Output:
+    """Outputs of `rows` (a DataFrame or a sequence of dicts of parameter values, static ones included;
+    `fixed` values apply to every row; missing parameters take their defaults) as host arrays in row
+    order: metrics {name: array[N]}, status int32[N] (the model's codes), traces {name: array[N, T]}.
+
+    Every value is checked by its Param and the table by `model.check`, as the engine does; rows are
+    grouped by their static values (the engine's buckets), one cached BatchedProgram each."""
+    import jax
+
+    from .plan import make_buckets
+
+    records = rows.to_dict("records") if isinstance(rows, pd.DataFrame) else [dict(r) for r in rows]
+    names = {p.name for p in model.params}
+    table = []
+    for i, r in enumerate(records):
+        r = {**r, **fixed}
+        unknown = sorted(set(r) - names)
+        if unknown:
+            raise KeyError(f"row {i}: {unknown} are not parameters of model {model.name!r}")
+        table.append({p.name: p.coerce(r.get(p.name, p.default), f"row {i}") for p in model.params})
+    n = len(table)
+    if n == 0:
+        raise ValueError("evaluate_rows: no rows")
+    table = pd.DataFrame(table)
+    model.check(table)
+    table.insert(0, "row", np.arange(n))
+    devs = tuple(devices) if devices is not None else tuple(jax.local_devices())
+    x64 = bool(jax.config.jax_enable_x64)
+    order, parts = [], []
+    for b in make_buckets(model, table):
+        prog = _cached(model, json.dumps(b.static, sort_keys=True), x64, devs)
+        parts.append(jax.device_get(prog(stack_traced(model, table.iloc[b.rows]), min_rows=MIN_ROWS_PADDED)))
+        order.append(b.rows)
+    back = np.argsort(np.concatenate(order), kind="stable")
+
+    def gather(get):
+        arrays = [np.asarray(get(o)) for o in parts]
+        if len({a.shape[1:] for a in arrays}) > 1:
+            raise ValueError("evaluate_rows: outputs of different shapes across static combinations "
+                             f"({sorted({a.shape[1:] for a in arrays})}); evaluate them separately")
+        return np.concatenate(arrays)[back]
+
+    metrics = {k: gather(lambda o, k=k: o.metrics[k]) for k in parts[0].metrics}
+    traces = {k: gather(lambda o, k=k: o.traces[k]) for k in (parts[0].traces or {})}
+    return Output(metrics=metrics, status=gather(lambda o: o.status), traces=traces)
+
+
+def metrics_frame(out: Output) -> pd.DataFrame:
+    """One row per configuration: the metrics of `out` (host arrays) and its status code."""
+    frame = pd.DataFrame({k: np.asarray(v) for k, v in out.metrics.items()})
+    frame["status"] = np.asarray(out.status)
+    return frame
