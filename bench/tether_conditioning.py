@@ -7,26 +7,24 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from models.tether import MODEL
+from sweep.batch import batched_program, stack_traced
 
 nl, bl, nb = (int(a) for a in (sys.argv[1:4] if len(sys.argv) > 3 else (4, 1, 3)))
 dt = float(sys.argv[4]) if len(sys.argv) > 4 else 0.002
 dur = float(sys.argv[5]) if len(sys.argv) > 5 else 20.0
-st = {p.name: p.default for p in MODEL.params if p.static}
-st.update(n_links=nl, branch_links=bl, n_branches=nb, dt_s=dt, duration_s=dur, record_dt_s=0.05 if dt <= 0.05 else dt)
-prog = MODEL.build(st)
-base = {p.name: p.default for p in MODEL.params if not p.static}
+bp = batched_program(MODEL, dict(n_links=nl, branch_links=bl, n_branches=nb, dt_s=dt, duration_s=dur,
+                                 record_dt_s=0.05 if dt <= 0.05 else dt), devices=jax.devices()[:1])
+prog = bp.program
 scen = {"gravity": dict(init_pitch_deg=5.0), "wind5": dict(init_pitch_deg=0.0, wind_speed=-5.0),
         "flight10": dict(init_pitch_deg=0.0, wind_speed=-5.0, flight_speed=5.0)}
 arms = [0.0, 1e-5, 1e-4, 1e-3]
 rows = [(s, a) for s in scen for a in arms]
-cfg = [{**base, **scen[s], "armature": a} for s, a in rows]
-batch = {k: jnp.asarray(np.stack([np.asarray(c[k], np.float32) for c in cfg])) for k in base}
+batch = stack_traced(MODEL, [{**scen[s], "armature": a} for s, a in rows])
 t0 = time.time()
-out = jax.tree_util.tree_map(np.asarray, jax.jit(jax.vmap(prog.evaluate))(batch))
+out = jax.tree_util.tree_map(np.asarray, bp(batch))
 print(f"n_links={nl} branch_links={bl} n_branches={nb} nv={prog.info['nv']} dt={dt} duration={dur}: "
       f"{time.time() - t0:.1f} s incl. compile")
 keys = ("pitch_final_deg", "pitch_overshoot_deg", "settling_time_s", "trail_offset_m", "tension_top_n",

@@ -3,32 +3,26 @@
 usage: python bench/tether_dt.py n_links branch_links bridle dt1,dt2,...
 """
 import sys
-import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from models.tether import MODEL
+from sweep.batch import batched_program, stack_traced
 
 nl, bl, bridle = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 dts = [float(x) for x in sys.argv[4].split(",")]
-base = {p.name: p.default for p in MODEL.params if not p.static}
 rows = {"gravity": dict(init_pitch_deg=5.0), "wind5": dict(init_pitch_deg=0.0, wind_speed=-5.0),
         "flight10": dict(init_pitch_deg=0.0, wind_speed=-5.0, flight_speed=5.0)}
-b = {k: jnp.asarray(np.stack([np.asarray({**base, **r}[k], np.float32) for r in rows.values()])) for k in base}
+b = stack_traced(MODEL, list(rows.values()))
 keys = ("pitch_final_deg", "pitch_overshoot_deg", "settling_time_s", "trail_offset_m", "tension_top_n")
 for dt in dts:
-    st = {p.name: p.default for p in MODEL.params if p.static}
-    st.update(n_links=nl, branch_links=bl, n_branches=4, dt_s=dt, duration_s=30.0, record_dt_s=0.05, bridle=bridle)
-    prog = MODEL.build(st)
-    f = jax.jit(jax.vmap(prog.evaluate))
-    t0 = time.time()
-    c = f.lower(b).compile()
-    tc = time.time() - t0
-    t0 = time.time()
-    o = jax.tree_util.tree_map(np.asarray, c(b))
-    tr = time.time() - t0
+    bp = batched_program(MODEL, dict(n_links=nl, branch_links=bl, n_branches=4, dt_s=dt, duration_s=30.0,
+                                     record_dt_s=0.05, bridle=bridle), devices=jax.devices()[:1])
+    prog = bp.program
+    tc = bp.compile(b)
+    out, _, tr = bp.run(b)
+    o = jax.tree_util.tree_map(np.asarray, out)
     print(f"n_links={nl} branch_links={bl} bridle={bridle} dt={dt}: nv={prog.info['nv']} compile {tc:.1f}s "
           f"run {tr:.1f}s (3 cfg x 30 s), status {o.status.tolist()}")
     for i, name in enumerate(rows):

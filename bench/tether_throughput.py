@@ -6,13 +6,12 @@ Prints compile time, run time (second call), env-steps/s, and the status counts.
 damping (1-40) and wind (0 to -8 m/s) so that the batch is not degenerate.
 """
 import argparse
-import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from models.tether import MODEL
+from sweep.batch import batched_program, stack_traced
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--batch", type=int, default=256)
@@ -29,24 +28,17 @@ ap.add_argument("--ls", type=int, default=4)
 ap.add_argument("--jacobian", default="dense")
 a = ap.parse_args()
 
-st = {p.name: p.default for p in MODEL.params if p.static}
-st.update(n_links=a.n_links, branch_links=a.branch_links, n_branches=a.n_branches, bridle=a.bridle, dt_s=a.dt,
-          duration_s=a.duration, record_dt_s=a.record_dt, solver=a.solver, solver_iterations=a.iterations,
-          ls_iterations=a.ls, jacobian=a.jacobian)
-prog = MODEL.build(st)
-base = {p.name: p.default for p in MODEL.params if not p.static}
+bp = batched_program(MODEL, dict(n_links=a.n_links, branch_links=a.branch_links, n_branches=a.n_branches,
+                                 bridle=a.bridle, dt_s=a.dt, duration_s=a.duration, record_dt_s=a.record_dt,
+                                 solver=a.solver, solver_iterations=a.iterations, ls_iterations=a.ls,
+                                 jacobian=a.jacobian), devices=jax.devices()[:1])
+prog = bp.program
 rng = np.random.default_rng(0)
-b = {k: jnp.asarray(np.broadcast_to(np.asarray(v, np.float32), (a.batch,) + np.shape(v)).copy()) for k, v in base.items()}
-b["damping"] = jnp.asarray(rng.uniform(1, 40, a.batch), jnp.float32)
-b["wind_speed"] = jnp.asarray(rng.uniform(-8, 0, a.batch), jnp.float32)
-f = jax.jit(jax.vmap(prog.evaluate))
-t0 = time.perf_counter()
-c = f.lower(b).compile()
-tc = time.perf_counter() - t0
-out = jax.block_until_ready(c(b))
-t0 = time.perf_counter()
-out = jax.block_until_ready(c(b))
-tr = time.perf_counter() - t0
+damping, wind = rng.uniform(1, 40, a.batch), rng.uniform(-8, 0, a.batch)
+b = stack_traced(MODEL, [dict(damping=d, wind_speed=w) for d, w in zip(damping, wind)])
+tc = bp.compile(b)
+bp.run(b)
+out, _, tr = bp.run(b)   # the second call, ended by block_until_ready
 steps = prog.info["n_samples"] * prog.info["decim"]
 st_ok = int((np.asarray(out.status) == 0).sum())
 print(f"device={jax.devices()[0].platform} jax={jax.__version__} nv={prog.info['nv']} neq={prog.info['neq']} "

@@ -9,9 +9,9 @@ all evaluate through it.
     evaluate_one(program, traced)        one unbatched configuration (for jax.grad), prepare step included
     metrics_frame(output)                Output -> DataFrame of the metrics and the status code
 
-A BatchedProgram compiles once per (padded batch size, padded number of distinct shared combinations);
-`__call__` pads a batch to a power of two (a multiple of the device count) so arbitrary sizes reuse a
-handful of executables, and cuts the outputs back to the rows given.
+A BatchedProgram compiles once per (batch size, padded number of distinct shared combinations); `__call__`
+pads a batch to a given size (evaluate_rows: a power of two, at least 64 rows, so that calls of varying
+sizes reuse a few executables) and cuts the outputs back to the rows given.
 """
 from __future__ import annotations
 
@@ -128,33 +128,48 @@ class BatchedProgram:
         return batched_shared
 
     def _compile(self, key, args, shardings):
-        import jax
-
         if key not in self._compiled:
             t = time.perf_counter()
-            fn = jax.jit(self._function(), in_shardings=shardings, out_shardings=self.batch)
-            self._compiled[key] = fn.lower(*args).compile()
+            self._compiled[key] = self._lower(args, shardings).compile()
             self.compile_s += time.perf_counter() - t
         return self._compiled[key]
 
-    def _executable(self, traced: Mapping[str, np.ndarray]):
-        """(compiled program, device arguments) for a batch whose size is a multiple of the device count;
-        compiles on the first use of its shape."""
+    def _lower(self, args, shardings):
+        import jax
+
+        return jax.jit(self._function(), in_shardings=shardings, out_shardings=self.batch).lower(*args)
+
+    def _arguments(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None):
+        """(cache key, device arguments, their shardings) of a batch whose size is a multiple of the device
+        count; n_shared: the padded number of distinct shared combinations (default: the next power of two
+        of the distinct count, at most the batch size)."""
         import jax
 
         n = len(next(iter(traced.values()))) if traced else 1
         if self.program.prepare is None:
-            args = (jax.device_put(dict(traced), self.batch),)
-            return self._compile(("plain", n), args, (self.batch,)), args
+            return ("plain", n), (jax.device_put(dict(traced), self.batch),), (self.batch,)
         names = list(self.program.shared)
         shared_cols = np.stack([np.asarray(traced[k]) for k in names], axis=1)
         uniq, inv = np.unique(shared_cols, axis=0, return_inverse=True)
-        n_u = min(next_pow2(len(uniq)), len(shared_cols))
+        n_u = min(next_pow2(len(uniq)), len(shared_cols)) if n_shared is None else int(n_shared)
+        if n_u < len(uniq):
+            raise ValueError(f"n_shared = {n_u}: the batch has {len(uniq)} distinct shared combinations")
         uniq = np.concatenate([uniq, np.repeat(uniq[-1:], n_u - len(uniq), axis=0)])
         shared_u = {k: uniq[:, j].astype(np.asarray(traced[k]).dtype) for j, k in enumerate(names)}
         args = (jax.device_put(dict(traced), self.batch), jax.device_put(shared_u, self.replicated),
                 jax.device_put(inv.reshape(-1).astype(np.int32), self.batch))
-        return self._compile(("shared", n, n_u), args, (self.batch, self.replicated, self.batch)), args
+        return ("shared", n, n_u), args, (self.batch, self.replicated, self.batch)
+
+    def _executable(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None):
+        """(compiled program, device arguments); compiles on the first use of a shape."""
+        key, args, shardings = self._arguments(traced, n_shared)
+        return self._compile(key, args, shardings), args
+
+    def lowered(self, traced: Mapping[str, np.ndarray]):
+        """The lowered (not compiled) program for a batch like `traced` (size a multiple of the device
+        count): `.as_text()` is the StableHLO the engine compiles."""
+        _, args, shardings = self._arguments(traced)
+        return self._lower(args, shardings)
 
     def compile(self, traced: Mapping[str, np.ndarray]) -> float:
         """Compile for a batch like `traced` (its size a multiple of the device count) without running it;
@@ -163,45 +178,52 @@ class BatchedProgram:
         self._executable(traced)
         return self.compile_s - c0
 
-    def run(self, traced: Mapping[str, np.ndarray]) -> tuple[Output, float, float]:
+    def run(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None) -> tuple[Output, float, float]:
         """Evaluate a batch as given (no padding; its size a multiple of the device count): device outputs,
         compile seconds spent now, run seconds (ended by block_until_ready)."""
         import jax
 
         c0 = self.compile_s
-        compiled, args = self._executable(traced)
+        compiled, args = self._executable(traced, n_shared)
         t = time.perf_counter()
         out = jax.block_until_ready(compiled(*args))
         return out, self.compile_s - c0, time.perf_counter() - t
 
-    def padded_size(self, n: int, min_rows: int = 1) -> int:
+    def chunk_size(self, n: int, min_rows: int = 1) -> int:
+        """A power of two >= max(n, min_rows), rounded up to a multiple of the device count: the padded size
+        that lets calls of varying sizes share a few executables."""
         d = len(self.devices)
-        size = next_pow2(max(n, min_rows))
-        return -(-size // d) * d
+        return -(-next_pow2(max(n, min_rows)) // d) * d
 
-    def __call__(self, traced_batch: Mapping[str, Any], *, min_rows: int = 1) -> Output:
-        """The batched Output of N rows (device arrays with leading axis N): the batch is padded by
-        repeating its last row to `padded_size(N, min_rows)` and the outputs cut back to N."""
+    def __call__(self, traced_batch: Mapping[str, Any], *, size: int | None = None,
+                 n_shared: int | None = None) -> Output:
+        """The batched Output of N rows (device arrays with leading axis N). The batch is padded by
+        repeating its last row to `size` rows (default: N rounded up to a multiple of the device count;
+        `chunk_size(N)` to bound recompiles over varying N) and the outputs are cut back to N.
+        n_shared: as in `run` (`size` makes one executable serve any mix of shared values)."""
         import jax
 
         traced = {k: np.asarray(v) for k, v in traced_batch.items()}
         n = len(next(iter(traced.values()))) if traced else 1
-        size = self.padded_size(n, min_rows)
+        d = len(self.devices)
+        size = -(-n // d) * d if size is None else int(size)
+        if size < n or size % d:
+            raise ValueError(f"size = {size}: must be at least the {n} rows and a multiple of the {d} devices")
         if size > n:
             traced = {k: np.concatenate([v, np.repeat(v[-1:], size - n, axis=0)]) for k, v in traced.items()}
-        out, _, _ = self.run(traced)
+        out, _, _ = self.run(traced, n_shared)
         return jax.tree.map(lambda a: a[:n], out) if size > n else out
 
 
 def static_values(model, static: Mapping[str, Any]) -> dict:
-    """The full static combination: `static` over the defaults; a name that is not a static parameter
-    raises KeyError."""
+    """The full static combination: `static` over the defaults, each value checked by its Param (ParamError);
+    a name that is not a static parameter raises KeyError."""
     names = model.static_names
     unknown = sorted(set(static) - set(names))
     if unknown:
         raise KeyError(f"model {model.name!r}: not static parameters: {unknown}; its static parameters are "
                        f"{list(names)}")
-    return {**{k: model.param(k).default for k in names}, **dict(static)}
+    return {k: model.param(k).coerce(static.get(k, model.param(k).default)) for k in names}
 
 
 def batched_program(model, static: Mapping[str, Any], *, devices=None) -> BatchedProgram:
@@ -218,13 +240,16 @@ def _cached(model, static_json: str, x64: bool, devices: tuple) -> BatchedProgra
     return batched_program(model, json.loads(static_json), devices=devices)
 
 
-def evaluate_rows(model, rows, /, *, devices=None, **fixed) -> Output:
+def evaluate_rows(model, rows, /, *, devices=None, check_table: bool = True, **fixed) -> Output:
     """Outputs of `rows` (a DataFrame or a sequence of dicts of parameter values, static ones included;
     `fixed` values apply to every row; missing parameters take their defaults) as host arrays in row
-    order: metrics {name: array[N]}, status int32[N] (the model's codes), traces {name: array[N, T]}.
+    order: metrics {name: array[N]} and traces {name: array[N, T]} in the model's declared order, status
+    int32[N] (the model's codes).
 
-    Every value is checked by its Param and the table by `model.check`, as the engine does; rows are
-    grouped by their static values (the engine's buckets), one cached BatchedProgram each."""
+    Every value is checked by its Param and (unless check_table=False, to exercise a program's own guards
+    on rows the engine refuses) the table by `model.check`, as the engine does. Rows are grouped by their
+    static values (the engine's buckets), one cached BatchedProgram each; a group is padded to a power of
+    two of at least 64 rows, and its shared step to the same size, so one executable serves each size."""
     import jax
 
     from .plan import make_buckets
@@ -242,14 +267,16 @@ def evaluate_rows(model, rows, /, *, devices=None, **fixed) -> Output:
     if n == 0:
         raise ValueError("evaluate_rows: no rows")
     table = pd.DataFrame(table)
-    model.check(table)
+    if check_table:
+        model.check(table)
     table.insert(0, "row", np.arange(n))
     devs = tuple(devices) if devices is not None else tuple(jax.local_devices())
     x64 = bool(jax.config.jax_enable_x64)
     order, parts = [], []
     for b in make_buckets(model, table):
         prog = _cached(model, json.dumps(b.static, sort_keys=True), x64, devs)
-        parts.append(jax.device_get(prog(stack_traced(model, table.iloc[b.rows]), min_rows=MIN_ROWS_PADDED)))
+        size = prog.chunk_size(len(b.rows), MIN_ROWS_PADDED)
+        parts.append(jax.device_get(prog(stack_traced(model, table.iloc[b.rows]), size=size, n_shared=size)))
         order.append(b.rows)
     back = np.argsort(np.concatenate(order), kind="stable")
 
@@ -260,8 +287,13 @@ def evaluate_rows(model, rows, /, *, devices=None, **fixed) -> Output:
                              f"({sorted({a.shape[1:] for a in arrays})}); evaluate them separately")
         return np.concatenate(arrays)[back]
 
-    metrics = {k: gather(lambda o, k=k: o.metrics[k]) for k in parts[0].metrics}
-    traces = {k: gather(lambda o, k=k: o.traces[k]) for k in (parts[0].traces or {})}
+    def declared(names, got):   # the model's declared order first, then anything else it returned
+        return [n for n in names if n in got] + sorted(set(got) - set(names))
+
+    metrics = {k: gather(lambda o, k=k: o.metrics[k])
+               for k in declared([m.name for m in model.metrics], parts[0].metrics)}
+    traces = {k: gather(lambda o, k=k: o.traces[k])
+              for k in declared([m.name for m in model.traces], parts[0].traces or {})}
     return Output(metrics=metrics, status=gather(lambda o: o.status), traces=traces)
 
 

@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from models.chatter import criterion, cutting
-from models.chatter.direct import evaluate_rows
+from sweep.batch import evaluate_rows, metrics_frame
+from sweep.registry import get_model
+
+MODEL = get_model("chatter")
 
 
 def numpy_margin(K, A, phi, teeth, entry, exit_, kt, kr, ka, fz, depth):
@@ -41,10 +44,10 @@ def test_margin_matches_numpy_transcription():
     def one(K, A, ph, n, e0, e1, kt, kr, ka, fz, d):
         B0, B1 = cutting.feedback_matrices(ph, n, e0, e1, kt, kr, ka, fz)
         assert B0.shape == (3, 3)
-        c = criterion.margins(K, A, jnp.ones(3), B0[:, 2:3], B1[:, 0:1], B1[:, 1:2], d)[:, 0]
-        lit = criterion.margins(K, A, criterion.row_signs(jnp.eye(3), A, "literal"), B0[:, 2:3], B1[:, 0:1],
-                                B1[:, 1:2], d)[:, 0]
-        return c, lit
+        def margin(s):   # c = alpha - Z' beta, as evaluate.combine and exact.worst_margin form it
+            alpha, beta = criterion.margin_terms(K, A, s, B0[:, 2:3], B1[:, 0:1], B1[:, 1:2])
+            return (alpha - d * beta)[:, 0]
+        return margin(jnp.ones(3)), margin(criterion.row_signs(jnp.eye(3), A, "literal"))
 
     f = jax.jit(one)
     for _ in range(200):
@@ -89,8 +92,8 @@ def test_full_slot_deflection_follows_the_feed_axis(milling):
     deformation = deflection: A = unit(mean force) = (-K_rc, K_tc, 0) / |.| in the cutting frame."""
     iso = dict(k_xx=1e6, k_yy=1e6, k_zz=1e6, k_xz=0.0, m_xx=50.0, m_yy=50.0, m_zz=50.0, m_xz=0.0,
                c_xx=500.0, c_yy=500.0, c_zz=500.0, c_xz=0.0)
-    res = evaluate_rows([dict(iso, immersion=1.0, k_tc=1000.0, k_rc=100.0, k_ac=0.0, feed_dir_deg=d)
-                         for d in (0.0, 37.0)], robot="matrix", deformation="deflection", milling=milling)
+    res = metrics_frame(evaluate_rows(MODEL, [dict(iso, immersion=1.0, k_tc=1000.0, k_rc=100.0, k_ac=0.0, feed_dir_deg=d)
+                         for d in (0.0, 37.0)], robot="matrix", deformation="deflection", milling=milling))
     want = np.array([-100.0, 1000.0, 0.0]) / math.hypot(100.0, 1000.0)
     for _, r in res.iterrows():
         np.testing.assert_allclose([r.a_x, r.a_y, r.a_z], want, atol=1e-5)
@@ -136,27 +139,27 @@ def _random_rows(n, seed, **extra):
 @pytest.mark.parametrize("deformation", ["mode", "deflection"])
 def test_critical_depth_gives_zero_margin(deformation):
     rows = _random_rows(32, 2, eq12_min_amplitude=0.0)
-    base = evaluate_rows(rows, deformation=deformation)
+    base = metrics_frame(evaluate_rows(MODEL, rows, deformation=deformation))
     assert (base.status == 0).all()
     lim = base.depth_lim_mm.to_numpy()
     sel = np.isfinite(lim) & (lim > 0.05) & (lim < 500)
     assert sel.sum() >= 5, "too few rows with a finite critical depth to test"
     at = [dict(r, depth_mm=float(l)) for r, l, s in zip(rows, lim, sel) if s]
-    res = evaluate_rows(at, deformation=deformation)
+    res = metrics_frame(evaluate_rows(MODEL, at, deformation=deformation))
     worst = res[["margin_x", "margin_y", "margin_z"]].min(axis=1).to_numpy()
     kscale = res[["kc_xx", "kc_yy", "kc_zz"]].abs().max(axis=1).to_numpy()
     np.testing.assert_allclose(worst / kscale, 0.0, atol=1e-4)
-    below = evaluate_rows([dict(r, depth_mm=0.99 * r["depth_mm"]) for r in at], deformation=deformation)
+    below = metrics_frame(evaluate_rows(MODEL, [dict(r, depth_mm=0.99 * r["depth_mm"]) for r in at], deformation=deformation))
     assert below.stable_eq12.all()
-    above = evaluate_rows([dict(r, depth_mm=1.01 * r["depth_mm"]) for r in at], deformation=deformation)
+    above = metrics_frame(evaluate_rows(MODEL, [dict(r, depth_mm=1.01 * r["depth_mm"]) for r in at], deformation=deformation))
     assert not above.stable_eq12.any()
 
 
 def test_margins_invariant_to_row_order():
     rows = _random_rows(24, 3)
-    a = evaluate_rows(rows)
+    a = metrics_frame(evaluate_rows(MODEL, rows))
     perm = np.random.default_rng(0).permutation(len(rows))
-    b = evaluate_rows([rows[i] for i in perm])
+    b = metrics_frame(evaluate_rows(MODEL, [rows[i] for i in perm]))
     cols = ["margin_x", "margin_y", "margin_z", "margin_x_mean", "depth_lim_mm", "max_real_eig"]
     np.testing.assert_array_equal(a[cols].to_numpy()[perm], b[cols].to_numpy())
     np.testing.assert_array_equal(a.stable_eq12.to_numpy()[perm], b.stable_eq12.to_numpy())
@@ -165,7 +168,7 @@ def test_margins_invariant_to_row_order():
 def test_mode_ratios_make_zero_depth_rows_consistent():
     """With a mode shape as A, c_i = w^2 a_i at zero depth and no cut, so every margin is > 0 there."""
     rows = [dict(r, depth_mm=0.0, feed_per_tooth_mm=1e-6) for r in _random_rows(16, 4)]
-    res = evaluate_rows(rows, deformation="mode")
+    res = metrics_frame(evaluate_rows(MODEL, rows, deformation="mode"))
     assert (res[["margin_x", "margin_y", "margin_z"]].to_numpy() >= -1e-3 * res.kc_xx.abs().to_numpy()[:, None]).all()
 
 
@@ -177,5 +180,5 @@ def test_premise_sign_flips_rows_with_negative_inertia_term():
     np.testing.assert_array_equal(np.asarray(s), [-1.0, 1.0, 1.0])
     np.testing.assert_array_equal(np.asarray(criterion.row_signs(M, A, "literal")), criterion.PAPER_ROW_SIGN)
     z = jnp.zeros((3, 1))
-    c = criterion.margins(K, A, s, z, z, z, 0.0)
-    np.testing.assert_allclose(np.asarray(c)[:, 0], [0.8e6, 1.2e6, 0.0])
+    alpha, _ = criterion.margin_terms(K, A, s, z, z, z)   # zero depth: c = alpha
+    np.testing.assert_allclose(np.asarray(alpha)[:, 0], [0.8e6, 1.2e6, 0.0])

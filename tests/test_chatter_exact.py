@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from models.chatter import criterion, exact
-from models.chatter.direct import evaluate_rows
+from sweep.batch import evaluate_rows, metrics_frame
+from sweep.registry import get_model
+
+MODEL = get_model("chatter")
 
 N_DENSE = 100_000
 
@@ -116,7 +119,7 @@ def test_quoted_cut_through_the_model(deformation, sign):
                  q4_deg=rng.uniform(-40, 40), q5_deg=rng.uniform(20, 80), q6_deg=rng.uniform(-90, 90),
                  teeth=4, immersion=0.682, feed_per_tooth_mm=0.174, feed_dir_deg=182.0,
                  depth_mm=rng.uniform(0.5, 8.0), eq12_min_amplitude=0.0) for _ in range(24)]
-    res = evaluate_rows(rows, deformation=deformation, milling="down", eq12_sign=sign)
+    res = metrics_frame(evaluate_rows(MODEL, rows, deformation=deformation, milling="down", eq12_sign=sign))
     assert (res.status == 0).all()
     w = math.acos(1 - 2 * 0.682)
     n_finite = 0

@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from models.chatter import frames, robot as rb
-from models.chatter.direct import evaluate_rows
+from sweep.batch import evaluate_rows, metrics_frame
+from sweep.registry import get_model
+
+MODEL = get_model("chatter")
 
 
 @pytest.mark.parametrize("kind", ["tilt", "reference"])
@@ -49,9 +52,9 @@ def test_frame_undefined_where_the_rule_fails():
            for v in (-90.0, 90.0)]
     up = int(np.argmax(axz))
     assert axz[up] > 0.999
-    res = evaluate_rows(rows)
+    res = metrics_frame(evaluate_rows(MODEL, rows))
     assert res.status[up] == 5 and res.status[1 - up] == 0 and res.margin_x.isna()[up]
-    res = evaluate_rows(rows, workpiece_frame="reference")
+    res = metrics_frame(evaluate_rows(MODEL, rows, workpiece_frame="reference"))
     assert list(res.status) == [0, 0]
 
 
@@ -76,8 +79,8 @@ def test_cutting_frame_x_is_the_feed_and_tip_matrices_rotate():
 def test_model_kc_matches_tip_matrices():
     q = [10.0, 15.0, 25.0, 5.0, 60.0, 20.0]
     row = {f"q{i + 1}_deg": v for i, v in enumerate(q)}
-    res = evaluate_rows([dict(row, feed_dir_deg=40.0, spindle_tilt_deg=90.0, tool_offset_m=0.15,
-                              tool_length_m=0.25)])
+    res = metrics_frame(evaluate_rows(MODEL, [dict(row, feed_dir_deg=40.0, spindle_tilt_deg=90.0, tool_offset_m=0.15,
+                              tool_length_m=0.25)]))
     tm = frames.tip_matrices(rb.KR500, jnp.deg2rad(jnp.asarray(q)), jnp.float32(40.0), (0.25, 0.15, math.pi / 2))
     got = res[["kc_xx", "kc_xy", "kc_xz", "kc_yy", "kc_yz", "kc_zz"]].to_numpy()[0]
     K = np.asarray(tm.K)

@@ -1,10 +1,13 @@
-"""The direct grid path (benchmark hot path) equals the engine's per-row path."""
+"""The direct grid path (benchmark hot path) equals the engine's batched path (sweep.batch)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from models.chatter import grid, robot
-from models.chatter.direct import evaluate_rows
+from sweep.batch import evaluate_rows, metrics_frame
+from sweep.registry import get_model
+
+MODEL = get_model("chatter")
 
 
 def test_grid_equals_per_row():
@@ -24,7 +27,7 @@ def test_grid_equals_per_row():
     rows = [dict(**{f"q{i + 1}_deg": float(q[a, i]) for i in range(6)}, teeth=int(cut["teeth"][b]),
                  immersion=float(cut["immersion"][b]), depth_mm=float(depth[b]), feed_dir_deg=float(feed[b]))
             for a in range(P) for b in range(C)]
-    df = evaluate_rows(rows)
+    df = metrics_frame(evaluate_rows(MODEL, rows))
     np.testing.assert_allclose(np.asarray(out["margin_min"]), df.margin_min.to_numpy().reshape(P, C),
                                rtol=1e-4, atol=10.0)
     np.testing.assert_array_equal(np.asarray(out["stable_eq12"]), df.stable_eq12.to_numpy().reshape(P, C))

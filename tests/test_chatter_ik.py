@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 
 from models.chatter import ik, robot as rb
-from models.chatter.direct import evaluate_rows
+from sweep.batch import evaluate_rows, metrics_frame
+from sweep.registry import get_model
+
+MODEL = get_model("chatter")
 
 R = rb.KR500
 TOOL = (0.25, 0.15, math.pi / 2)
@@ -52,7 +55,7 @@ def test_targets_all_around_the_base_are_reachable():
     az = np.radians(np.arange(-170, 180, 20.0))
     rows = [dict(tcp_x_m=1.8 * math.cos(a), tcp_y_m=1.8 * math.sin(a), tcp_z_m=0.6, tool_angle_deg=90.0,
                  **TOOL_ROW) for a in az]
-    res = evaluate_rows(rows, posture_mode="tcp")
+    res = metrics_frame(evaluate_rows(MODEL, rows, posture_mode="tcp"))
     assert res.reachable.all() and (res.status == 0).all()
     assert (res.ik_branch >= 0).all() and (res.ik_branches_ok >= 1).all()
     np.testing.assert_allclose(res.tip_x_m, [r["tcp_x_m"] for r in rows], atol=2e-4)
@@ -64,14 +67,14 @@ def test_joint_limits_in_joints_and_tcp_mode():
     lo, hi = (np.degrees(np.asarray(x)) for x in ik.limits_rad(R, jnp.float32))
     np.testing.assert_allclose(lo[1:3], [-40, -190], atol=1e-4)
     np.testing.assert_allclose(hi[1:3], [110, 54], atol=1e-4)
-    res = evaluate_rows([dict(q2_deg=110.0), dict(q2_deg=111.0), dict(q3_deg=55.0), dict(q5_deg=121.0),
-                         dict(q2_deg=-40.0, q3_deg=-50.0)])
+    res = metrics_frame(evaluate_rows(MODEL, [dict(q2_deg=110.0), dict(q2_deg=111.0), dict(q3_deg=55.0), dict(q5_deg=121.0),
+                         dict(q2_deg=-40.0, q3_deg=-50.0)]))
     assert list(res.status) == [0, 6, 6, 6, 0]
     assert list(res.reachable) == [True, False, False, False, True]
     assert res.margin_x[1:4].isna().all() and res.q2_sol_deg[1] == 111.0
     # out of reach: unreachable; spindle across the flange at tool angle 0 needs |q5| ~ 152 deg: joint_limit
-    res = evaluate_rows([dict(tcp_x_m=6.0, **TOOL_ROW), dict(tcp_x_m=1.8, tcp_z_m=0.6, **TOOL_ROW),
-                         dict(tcp_x_m=1.8, tcp_z_m=0.6, tool_angle_deg=90.0, **TOOL_ROW)], posture_mode="tcp")
+    res = metrics_frame(evaluate_rows(MODEL, [dict(tcp_x_m=6.0, **TOOL_ROW), dict(tcp_x_m=1.8, tcp_z_m=0.6, **TOOL_ROW),
+                         dict(tcp_x_m=1.8, tcp_z_m=0.6, tool_angle_deg=90.0, **TOOL_ROW)], posture_mode="tcp"))
     assert list(res.status) == [1, 6, 0] and list(res.reachable) == [False, False, True]
     assert list(res.ik_branch[:2]) == [-1, -1] and list(res.ik_branches_ok[:2]) == [0, 0]
     assert np.isfinite(res.q5_sol_deg[1]) and abs(res.q5_sol_deg[1]) > 120
@@ -85,8 +88,8 @@ def _selection_rows():
 
 def test_selection_rule_eig_and_reference():
     rows = _selection_rows()
-    ref = evaluate_rows(rows, posture_mode="tcp", ik_select="reference")
-    eig = evaluate_rows(rows, posture_mode="tcp", ik_select="eig")
+    ref = metrics_frame(evaluate_rows(MODEL, rows, posture_mode="tcp", ik_select="reference"))
+    eig = metrics_frame(evaluate_rows(MODEL, rows, posture_mode="tcp", ik_select="eig"))
     ok = (ref.status == 0).to_numpy()
     assert ok.sum() >= 8 and (ref.ik_branches_ok >= 2).any()
     assert set(ref.ik_branch[ok]) <= set(range(8))
@@ -99,7 +102,7 @@ def test_selection_rule_eig_and_reference():
 @pytest.mark.slow
 def test_selection_rule_margin():
     rows = _selection_rows()
-    ref = evaluate_rows(rows, posture_mode="tcp", ik_select="reference")
-    mar = evaluate_rows(rows, posture_mode="tcp", ik_select="margin")
+    ref = metrics_frame(evaluate_rows(MODEL, rows, posture_mode="tcp", ik_select="reference"))
+    mar = metrics_frame(evaluate_rows(MODEL, rows, posture_mode="tcp", ik_select="margin"))
     ok = (ref.status == 0).to_numpy()
     assert (mar.margin_min.to_numpy()[ok] >= ref.margin_min.to_numpy()[ok] - 1e-3).all()

@@ -85,8 +85,16 @@ def test_taylor_shift():
     np.testing.assert_allclose(np.asarray(shifted), np.poly([-0.5, -3.5, -1.0])[::-1], atol=1e-5)
 
 
+def _np_abscissa(M, C, Ks):
+    """Largest real part of the eigenvalues of M x'' + C x' + Ks x = 0 (numpy, float64, 6x6 first-order form)."""
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Minv @ Ks, -Minv @ C]])
+    return float(np.linalg.eigvals(A).real.max())
+
+
 def test_worst_frozen_angle_option():
-    """eig_cut = "worst" is the max over the frozen tooth angles of the per-angle check."""
+    """eig_cut = "worst" is the max over the frozen tooth angles of the spectral abscissa, "mean" the abscissa
+    at the tooth-period-mean matrices: both against numpy eigenvalues of the model's own K, M, C, B(phi)."""
     from models.chatter import evaluate as ev
     from models.chatter.linalg3 import rot
 
@@ -106,12 +114,15 @@ def test_worst_frozen_angle_option():
         mean = ev.combine(post, cut, depth, feed, eig_cut="mean")
         R = ev.feed_rotation(feed)
         K, M, C = (rot(R, X) for X in (post.K, post.M, post.C))
-        B0, B1 = ev.cut_matrices(cut)
-        st, mre = jax.vmap(lambda b0, b1: modal.check(M, C, K - (b0 + depth * 1e-3 * b1), K))(B0, B1)
-        return worst, mean, st, mre
+        return worst, mean, (K, M, C, *ev.cut_matrices(cut), cut.B0m, cut.B1m)
 
     for depth in (0.5, 3.0, 8.0):
-        worst, mean, st, mre = run(jnp.float32(depth), jnp.float32(30.0))
-        assert abs(float(worst["max_real_eig"]) - float(jnp.max(mre))) < 1e-4 * (1 + abs(float(jnp.max(mre))))
-        assert bool(worst["stable_eig"]) == bool(jnp.all(st))
-        assert float(mean["max_real_eig"]) != float(worst["max_real_eig"])
+        worst, mean, mats = run(jnp.float32(depth), jnp.float32(30.0))
+        K, M, C, B0, B1, B0m, B1m = (np.asarray(x, np.float64) for x in mats)
+        ref_worst = max(_np_abscissa(M, C, K - (b0 + depth * 1e-3 * b1)) for b0, b1 in zip(B0, B1))
+        ref_mean = _np_abscissa(M, C, K - (B0m + depth * 1e-3 * B1m))
+        assert abs(ref_worst - ref_mean) > 0.1     # the case tells the options apart (measured 0.21 - 37 1/s)
+        for out, ref in ((worst, ref_worst), (mean, ref_mean)):
+            # measured |error| <= 7.7e-5 1/s (float32) at |ref| up to 127 1/s
+            assert abs(float(out["max_real_eig"]) - ref) < 2.5e-4, (depth, float(out["max_real_eig"]), ref)
+            assert bool(out["stable_eig"]) == (ref < 0)

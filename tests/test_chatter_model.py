@@ -5,7 +5,7 @@ import pytest
 
 from sweep.model import ParamError
 from sweep.registry import get_model
-from models.chatter.direct import evaluate_rows
+from sweep.batch import evaluate_rows, metrics_frame
 
 MODEL = get_model("chatter")
 
@@ -69,7 +69,9 @@ def test_non_spd_matrix_is_rejected_and_flagged():
     with pytest.raises(ParamError, match="k_xx"):
         MODEL.check(_table(robot="matrix", k_xy=[0.0, 5e6]))
     MODEL.check(_table(robot="matrix"))
-    res = evaluate_rows([dict(k_xy=0.0), dict(k_xy=5e6), dict(m_xz=1e3)], robot="matrix")
+    # the program's own guard, on rows the engine refuses at check
+    res = metrics_frame(evaluate_rows(MODEL, [dict(k_xy=0.0), dict(k_xy=5e6), dict(m_xz=1e3)], robot="matrix",
+                                      check_table=False))
     assert list(res.status) == [0, 3, 3]
     assert res.margin_x[1:].isna().all() and not res.stable_eig[1:].any() and not res.stable_eq12[1:].any()
 
@@ -86,7 +88,7 @@ def test_no_nan_passed_off_as_ok():
                  tool_angle_deg=rng.uniform(0, 360), teeth=int(rng.integers(1, 9)),
                  immersion=rng.uniform(0.01, 1.0), depth_mm=rng.uniform(0, 20), feed_dir_deg=rng.uniform(0, 360),
                  spindle_tilt_deg=90.0, tool_offset_m=0.15, tool_length_m=0.25) for _ in range(n)]
-    res = evaluate_rows(rows, posture_mode="tcp")
+    res = metrics_frame(evaluate_rows(MODEL, rows, posture_mode="tcp"))
     assert set(res.status) <= set(MODEL.status_codes) and (res.status == 0).any() and (res.status == 1).any()
     ok = res[res.status == 0]
     floats = [m.name for m in MODEL.metrics if m.dtype == "float" and m.name != "depth_lim_mm"]

@@ -6,7 +6,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from models.chatter import ik, robot as rb
-from models.chatter.direct import evaluate_rows
+from sweep.batch import evaluate_rows, metrics_frame
+from sweep.registry import get_model
+
+MODEL = get_model("chatter")
 
 R = rb.KR500
 
@@ -55,7 +58,7 @@ def test_ik_round_trip_and_unreachable():
                  tool_angle_deg=g, spindle_tilt_deg=90.0, tool_offset_m=0.15, tool_length_m=0.25)
             for t, a, g in zip(tip, axis, ang)] + [dict(tcp_x_m=6.0, spindle_tilt_deg=90.0, tool_offset_m=0.15,
                                                         tool_length_m=0.25)]
-    res = evaluate_rows(rows, posture_mode="tcp")
+    res = metrics_frame(evaluate_rows(MODEL, rows, posture_mode="tcp"))
     assert res.status.iloc[-1] == 1 and not res.reachable.iloc[-1]
     res = res.iloc[:-1]
     good = res.reachable.to_numpy()
@@ -71,7 +74,7 @@ def test_tcp_mode_through_the_model():
     tool = dict(spindle_tilt_deg=90.0, tool_offset_m=0.15, tool_length_m=0.25)
     rows = [dict(tcp_x_m=x, tcp_y_m=y, tcp_z_m=0.6, tool_angle_deg=a, **tool)
             for x in xs for y in ys for a in (90, 135)]
-    res = evaluate_rows(rows, posture_mode="tcp")
+    res = metrics_frame(evaluate_rows(MODEL, rows, posture_mode="tcp"))
     reach = res.reachable.to_numpy()
     assert reach.any() and not reach.all()          # 3.6 m is out of reach
     assert set(res.status[~reach]) <= {1, 6} and res.margin_x[~reach].isna().all()
@@ -93,7 +96,7 @@ def test_singular_posture_is_flagged():
     stretched = -90 - math.degrees(math.atan2(0.055, 1.025))
     rows = [dict(q2_deg=10.0, q3_deg=stretched, q5_deg=30.0, tool_offset_m=-0.377),
             dict(q2_deg=10.0, q3_deg=stretched + 15, q5_deg=30.0, tool_offset_m=-0.377)]
-    res = evaluate_rows(rows)
+    res = metrics_frame(evaluate_rows(MODEL, rows))
     assert list(res.status) == [2, 0]
     assert res.margin_x.isna().iloc[0] and np.isfinite(res.margin_x.iloc[1])
     assert bool(res.reachable.iloc[0]) and not bool(res.stable_eig.iloc[0])
@@ -117,11 +120,11 @@ q_max_deg = {list(R.q_max_deg)}
 axis_offset_deg = {list(R.axis_offset_deg)}
 """)
     rows = [dict(q1_deg=float(a), depth_mm=3.0) for a in (0, 30, 60)]
-    a = evaluate_rows(rows)
-    b = evaluate_rows(rows, robot=str(path))
+    a = metrics_frame(evaluate_rows(MODEL, rows))
+    b = metrics_frame(evaluate_rows(MODEL, rows, robot=str(path)))
     cols = ["margin_x", "margin_y", "margin_z", "kc_xx", "max_real_eig"]
     np.testing.assert_allclose(a[cols].to_numpy(), b[cols].to_numpy(), rtol=1e-5)
-    assert list(evaluate_rows([dict(q2_deg=111.0)], robot=str(path)).status) == [6]   # the limits came along
+    assert list(metrics_frame(evaluate_rows(MODEL, [dict(q2_deg=111.0)], robot=str(path))).status) == [6]   # the limits came along
 
 
 def test_inertia_mass_matrix_matches_autodiff_kinetic_energy():

@@ -7,15 +7,16 @@ solref time constant and the solimp impedance: with 0.005 s / 0.99 it was 0.1-0.
 """
 from __future__ import annotations
 
+from functools import partial
 import math
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
 from models.tether import MODEL
+from sweep.batch import batched_program, evaluate_one, stack_traced
 from models.tether.build import Geometry, build
 
 TILT_MAX_DEG = 0.05     # the bound the model promises for any feasible bridle at rest
@@ -60,13 +61,10 @@ def test_rest_tilt_float64(n_branches, attach_radius_m):
 
 def test_rest_tilt_small_bridle_mjx_float32():
     """The bridle of the report (3 branches of 2 links at 0.05 m): level at rest in the MJX float32 rollout."""
-    s = defaults(True)
-    s.update(n_links=4, branch_links=2, n_branches=3, attach_radius_m=0.05, duration_s=6.0, record_dt_s=0.05,
-             final_window_s=2.0)
-    prog = MODEL.build(s)
-    p = {k: jnp.asarray(v, jnp.float32) for k, v in defaults(False).items()}
-    p["init_pitch_deg"] = jnp.float32(0.0)
-    out = jax.tree_util.tree_map(np.asarray, jax.jit(prog.evaluate)(p))
+    prog = batched_program(MODEL, dict(n_links=4, branch_links=2, n_branches=3, attach_radius_m=0.05,
+                                       duration_s=6.0, record_dt_s=0.05, final_window_s=2.0)).program
+    p = {k: v[0] for k, v in stack_traced(MODEL, [dict(init_pitch_deg=0.0)]).items()}
+    out = jax.tree_util.tree_map(np.asarray, jax.jit(partial(evaluate_one, prog))(p))
     assert int(out.status) == 0
     # measured (20 s): roll 0.0022 deg, pitch -0.0013 deg, gap 0.0066 mm; with 0.005 s / 0.99: roll 0.142 deg,
     # pitch -0.082 deg, gap 0.25 mm

@@ -8,12 +8,12 @@ from __future__ import annotations
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from models.tether import MODEL
 from models.tether.build import G, Geometry
+from sweep.batch import batched_program, stack_traced, static_values
 
 # dt 2 ms (CPU time) with the softer bridle closure: MuJoCo clamps the connect time constant to 2 dt = 4 ms, where
 # the default solimp 0.999 is stable only to joint damping ~40 and TRAIL uses 60 (README, "Bridle closure")
@@ -22,34 +22,20 @@ STATIC = dict(n_links=4, branch_links=1, n_branches=3, dt_s=0.002, duration_s=20
 B = 4
 
 
-def static():
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(STATIC)
-    return s
-
-
-def batch(rows):
-    base = {p.name: p.default for p in MODEL.params if not p.static}
-    rows = [{**base, **r} for r in rows]
-    return {k: jnp.asarray(np.stack([np.asarray(r[k], np.float32) for r in rows])) for k in base}
-
-
 def host(out):
     return jax.tree_util.tree_map(np.asarray, out)
 
 
 @pytest.fixture(scope="module")
 def prog():
-    return MODEL.build(static())
+    return batched_program(MODEL, STATIC)
 
 
 @pytest.fixture(scope="module")
 def run4(prog):
-    f = jax.jit(jax.vmap(prog.evaluate))
-
     def run(rows):
         assert len(rows) == B
-        return host(f(batch(rows)))
+        return host(prog(stack_traced(MODEL, rows)))
     return run
 
 
@@ -109,7 +95,7 @@ def test_small_oscillation_period(physics):
     tc = t[up] - x[up] * (t[up + 1] - t[up]) / (x[up + 1] - x[up])   # linear interpolation of the crossings
     assert len(tc) >= 3
     measured = np.mean(np.diff(tc))
-    expected = pendulum_period(Geometry(**{k: static()[k] for k in ("n_links", "branch_links", "n_branches")}))
+    expected = pendulum_period(Geometry(**{k: static_values(MODEL, STATIC)[k] for k in ("n_links", "branch_links", "n_branches")}))
     assert measured == pytest.approx(expected, rel=0.02), (measured, expected)
 
 
@@ -168,7 +154,7 @@ def test_batch_neighbours_and_chunking(run4, prog):
     r2 = run4([c, a, d, b])
     for k in ("pitch_final_deg", "roll_final_deg", "tension_top_n", "trail_offset_m"):
         np.testing.assert_allclose(r1.metrics[k][[0, 1, 2, 3]], r2.metrics[k][[1, 3, 0, 2]], rtol=1e-5, atol=1e-5)
-    alone = host(jax.jit(jax.vmap(prog.evaluate))(batch([a])))
+    alone = host(prog(stack_traced(MODEL, [a])))
     for k in ("pitch_final_deg", "roll_final_deg", "tension_top_n", "settling_time_s"):
         np.testing.assert_allclose(alone.metrics[k][0], r1.metrics[k][0], rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(alone.traces["pitch_deg"][0], r1.traces["pitch_deg"][0], rtol=1e-4, atol=1e-3)
@@ -179,10 +165,8 @@ def test_rigid_bridle_matches_connect():
     rows = [dict(init_pitch_deg=5.0), dict(init_pitch_deg=0.0, wind_speed=-5.0, flight_speed=5.0)]
     res = {}
     for bridle in ("connect", "rigid"):
-        s = static()
-        s.update(n_links=3, duration_s=10.0, bridle=bridle)
-        prog = MODEL.build(s)
-        res[bridle] = host(jax.jit(jax.vmap(prog.evaluate))(batch(rows)))
+        prog = batched_program(MODEL, {**STATIC, "n_links": 3, "duration_s": 10.0, "bridle": bridle})
+        res[bridle] = host(prog(stack_traced(MODEL, rows)))
         assert (res[bridle].status == 0).all()
     c, r = res["connect"].metrics, res["rigid"].metrics
     np.testing.assert_allclose(r["pitch_final_deg"], c["pitch_final_deg"], atol=0.05)

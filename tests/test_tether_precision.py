@@ -6,37 +6,27 @@ so the CPU can check that every matrix product in it asks for HIGHEST precision.
 import re
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from models.tether import MODEL
 from models.tether.status import LABELS, Status
+from sweep.batch import batched_program, stack_traced
 
 SMALL = dict(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=0.4, record_dt_s=0.02,
              final_window_s=0.2)
 
 
 def program(**over):
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(SMALL, **over)
-    return MODEL.build(s)
-
-
-def batch(rows, dtype):
-    base = {p.name: p.default for p in MODEL.params if not p.static}
-    rows = [{**base, **r} for r in rows]
-    return {k: jnp.asarray(np.stack([np.asarray(r[k], dtype) for r in rows])) for k in base}
+    return batched_program(MODEL, {**SMALL, **over})
 
 
 def test_every_matmul_of_the_rollout_is_full_precision():
-    prog = program()
-    text = jax.jit(jax.vmap(prog.evaluate)).lower(batch([{}], np.float32)).as_text()
+    text = program().lowered(stack_traced(MODEL, [{}])).as_text()
     dots = re.findall(r"stablehlo\.dot_general.*", text)
     assert len(dots) > 10   # mjx.step is full of them
     assert all("HIGHEST" in d for d in dots), [d for d in dots if "HIGHEST" not in d][:3]
     # the opt-out exists and changes the program
-    text_default = jax.jit(jax.vmap(program(matmul_precision="default").evaluate)).lower(
-        batch([{}], np.float32)).as_text()
+    text_default = program(matmul_precision="default").lowered(stack_traced(MODEL, [{}])).as_text()
     assert "HIGHEST" not in text_default
 
 
@@ -44,10 +34,10 @@ def test_float64_is_honoured_and_divergence_is_flagged_with_its_test_and_time():
     # rows 0-1: ordinary; row 2: armature 0 makes the float32 mass matrix singular for the twist of the thin
     # links, and the state blows up
     rows = [{"wind_speed": -5.0}, {"init_pitch_deg": 3.0, "damping": 5.0}, {"armature": 0.0}]
-    out32 = jax.jit(jax.vmap(program().evaluate))(batch(rows, np.float32))
+    out32 = program()(stack_traced(MODEL, rows))
     jax.config.update("jax_enable_x64", True)
     try:
-        out64 = jax.jit(jax.vmap(program().evaluate))(batch(rows[:2], np.float64))
+        out64 = program()(stack_traced(MODEL, rows[:2]))   # float64 inputs: stacked under x64
     finally:
         jax.config.update("jax_enable_x64", False)
     p32, p64 = np.asarray(out32.metrics["pitch_final_deg"])[:2], np.asarray(out64.metrics["pitch_final_deg"])

@@ -7,18 +7,13 @@ import numpy as np
 import pytest
 
 from models.tether import MODEL
+from sweep.batch import batched_program, evaluate_one, stack_traced
 
 pytestmark = pytest.mark.slow
 
 
-def run(static_over, rows):
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(static_over)
-    prog = MODEL.build(s)
-    base = {p.name: p.default for p in MODEL.params if not p.static}
-    rows = [{**base, **r} for r in rows]
-    b = {k: jnp.asarray(np.stack([np.asarray(r[k], np.float32) for r in rows])) for k in base}
-    return jax.tree_util.tree_map(np.asarray, jax.jit(jax.vmap(prog.evaluate))(b))
+def run(static, rows):
+    return jax.tree_util.tree_map(np.asarray, batched_program(MODEL, static)(stack_traced(MODEL, rows)))
 
 
 def test_paper_structure_60s_float32_finite():
@@ -35,14 +30,12 @@ def test_64_links_float32_finite():
 
 
 def test_gradient_wrt_damping_matches_finite_difference():
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=2.0, record_dt_s=0.02,
-             solver_iterations=1, final_window_s=1.0)
-    prog = MODEL.build(s)
-    base = {p.name: jnp.asarray(p.default, jnp.float32) for p in MODEL.params if not p.static}
+    prog = batched_program(MODEL, dict(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=2.0,
+                                       record_dt_s=0.02, solver_iterations=1, final_window_s=1.0)).program
+    base = {k: jnp.asarray(v[0]) for k, v in stack_traced(MODEL, [{}]).items()}
 
     def f(c):
-        return prog.evaluate({**base, "damping": c}).metrics["pitch_final_deg"]
+        return evaluate_one(prog, {**base, "damping": c}).metrics["pitch_final_deg"]
 
     g = float(jax.jit(jax.grad(f))(jnp.float32(5.0)))
     fd = (float(jax.jit(f)(jnp.float32(5.5))) - float(jax.jit(f)(jnp.float32(4.5)))) / 1.0

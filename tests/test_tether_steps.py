@@ -2,12 +2,13 @@
 decaying from an initial disturbance. pytest -m slow (about a minute on a 2-core CPU)."""
 from __future__ import annotations
 
+from functools import partial
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from models.tether import MODEL
+from sweep.batch import batched_program, evaluate_one, stack_traced
 
 pytestmark = pytest.mark.slow
 
@@ -25,14 +26,11 @@ TOL_ROLL_YAW_DEG = 0.05
 
 @pytest.fixture(scope="module")
 def run():
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=5 * STEP_S, record_dt_s=0.05,
-             eq_timeconst_s=0.005, eq_dmax=0.99)
-    prog = MODEL.build(s)
-    p = {q.name: jnp.asarray(q.default, jnp.float32) for q in MODEL.params if not q.static}
-    p.update(init_pitch_deg=jnp.float32(0.0), init_roll_deg=jnp.float32(3.0), init_yaw_deg=jnp.float32(10.0),
-             schedule=jnp.asarray(SCHEDULE, jnp.float32))
-    out = jax.tree_util.tree_map(np.asarray, jax.jit(prog.evaluate)(p))
+    prog = batched_program(MODEL, dict(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=5 * STEP_S,
+                                       record_dt_s=0.05, eq_timeconst_s=0.005, eq_dmax=0.99)).program
+    row = dict(init_pitch_deg=0.0, init_roll_deg=3.0, init_yaw_deg=10.0, schedule=SCHEDULE)
+    p = {k: v[0] for k, v in stack_traced(MODEL, [row]).items()}
+    out = jax.tree_util.tree_map(np.asarray, jax.jit(partial(evaluate_one, prog))(p))
     assert int(out.status) == 0
     return out.traces
 

@@ -230,12 +230,7 @@ class Chatter(ModelBase):
         up = static["milling"] == "up"
         n_phi, iters = int(static["n_phi"]), int(static["ik_iters"])
         frame = static["workpiece_frame"]
-        if frame not in self.param("workpiece_frame").choices:
-            raise ParamError("workpiece_frame", frame, self.param("workpiece_frame").allowed())
         opts = dict(deformation=static["deformation"], eq12_sign=static["eq12_sign"], eig_cut=static["eig_cut"])
-        for k, v in opts.items():
-            if v not in self.param(k).choices:
-                raise ParamError(k, v, self.param(k).allowed())
 
         if mode == "matrix":
             shared = MATRIX_NAMES
@@ -251,8 +246,6 @@ class Chatter(ModelBase):
             raise ParamError("posture_mode", mode, self.param("posture_mode").allowed())
 
         select = static["ik_select"]
-        if select not in ik.IK_SELECT:
-            raise ParamError("ik_select", select, self.param("ik_select").allowed())
 
         def branch_score(br, cut, p):
             if select == "reference":
@@ -284,8 +277,10 @@ class Chatter(ModelBase):
                 out[f"tip_{a}_m"] = jnp.where(reached, post.tip_m[i], jnp.nan)
             return Output(metrics=out, status=status)
 
-        return Program(evaluate=ev.full_f32(evaluate), bytes_per_config=8192 + (1024 * (n_phi + 2) if opts["eig_cut"] == "worst" else 0),
-                       shared=shared, prepare=ev.full_f32(prepare), info={"mode": mode, "n_phi": n_phi})
+        full = ev.matmul_precision("highest")
+        per_row = 8192 + (1024 * (n_phi + 2) if opts["eig_cut"] == "worst" else 0)
+        return Program(evaluate=full(evaluate), bytes_per_config=per_row, shared=shared, prepare=full(prepare),
+                       info={"mode": mode, "n_phi": n_phi})
 
 
 MODEL = Chatter()

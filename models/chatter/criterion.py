@@ -76,7 +76,8 @@ def row_signs(M, A, convention: str):
 
 
 def margin_terms(K, A, s, b0z, b1x, b1y):
-    """c = alpha - Z' beta per row and tooth angle: alpha, beta [3, T].
+    """c = alpha - Z' beta per row and tooth angle (the sign-corrected left minus right side of Eq. 12 [N/m],
+    A dimensionless): alpha, beta [3, T].
 
     The feedback matrices are passed by their non-zero columns (cutting.py): B0 has only its Z column
     b0z (feedback of Z through h), B1 only its X and Y columns b1x, b1y; each [3, T], T minor so that the
@@ -85,12 +86,6 @@ def margin_terms(K, A, s, b0z, b1x, b1y):
     alpha = s[:, None] * (KA[:, None] - b0z * A[2])
     beta = s[:, None] * (b1x * A[0] + b1y * A[1])
     return alpha, beta
-
-
-def margins(K, A, s, b0z, b1x, b1y, depth_m):
-    """sign-corrected left minus right side of Eq. 12 [N/m] (A is dimensionless), [3, T]."""
-    alpha, beta = margin_terms(K, A, s, b0z, b1x, b1y)
-    return alpha - depth_m * beta
 
 
 def depth_limit(alpha, beta, active):

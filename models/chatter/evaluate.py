@@ -27,17 +27,20 @@ from .robot import Robot, cartesian
 __all__ = ["feed_rotation", "workpiece_frame"]  # re-exported: older callers import them from here
 
 
-def full_f32(fn):
-    """Trace fn with float32 matmuls at full precision. JAX's default lets float32 dots run in TF32 on
-    A100/H100 (10-bit mantissa): that would wreck the margins (differences of ~1e6 N/m terms), the
-    singularity test and the 1e-4 m IK tolerance. The whole model is traced under this."""
+def matmul_precision(precision: str):
+    """Decorator: trace fn under jax.default_matmul_precision(precision). The model uses "highest" (float32
+    matmuls at full precision): JAX's default lets float32 dots run in TF32 on A100/H100 (10-bit mantissa),
+    which would wreck the margins (differences of ~1e6 N/m terms), the singularity test and the 1e-4 m IK
+    tolerance. The whole model is traced under it."""
     import functools
 
-    @functools.wraps(fn)
-    def wrapped(*args, **kwargs):
-        with jax.default_matmul_precision("highest"):
-            return fn(*args, **kwargs)
-    return wrapped
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapped(*args, **kwargs):
+            with jax.default_matmul_precision(precision):
+                return fn(*args, **kwargs)
+        return wrapped
+    return decorate
 
 
 SINGULAR_CONDITIONING = 1e-4  # 27 det/trace^3 of the compliance ~ 27 lambda_min/lambda_max; float32 keeps ~1e-7

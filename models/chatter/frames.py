@@ -85,7 +85,7 @@ def tip_matrices(robot: Robot, q_rad, feed_dir_deg, tool=(0.0, 0.0, 0.0), kind: 
                  reference=(1.0, 0.0, 0.0)) -> TipMatrices:
     """Posture-dependent tool-tip stiffness, mass and damping in the cutting frame for joint angles q [6]
     (rad), tool = (tool_length_m, tool_offset_m, spindle_tilt_rad). One posture; jax.vmap it for batches.
-    Trace under evaluate.full_f32 on GPU (TF32 matmuls would spoil K)."""
+    Trace under evaluate.matmul_precision("highest") on GPU (TF32 matmuls would spoil K)."""
     K, M, C, axis, tip, cond = cartesian(robot, q_rad, *tool)
     F, ok = cutting_frame(axis, feed_dir_deg, kind, reference)
     return TipMatrices(rot(F, K), rot(F, M), rot(F, C), F, tip, cond, ok)

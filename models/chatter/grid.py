@@ -18,7 +18,7 @@ from .linalg3 import rot
 from .robot import Robot
 
 
-@ev.full_f32
+@ev.matmul_precision("highest")
 def postures_joints(robot: Robot, q_deg, tool=(0.0, 0.0, 0.0), frame="tilt", reference=(1.0, 0.0, 0.0)):
     """Posture[P] from joint angles [P, 6] in degrees (workpiece frame rule: frames.py)."""
     tl, to, tilt = (float(x) for x in tool)
@@ -31,7 +31,7 @@ def postures_joints(robot: Robot, q_deg, tool=(0.0, 0.0, 0.0), frame="tilt", ref
     return jax.vmap(one)(q_deg)
 
 
-@ev.full_f32
+@ev.matmul_precision("highest")
 def cuts(cut: dict, n_phi: int, up: bool):
     """Cut[C] from a dict of [C] arrays: teeth, feed_per_tooth_mm, immersion, k_tc, k_rc, k_ac (the exact
     tooth-angle pieces and means; no frozen-angle samples, n_phi is unused)."""
@@ -46,7 +46,7 @@ def _blocks(post, block: int):
     return jax.tree.map(lambda a: a.reshape((nb, block) + a.shape[1:]), padded), P
 
 
-@ev.full_f32
+@ev.matmul_precision("highest")
 def criterion_grid(post, cut, depth_mm, feed_dir_deg, min_amplitude=0.1, *, deformation="mode",
                    eq12_sign="premise", block: int = 256):
     """Eq. 12 over posture[P] x cut[C]: dict of [P, C] arrays (margins, stable_eq12, depth_lim_mm, ...).
@@ -61,7 +61,7 @@ def criterion_grid(post, cut, depth_mm, feed_dir_deg, min_amplitude=0.1, *, defo
     return jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:])[:P], out)
 
 
-@ev.full_f32
+@ev.matmul_precision("highest")
 def eig_grid(post, cut, depth_mm, feed_dir_deg, block: int = 256):
     """The rigorous check (mean cutting stiffness) over posture[P] x cut[C]: (stable, max_real_eig) [P, C]."""
     def pc(p, c, d, f):

@@ -178,9 +178,6 @@ class Lobes(ModelBase):
                                      f"row {i}")
 
     def build(self, static) -> Program:
-        for k in ("method", "milling", "modal_input"):
-            if static[k] not in self.param(k).choices:
-                raise ParamError(k, static[k], self.param(k).allowed())
         st = ev.Settings(static["method"], static["milling"] == "up", int(static["n_intervals"]),
                          int(static["n_square"]), int(static["n_freq"]), int(static["n_scan"]),
                          int(static["n_bisect"]), bool(static["critical_depth"]))
@@ -272,8 +269,9 @@ class Lobes(ModelBase):
         per_row = 4 * dim * dim * 6 + 4096 if st.method == "sd" else 64 * st.n_freq
         if st.find_critical and st.method == "sd":
             per_row *= max(2, st.n_scan // 2)
-        return Program(evaluate=chatter_ev.full_f32(evaluate), bytes_per_config=per_row, shared=shared,
-                       prepare=chatter_ev.full_f32(prepare), info={"structure": structure, "method": st.method})
+        full = chatter_ev.matmul_precision("highest")
+        return Program(evaluate=full(evaluate), bytes_per_config=per_row, shared=shared, prepare=full(prepare),
+                       info={"structure": structure, "method": st.method})
 
 
 def mask(out: dict, status, reach):
