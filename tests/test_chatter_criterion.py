@@ -67,8 +67,8 @@ def test_margin_matches_numpy_transcription():
         got, lit = (np.asarray(x) for x in f(*(jnp.float32(x) if np.ndim(x) == 0 else jnp.asarray(x, jnp.float32)
                                                for x in (Kc, Ac, phi, teeth, entry, exit_, kt, kr, ka, fz, depth))))
         scale = np.abs(Kp).max() * np.abs(Ap).max() + (kt + kr + abs(ka)) * (depth + fz) * np.abs(Ap).max() * teeth
-        np.testing.assert_allclose(P_PAPER @ got, ref, atol=2e-5 * scale)
-        np.testing.assert_allclose(lit, ref[[1, 0, 2]], atol=2e-5 * scale)
+        np.testing.assert_allclose(P_PAPER @ got, ref, atol=3e-7 * scale)        # measured 1.1e-7 scale
+        np.testing.assert_allclose(lit, ref[[1, 0, 2]], atol=3e-7 * scale)
 
 
 @pytest.mark.parametrize("up", [True, False])
@@ -80,7 +80,7 @@ def test_full_slot_mean_forces_closed_form(up):
     e0, e1 = cutting.engagement(jnp.float32(1.0), up)
     _, _, f = cutting.mean_matrices(jnp.float32(N), e0, e1, kt, kr, ka, c)
     want = np.array([-N * c * kr / 4, N * c * kt / 4, N * c * ka / math.pi])
-    np.testing.assert_allclose(np.asarray(f), want, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(f), want, rtol=3e-7)   # measured 8.7e-8
     phis = jnp.linspace(0, 2 * math.pi / N, 6000, endpoint=False)
     B0, _ = jax.vmap(lambda p: cutting.feedback_matrices(p, N, e0, e1, kt, kr, ka, c))(phis)
     np.testing.assert_allclose(np.asarray(-B0[:, :, 2].mean(0)), want, rtol=2e-3)
@@ -92,11 +92,11 @@ def test_full_slot_deflection_follows_the_feed_axis(milling):
     deformation = deflection: A = unit(mean force) = (-K_rc, K_tc, 0) / |.| in the cutting frame."""
     iso = dict(k_xx=1e6, k_yy=1e6, k_zz=1e6, k_xz=0.0, m_xx=50.0, m_yy=50.0, m_zz=50.0, m_xz=0.0,
                c_xx=500.0, c_yy=500.0, c_zz=500.0, c_xz=0.0)
-    res = metrics_frame(evaluate_rows(MODEL, [dict(iso, immersion=1.0, k_tc=1000.0, k_rc=100.0, k_ac=0.0, feed_dir_deg=d)
-                         for d in (0.0, 37.0)], robot="matrix", deformation="deflection", milling=milling))
+    rows = [dict(iso, immersion=1.0, k_tc=1000.0, k_rc=100.0, k_ac=0.0, feed_dir_deg=d) for d in (0.0, 37.0)]
+    res = metrics_frame(evaluate_rows(MODEL, rows, robot="matrix", deformation="deflection", milling=milling))
     want = np.array([-100.0, 1000.0, 0.0]) / math.hypot(100.0, 1000.0)
     for _, r in res.iterrows():
-        np.testing.assert_allclose([r.a_x, r.a_y, r.a_z], want, atol=1e-5)
+        np.testing.assert_allclose([r.a_x, r.a_y, r.a_z], want, atol=2e-7)   # measured 6.8e-8
 
 
 @pytest.mark.parametrize("up", [True, False])
@@ -148,10 +148,13 @@ def test_critical_depth_gives_zero_margin(deformation):
     res = metrics_frame(evaluate_rows(MODEL, at, deformation=deformation))
     worst = res[["margin_x", "margin_y", "margin_z"]].min(axis=1).to_numpy()
     kscale = res[["kc_xx", "kc_yy", "kc_zz"]].abs().max(axis=1).to_numpy()
-    np.testing.assert_allclose(worst / kscale, 0.0, atol=1e-4)
-    below = metrics_frame(evaluate_rows(MODEL, [dict(r, depth_mm=0.99 * r["depth_mm"]) for r in at], deformation=deformation))
+    np.testing.assert_allclose(worst / kscale, 0.0, atol=4e-7)   # measured 1.1e-7 (mode), 8.1e-8 (deflection)
+    def at_depth(f):
+        return metrics_frame(evaluate_rows(MODEL, [dict(r, depth_mm=f * r["depth_mm"]) for r in at],
+                                           deformation=deformation))
+    below = at_depth(0.99)
     assert below.stable_eq12.all()
-    above = metrics_frame(evaluate_rows(MODEL, [dict(r, depth_mm=1.01 * r["depth_mm"]) for r in at], deformation=deformation))
+    above = at_depth(1.01)
     assert not above.stable_eq12.any()
 
 

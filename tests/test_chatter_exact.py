@@ -130,11 +130,14 @@ def test_quoted_cut_through_the_model(deformation, sign):
         al, be = dense_rows(K, A, s, 4, math.pi - w, math.pi,
                             767e6, 168.8e6, 222e6, 0.174e-3)
         ref = (al - row["depth_mm"] * 1e-3 * be).min(axis=1)
-        np.testing.assert_allclose([r.margin_x, r.margin_y, r.margin_z], ref, atol=2e-6 * np.abs(K).max())
+        # measured: margins within 3.5e-7 |K| (premise), 9.7e-8 |K| (literal); depth limits within 2.0e-6
+        np.testing.assert_allclose([r.margin_x, r.margin_y, r.margin_z], ref, atol=1e-6 * np.abs(K).max())
         lim = dense_depth(al, be, np.ones(3, bool)) * 1e3
         if np.isfinite(lim) and lim > 0:
             n_finite += 1
-            assert r.depth_lim_mm == pytest.approx(lim, rel=1e-4)
+            assert r.depth_lim_mm == pytest.approx(lim, rel=6e-6)
         else:
             assert r.depth_lim_mm == lim
-    assert n_finite >= (5 if sign == "premise" else 0)
+    # premise: every posture has a finite positive limit; literal with the deflection ratios: every posture
+    # reads unstable at zero depth (limit 0), the case the docstring of criterion.py warns about
+    assert n_finite == (len(rows) if sign == "premise" else 0)

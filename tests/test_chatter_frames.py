@@ -23,7 +23,7 @@ def test_frames_are_right_handed(kind):
         assert bool(ok)
         np.testing.assert_allclose(W.T @ W, np.eye(3), atol=1e-6)
         assert abs(np.linalg.det(W) - 1) < 1e-5
-        np.testing.assert_allclose(W[:, 2], -axis / np.linalg.norm(axis), atol=1e-6)
+        np.testing.assert_allclose(W[:, 2], -axis / np.linalg.norm(axis), atol=2e-7)   # measured 6.6e-8
 
 
 def test_tilt_frame_is_base_frame_for_a_vertical_tool_and_continuous():
@@ -67,13 +67,15 @@ def test_cutting_frame_x_is_the_feed_and_tip_matrices_rotate():
         t = math.radians(deg)
         tm = frames.tip_matrices(rb.KR500, q, jnp.float32(deg), tool)
         feed = math.cos(t) * np.asarray(W[:, 0]) + math.sin(t) * np.asarray(W[:, 1])
-        np.testing.assert_allclose(np.asarray(tm.frame[:, 0]), feed, atol=1e-6)
-        np.testing.assert_allclose(np.asarray(tm.frame[:, 1]), np.cross(np.asarray(W[:, 2]), feed), atol=1e-6)
-        np.testing.assert_allclose(float(tm.K[0, 0]), feed @ np.asarray(K) @ feed, rtol=1e-5)
+        # measured: frame axes within 8.9e-8, K_xx within 1.2e-7 relative, the rotated matrices within
+        # 2.2e-7 relative / 6.5e-8 of the largest entry
+        np.testing.assert_allclose(np.asarray(tm.frame[:, 0]), feed, atol=3e-7)
+        np.testing.assert_allclose(np.asarray(tm.frame[:, 1]), np.cross(np.asarray(W[:, 2]), feed), atol=3e-7)
+        np.testing.assert_allclose(float(tm.K[0, 0]), feed @ np.asarray(K) @ feed, rtol=4e-7)
         F = np.asarray(tm.frame)
         for X, Xc in ((K, tm.K), (M, tm.M), (C, tm.C)):
-            np.testing.assert_allclose(np.asarray(Xc), F.T @ np.asarray(X) @ F, rtol=1e-4,
-                                       atol=1e-5 * np.abs(np.asarray(X)).max())
+            np.testing.assert_allclose(np.asarray(Xc), F.T @ np.asarray(X) @ F, rtol=7e-7,
+                                       atol=2e-7 * np.abs(np.asarray(X)).max())
 
 
 def test_model_kc_matches_tip_matrices():
@@ -84,5 +86,6 @@ def test_model_kc_matches_tip_matrices():
     tm = frames.tip_matrices(rb.KR500, jnp.deg2rad(jnp.asarray(q)), jnp.float32(40.0), (0.25, 0.15, math.pi / 2))
     got = res[["kc_xx", "kc_xy", "kc_xz", "kc_yy", "kc_yz", "kc_zz"]].to_numpy()[0]
     K = np.asarray(tm.K)
-    np.testing.assert_allclose(got, [K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2], K[2, 2]], rtol=1e-4,
-                               atol=1e-5 * np.abs(K).max())
+    # measured: within 2.6e-6 relative and 1.5e-7 of the largest entry
+    np.testing.assert_allclose(got, [K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2], K[2, 2]], rtol=8e-6,
+                               atol=5e-7 * np.abs(K).max())

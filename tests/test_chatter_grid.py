@@ -28,8 +28,10 @@ def test_grid_equals_per_row():
                  immersion=float(cut["immersion"][b]), depth_mm=float(depth[b]), feed_dir_deg=float(feed[b]))
             for a in range(P) for b in range(C)]
     df = metrics_frame(evaluate_rows(MODEL, rows))
+    # measured: margins (|m| 1.4e4 - 8.4e6 N/m) within 3.5 N/m and 9.7e-6 relative; max_real_eig within
+    # 1.9e-4 1/s and 1.9e-5 relative
     np.testing.assert_allclose(np.asarray(out["margin_min"]), df.margin_min.to_numpy().reshape(P, C),
-                               rtol=1e-4, atol=10.0)
+                               rtol=3e-5, atol=10.0)
     np.testing.assert_array_equal(np.asarray(out["stable_eq12"]), df.stable_eq12.to_numpy().reshape(P, C))
-    np.testing.assert_allclose(np.asarray(mre), df.max_real_eig.to_numpy().reshape(P, C), rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(mre), df.max_real_eig.to_numpy().reshape(P, C), rtol=5e-5, atol=5e-4)
     np.testing.assert_array_equal(np.asarray(st), df.stable_eig.to_numpy().reshape(P, C))

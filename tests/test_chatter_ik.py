@@ -65,10 +65,10 @@ def test_joint_limits_in_joints_and_tcp_mode():
     """KUKA axis limits A2 -130..20, A3 -100..144 deg are q2 -40..110, q3 -190..54 deg of the DH model
     (A = q + axis_offset_deg); A5 +-120 deg."""
     lo, hi = (np.degrees(np.asarray(x)) for x in ik.limits_rad(R, jnp.float32))
-    np.testing.assert_allclose(lo[1:3], [-40, -190], atol=1e-4)
-    np.testing.assert_allclose(hi[1:3], [110, 54], atol=1e-4)
-    res = metrics_frame(evaluate_rows(MODEL, [dict(q2_deg=110.0), dict(q2_deg=111.0), dict(q3_deg=55.0), dict(q5_deg=121.0),
-                         dict(q2_deg=-40.0, q3_deg=-50.0)]))
+    np.testing.assert_allclose(lo[1:3], [-40, -190], atol=2.5e-5)   # measured 3.8e-6 deg
+    np.testing.assert_allclose(hi[1:3], [110, 54], atol=2.5e-5)     # measured 7.6e-6 deg
+    res = metrics_frame(evaluate_rows(MODEL, [dict(q2_deg=110.0), dict(q2_deg=111.0), dict(q3_deg=55.0),
+                                              dict(q5_deg=121.0), dict(q2_deg=-40.0, q3_deg=-50.0)]))
     assert list(res.status) == [0, 6, 6, 6, 0]
     assert list(res.reachable) == [True, False, False, False, True]
     assert res.margin_x[1:4].isna().all() and res.q2_sol_deg[1] == 111.0

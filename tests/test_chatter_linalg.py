@@ -25,7 +25,7 @@ def test_structural_modes_solve_the_generalised_problem():
     w2, V = jax.jit(jax.vmap(criterion.structural_modes))(jnp.asarray(K, jnp.float32), jnp.asarray(M, jnp.float32))
     w2, V = np.asarray(w2, np.float64), np.asarray(V, np.float64)
     ref = np.sort(np.linalg.eigvals(np.linalg.solve(M, K)).real, axis=1)
-    np.testing.assert_allclose(w2, ref, rtol=1e-3)
+    np.testing.assert_allclose(w2, ref, rtol=3e-4)   # measured 8.5e-5
     res = K @ V - M @ V * w2[:, None, :]
     assert np.abs(res).max() / np.abs(K @ V).max() < 1e-3
-    np.testing.assert_allclose(V.transpose(0, 2, 1) @ M @ V, np.broadcast_to(np.eye(3), V.shape), atol=1e-3)
+    np.testing.assert_allclose(V.transpose(0, 2, 1) @ M @ V, np.broadcast_to(np.eye(3), V.shape), atol=2e-6)  # 7e-7

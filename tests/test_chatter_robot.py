@@ -25,7 +25,7 @@ def test_jacobian_matches_autodiff():
     q = jnp.asarray(_random_q(16, 0))
     jv = jax.jit(jax.vmap(lambda x: rb.jacobian(R, x, 0.2, 0.1, 1.2)[0]))(q)
     ad = jax.jit(jax.vmap(jax.jacfwd(lambda x: rb.fk(R, x, 0.2, 0.1, 1.2)[0])))(q)
-    np.testing.assert_allclose(np.asarray(jv), np.asarray(ad), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(jv), np.asarray(ad), atol=8e-7)   # measured 2.4e-7
 
 
 def test_stiffness_spd_and_equals_compliance_inverse():
@@ -39,7 +39,7 @@ def test_stiffness_spd_and_equals_compliance_inverse():
         assert (np.linalg.eigvalsh(X[ok])[:, 0] > 0).all()
     Jv = np.asarray(jax.jit(jax.vmap(lambda x: rb.jacobian(R, x, 0.1)[0]))(q), np.float64)
     G = Jv @ np.diag(1 / np.array(R.k_theta)) @ Jv.transpose(0, 2, 1)
-    np.testing.assert_allclose(K[ok] @ G[ok], np.broadcast_to(np.eye(3), G[ok].shape), atol=2e-3)
+    np.testing.assert_allclose(K[ok] @ G[ok], np.broadcast_to(np.eye(3), G[ok].shape), atol=3e-5)  # measured 8.4e-6
 
 
 def test_ik_round_trip_and_unreachable():
@@ -124,7 +124,8 @@ axis_offset_deg = {list(R.axis_offset_deg)}
     b = metrics_frame(evaluate_rows(MODEL, rows, robot=str(path)))
     cols = ["margin_x", "margin_y", "margin_z", "kc_xx", "max_real_eig"]
     np.testing.assert_allclose(a[cols].to_numpy(), b[cols].to_numpy(), rtol=1e-5)
-    assert list(metrics_frame(evaluate_rows(MODEL, [dict(q2_deg=111.0)], robot=str(path))).status) == [6]   # the limits came along
+    limited = metrics_frame(evaluate_rows(MODEL, [dict(q2_deg=111.0)], robot=str(path)))
+    assert list(limited.status) == [6]   # the limits came along
 
 
 def test_inertia_mass_matrix_matches_autodiff_kinetic_energy():
@@ -150,4 +151,5 @@ def test_inertia_mass_matrix_matches_autodiff_kinetic_energy():
         H = jax.hessian(kinetic)(jnp.zeros(6), qi)
         o, ax, rots = rb.link_poses(R, qi)
         Mq = rb.joint_mass_matrix(R, o, ax, rots)
-        np.testing.assert_allclose(np.asarray(Mq), np.asarray(H), rtol=2e-4, atol=2e-3)
+        # measured: every entry within 0.47 % of rtol=2e-4, atol=2e-3 (largest difference 2.4e-4); now 3.2x
+        np.testing.assert_allclose(np.asarray(Mq), np.asarray(H), rtol=3e-6, atol=3e-5)

@@ -16,9 +16,10 @@ def test_smoke_study_through_the_engine(tmp_path):
     # one critical depth per speed, shared by its depth rows; stable below it, unstable just above
     g = df.groupby("spindle_rpm")["critical_depth_mm"].nunique()
     assert (g == 1).all()
-    for _, r in df.iterrows():
-        if np.isfinite(r.critical_depth_mm) and abs(r.depth_mm - r.critical_depth_mm) > 0.02:
-            assert r.stable == (r.depth_mm < r.critical_depth_mm), r
+    # every depth of the smoke grid is at least 0.059 mm from its speed's critical depth (finite at all three
+    # speeds), further than the bisection bracket, so the verdict must follow the critical depth on every row
+    assert (np.abs(df.depth_mm - df.critical_depth_mm) > 0.02).all()
+    assert (df.stable == (df.depth_mm < df.critical_depth_mm)).all()
     assert (tmp_path / "out" / "figures" / "lobe_diagram.png").stat().st_size > 10_000
 
 

@@ -95,7 +95,8 @@ def test_small_oscillation_period(physics):
     tc = t[up] - x[up] * (t[up + 1] - t[up]) / (x[up + 1] - x[up])   # linear interpolation of the crossings
     assert len(tc) >= 3
     measured = np.mean(np.diff(tc))
-    expected = pendulum_period(Geometry(**{k: static_values(MODEL, STATIC)[k] for k in ("n_links", "branch_links", "n_branches")}))
+    full = static_values(MODEL, STATIC)
+    expected = pendulum_period(Geometry(**{k: full[k] for k in ("n_links", "branch_links", "n_branches")}))
     assert measured == pytest.approx(expected, rel=0.02), (measured, expected)
 
 
