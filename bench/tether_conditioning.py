@@ -5,12 +5,15 @@ Runs one compiled program over armature values (traced) for three scenarios and 
 """
 import sys
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
 
-from models.tether import MODEL
-from sweep.batch import batched_program, stack_traced
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from models.tether import MODEL  # noqa: E402
+from sweep.batch import batched_program, stack_traced  # noqa: E402
 
 nl, bl, nb = (int(a) for a in (sys.argv[1:4] if len(sys.argv) > 3 else (4, 1, 3)))
 dt = float(sys.argv[4]) if len(sys.argv) > 4 else 0.002

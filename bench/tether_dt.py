@@ -3,12 +3,15 @@
 usage: python bench/tether_dt.py n_links branch_links bridle dt1,dt2,...
 """
 import sys
+from pathlib import Path
 
 import jax
 import numpy as np
 
-from models.tether import MODEL
-from sweep.batch import batched_program, stack_traced
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from models.tether import MODEL  # noqa: E402
+from sweep.batch import batched_program, stack_traced  # noqa: E402
 
 nl, bl, bridle = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 dts = [float(x) for x in sys.argv[4].split(",")]

@@ -6,12 +6,16 @@ Prints compile time, run time (second call), env-steps/s, and the status counts.
 damping (1-40) and wind (0 to -8 m/s) so that the batch is not degenerate.
 """
 import argparse
+import sys
+from pathlib import Path
 
 import jax
 import numpy as np
 
-from models.tether import MODEL
-from sweep.batch import batched_program, stack_traced
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from models.tether import MODEL  # noqa: E402
+from sweep.batch import batched_program, stack_traced  # noqa: E402
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--batch", type=int, default=256)

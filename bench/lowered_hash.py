@@ -1,0 +1,55 @@
+"""Fingerprint of the programs the engine compiles: sha256 of the StableHLO text (no debug info) that a
+BucketRunner lowers for one 16-row chunk of the default configuration of each model (a few rows varied so
+the shared/prepare step sees several distinct values). Equal fingerprints = equal programs = the same
+persistent compilation-cache entries.
+
+    python bench/lowered_hash.py
+"""
+from __future__ import annotations
+
+import hashlib
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+CASES = [("oscillator", {}), ("chatter", {}), ("lobes", {}), ("chatter", {"posture_mode": "tcp"})]
+VARIED = ("depth_mm", "zeta", "omega_rad_s", "spindle_rpm")
+
+
+def chunk(model, static: dict, n: int = 16) -> pd.DataFrame:
+    rows = []
+    for i in range(n):
+        r = {p.name: p.default for p in model.params} | static
+        for name in VARIED:
+            if name in r and not model.param(name).static:
+                r[name] = r[name] * (1 + 0.01 * (i % 3))
+        rows.append(r)
+    table = pd.DataFrame(rows)
+    table.insert(0, "row", np.arange(n))
+    table.insert(0, "config_id", [str(i) for i in range(n)])
+    return table
+
+
+def main():
+    import jax
+
+    from sweep.batch import stack_traced
+    from sweep.plan import make_buckets
+    from sweep.registry import get_model
+    from sweep.runner import BucketRunner
+
+    for name, static in CASES:
+        model = get_model(name)
+        table = chunk(model, static)
+        runner = BucketRunner(model, make_buckets(model, table)[0], jax.devices())
+        text = runner.batched.lowered(stack_traced(model, table)).as_text()
+        print(f"{name:10s} {static!s:28s} sha256 {hashlib.sha256(text.encode()).hexdigest()[:16]} "
+              f"({len(text)} characters)")
+
+
+if __name__ == "__main__":
+    main()
