@@ -3,9 +3,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sweep.batch import batched_program, evaluate_rows, metrics_frame
 from sweep.model import ParamError
 from sweep.registry import get_model
-from sweep.batch import evaluate_rows, metrics_frame
 
 MODEL = get_model("chatter")
 
@@ -45,7 +45,7 @@ def test_unknown_robot(robot):
     with pytest.raises(ParamError, match="robot"):
         MODEL.check(_table(robot=robot))
     with pytest.raises(ParamError, match="robot"):
-        MODEL.build({p.name: p.default for p in MODEL.params if p.static} | {"robot": robot})
+        batched_program(MODEL, {"robot": robot})
 
 
 def test_malformed_robot_toml(tmp_path):

@@ -5,8 +5,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sweep.model import ParamError
 from models.tether import MODEL
+from sweep.batch import batched_program
+from sweep.model import ParamError
 
 
 def table(**over):
@@ -43,10 +44,8 @@ def test_infeasible_bridle(r):
 
 
 def test_infeasible_bridle_at_build():
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(attach_radius_m=1.1, n_links=3, branch_links=1)
     with pytest.raises(ParamError):
-        MODEL.build(s)
+        batched_program(MODEL, dict(attach_radius_m=1.1, n_links=3, branch_links=1))
 
 
 @pytest.mark.parametrize("over,field", [
@@ -66,10 +65,8 @@ def test_infeasible_antenna(over, field):
 
 
 def test_infeasible_antenna_at_build():
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(n_links=3, branch_links=1, antenna_r_out_m=0.5, antenna_r_in_m=0.4)
     with pytest.raises(ParamError) as e:
-        MODEL.build(s)
+        batched_program(MODEL, dict(n_links=3, branch_links=1, antenna_r_out_m=0.5, antenna_r_in_m=0.4))
     assert e.value.field_name == "attach_radius_m"
     assert "antenna_r_out_m" in str(e.value)
 
