@@ -15,6 +15,7 @@ sizes reuse a few executables) and cuts the outputs back to the rows given.
 """
 from __future__ import annotations
 
+import inspect
 import json
 import time
 from dataclasses import dataclass, field
@@ -101,6 +102,13 @@ class BatchedProgram:
     def __post_init__(self):
         from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+        try:
+            inspect.signature(self.program.evaluate).bind(None, None)
+        except TypeError:
+            raise TypeError(f"model {getattr(self.model, 'name', self.model)!r}: Program.evaluate must take two "
+                            f"arguments (traced, prepared); prepared is None without a prepare step") from None
+        except ValueError:   # no signature to inspect (a builtin): let the call say what is wrong
+            pass
         self.devices = list(self.devices)
         mesh = Mesh(np.array(self.devices), ("batch",))
         self.batch = NamedSharding(mesh, P("batch"))

@@ -96,6 +96,8 @@ def test_batched_program_pads_and_cuts_back():
         bp(stack_traced(MODEL, rows), size=4)
     with pytest.raises(KeyError, match="not static"):
         batched_program(MODEL, {"a": 1.0})
+    with pytest.raises(TypeError, match="toy_batch.*two arguments"):   # the one signature, said at wrap time
+        BatchedProgram(MODEL, Program(evaluate=lambda p: Output({"y": p["a"]})), jax.devices()[:1])
 
 
 def test_evaluate_one_runs_the_prepare_step():
