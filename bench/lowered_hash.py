@@ -3,7 +3,8 @@ BucketRunner lowers for one 16-row chunk of the default configuration of each mo
 the shared/prepare step sees several distinct values). Equal fingerprints = equal programs = the same
 persistent compilation-cache entries.
 
-    python bench/lowered_hash.py
+    python bench/lowered_hash.py                      # the default configurations (not the tether)
+    python bench/lowered_hash.py studies/smoke.toml   # a study: the first 4 rows of each bucket (lowering only)
 """
 from __future__ import annotations
 
@@ -34,6 +35,25 @@ def chunk(model, static: dict, n: int = 16) -> pd.DataFrame:
     return table
 
 
+def study_hashes(path: str) -> None:
+    import jax
+
+    from sweep.batch import stack_traced
+    from sweep.plan import make_buckets
+    from sweep.runner import BucketRunner
+    from sweep.space import expand
+    from sweep.study import load_study
+
+    study = load_study(path)
+    table = expand(study)
+    for b in make_buckets(study.model, table):
+        rows = b.rows[:4]
+        sub = table.iloc[np.concatenate([rows, np.repeat(rows[-1:], 4 - len(rows))])]
+        text = BucketRunner(study.model, b, jax.devices()).batched.lowered(stack_traced(study.model, sub)).as_text()
+        print(f"{path} bucket {b.index} ({len(b.rows)} rows) sha256 {hashlib.sha256(text.encode()).hexdigest()[:16]} "
+              f"({len(text)} characters)")
+
+
 def main():
     import jax
 
@@ -42,6 +62,8 @@ def main():
     from sweep.registry import get_model
     from sweep.runner import BucketRunner
 
+    if len(sys.argv) > 1:
+        return study_hashes(sys.argv[1])
     for name, static in CASES:
         model = get_model(name)
         table = chunk(model, static)
