@@ -22,7 +22,7 @@ def test_frames_are_right_handed(kind):
         W = np.asarray(W, np.float64)
         assert bool(ok)
         np.testing.assert_allclose(W.T @ W, np.eye(3), atol=1e-6)
-        assert abs(np.linalg.det(W) - 1) < 1e-5
+        assert abs(np.linalg.det(W) - 1) < 6e-7   # measured 1.8e-7
         np.testing.assert_allclose(W[:, 2], -axis / np.linalg.norm(axis), atol=2e-7)   # measured 6.6e-8
 
 

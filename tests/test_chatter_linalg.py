@@ -27,5 +27,5 @@ def test_structural_modes_solve_the_generalised_problem():
     ref = np.sort(np.linalg.eigvals(np.linalg.solve(M, K)).real, axis=1)
     np.testing.assert_allclose(w2, ref, rtol=3e-4)   # measured 8.5e-5
     res = K @ V - M @ V * w2[:, None, :]
-    assert np.abs(res).max() / np.abs(K @ V).max() < 1e-3
+    assert np.abs(res).max() / np.abs(K @ V).max() < 1.5e-6   # measured 4.2e-7
     np.testing.assert_allclose(V.transpose(0, 2, 1) @ M @ V, np.broadcast_to(np.eye(3), V.shape), atol=2e-6)  # 7e-7

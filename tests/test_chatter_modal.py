@@ -26,7 +26,7 @@ def test_against_numpy_eigenvalues():
     w0 = np.sqrt(np.trace(np.linalg.solve(M, K), axis1=1, axis2=2) / 3)
     assert 0.2 < np.mean(ref < 0) < 0.9, "sample should mix stable and unstable systems"
     err = np.abs(np.asarray(mre) - ref) / w0
-    assert err.max() < 1e-4, err.max()
+    assert err.max() < 1e-5, err.max()   # measured 3.3e-6
     clear = np.abs(ref) > 1e-3 * w0
     np.testing.assert_array_equal(np.asarray(st)[clear], (ref < 0)[clear])
 
@@ -75,8 +75,9 @@ def test_routh_on_known_polynomials():
     unstable = np.poly([-1, -2, -3, -0.5 + 1.9365j, -0.5 - 1.9365j, 0.5]).real[::-1]
     assert bool(modal.routh_stable(jnp.asarray(stable, jnp.float32)))
     assert not bool(modal.routh_stable(jnp.asarray(unstable, jnp.float32)))
-    assert abs(float(modal.spectral_abscissa(jnp.asarray(stable, jnp.float32))) + 0.5) < 1e-4
-    assert abs(float(modal.spectral_abscissa(jnp.asarray(unstable, jnp.float32))) - 0.5) < 1e-4
+    # measured 4.2e-7 and 6.0e-8
+    assert abs(float(modal.spectral_abscissa(jnp.asarray(stable, jnp.float32))) + 0.5) < 1.5e-6
+    assert abs(float(modal.spectral_abscissa(jnp.asarray(unstable, jnp.float32))) - 0.5) < 1.5e-6
 
 
 def test_taylor_shift():
