@@ -250,7 +250,7 @@ def test_sd_matches_plain_loop_reference(aD):
             rho_ref = np.max(np.abs(np.linalg.eigvals(ref)))
             assert bool(ok) and bool(dom.converged)
             # measured at most 1.6e-11 relative
-            assert abs(float(dom.rho) - rho_ref) < 1e-10 * rho_ref, (rpm, depth, float(dom.rho), rho_ref)
+            assert abs(float(dom.rho) - rho_ref) < 5e-11 * rho_ref, (rpm, depth, float(dom.rho), rho_ref)
 
 
 def _random_monodromies(n, dtype, seed=0):
@@ -270,8 +270,8 @@ def _random_monodromies(n, dtype, seed=0):
 
 def test_spectral_radius_against_numpy_eigvals():
     """The GPU-friendly spectral radius against numpy.linalg.eigvals on 40 SD monodromies of the twin-mode
-    benchmark (two complex pairs often within 0.01 % in modulus: the block Ritz step). float64: < 1e-13
-    relative (measured 2.7e-15), angle < 1e-12 (measured 2.3e-15). float32 with full-precision matmuls:
+    benchmark (two complex pairs often within 0.01 % in modulus: the block Ritz step). float64: < 1e-14
+    relative (measured 2.7e-15), angle < 1e-14 (measured 2.3e-15). float32 with full-precision matmuls:
     within 3 eps |Phi|_2 s / rho, a first-order perturbation bound for a backward error of 3 eps |Phi|
     (s: condition number of the dominant eigenvalue, up to 433 here; measured at most 1.23 eps |Phi| s / rho,
     max error 1.9e-4 at s = 433, < 4e-7 where s < 5)."""
@@ -280,10 +280,10 @@ def test_spectral_radius_against_numpy_eigvals():
             ev = np.linalg.eigvals(np.asarray(Phi))
             r = np.max(np.abs(ev))
             assert bool(d.converged)
-            assert abs(float(d.rho) - r) < 1e-13 * r, (float(d.rho), r)
+            assert abs(float(d.rho) - r) < 1e-14 * r, (float(d.rho), r)
             assert float(d.rho_upper) >= r * (1 - 1e-12)
             ang = np.abs(np.angle(ev[np.abs(ev) > r * (1 - 1e-9)]))
-            assert np.min(np.abs(ang - float(d.angle))) < 1e-12
+            assert np.min(np.abs(ang - float(d.angle))) < 1e-14
     eps = np.finfo(np.float32).eps
     with jax.default_matmul_precision("highest"):
         for Phi, d in _random_monodromies(20, jnp.float32, seed=1):
@@ -315,7 +315,7 @@ def test_spectral_radius_batched_random_matrices():
     with enable_x64():
         d = jax.vmap(spectral.dominant)(jnp.asarray(np.stack(mats)))
     ref = np.array([np.max(np.abs(np.linalg.eigvals(m))) for m in mats])
-    assert np.all(np.abs(np.asarray(d.rho) - ref) < 1e-8 * ref)
+    assert np.all(np.abs(np.asarray(d.rho) - ref) < 1e-8 * ref)   # measured 2.7e-9
 
 
 BENCH_TOL = 0.005   # measured |ours - reference| / reference: at most 0.15 % (a/D 0.05, 11000 rpm)
@@ -407,8 +407,8 @@ def test_modes_and_matrices_give_the_same_multipliers():
             A0, Minv = system.state_matrix(dyn)
             _, d, _ = sd_dom(A0, system.coupling(dyn, Minv, Hi), 1e-3, 60 / (9000 * 3) / K_CI)
             rhos.append(float(d.rho))
-        assert abs(rhos[1] - rhos[0]) < 1e-10, rhos
-        assert abs(float(dyn_x.f_ref_hz) - FN) < 1e-6
+        assert abs(rhos[1] - rhos[0]) < 1e-14, rhos                 # measured 2.9e-15 (rho 1.55)
+        assert abs(float(dyn_x.f_ref_hz) - FN) < 1e-9                # measured 0 (float64, a few ulps allowed)
 
 
 # a KR500 tool tip in the cutting frame (tcp (1.8, 0, 0.6) m, lobes studies' set-up), rounded to 6 digits:
