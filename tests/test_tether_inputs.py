@@ -7,10 +7,11 @@ import pytest
 
 import dataclasses
 
-from sweep.model import ParamError
 from models.tether import MODEL, STATIC_GEOM, geometry
 from models.tether.build import Geometry, build
 from models.tether.options import Bridle, Integrator
+from sweep.batch import batched_program
+from sweep.model import ParamError
 
 
 def table(**over):
@@ -49,10 +50,8 @@ def test_check_names_the_first_infeasible_row():
 
 
 def test_infeasible_bridle_at_build():
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(attach_radius_m=1.1, n_links=3, branch_links=1)
     with pytest.raises(ParamError):
-        MODEL.build(s)
+        batched_program(MODEL, dict(attach_radius_m=1.1, n_links=3, branch_links=1))
 
 
 @pytest.mark.parametrize("over,field", [
@@ -73,10 +72,8 @@ def test_infeasible_antenna(over, field):
 
 
 def test_infeasible_antenna_at_build():
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(n_links=3, branch_links=1, antenna_r_out_m=0.5, antenna_r_in_m=0.4)
     with pytest.raises(ParamError) as e:
-        MODEL.build(s)
+        batched_program(MODEL, dict(n_links=3, branch_links=1, antenna_r_out_m=0.5, antenna_r_in_m=0.4))
     assert e.value.field_name == "attach_radius_m"
     assert "antenna_r_out_m" in str(e.value)
 

@@ -8,12 +8,12 @@ from __future__ import annotations
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from models.tether import MODEL, geometry
 from models.tether.build import G, Geometry
+from sweep.batch import batched_program, stack_traced, static_values
 
 # dt 2 ms (CPU time) with the softer bridle closure: MuJoCo clamps the connect time constant to 2 dt = 4 ms, where
 # the default solimp 0.999 is stable only to joint damping ~40 and TRAIL uses 60 (README, "Bridle closure")
@@ -23,15 +23,7 @@ B = 4
 
 
 def static():
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(STATIC)
-    return s
-
-
-def batch(rows):
-    base = {p.name: p.default for p in MODEL.params if not p.static}
-    rows = [{**base, **r} for r in rows]
-    return {k: jnp.asarray(np.stack([np.asarray(r[k], np.float32) for r in rows])) for k in base}
+    return static_values(MODEL, STATIC)
 
 
 def host(out):
@@ -40,16 +32,14 @@ def host(out):
 
 @pytest.fixture(scope="module")
 def prog():
-    return MODEL.build(static())
+    return batched_program(MODEL, STATIC)
 
 
 @pytest.fixture(scope="module")
 def run4(prog):
-    f = jax.jit(jax.vmap(prog.evaluate))
-
     def run(rows):
         assert len(rows) == B
-        return host(f(batch(rows)))
+        return host(prog(stack_traced(MODEL, rows)))
     return run
 
 
@@ -182,7 +172,7 @@ def test_batch_neighbours_and_chunking(run4, prog):
     # alone (another compiled batch size, other float32 rounding): measured differences 1.9e-7 deg (pitch),
     # 5.5e-7 deg (roll), 5.7e-6 N of 24.3 N (tension), settling time equal, 2.8e-5 deg along the pitch trace;
     # bounds 3.5-5x
-    alone = host(jax.jit(jax.vmap(prog.evaluate))(batch([a])))
+    alone = host(prog(stack_traced(MODEL, [a])))
     for k, atol in (("pitch_final_deg", 2e-6), ("roll_final_deg", 2e-6), ("tension_top_n", 2.5e-5),
                     ("settling_time_s", 0.0)):
         np.testing.assert_allclose(alone.metrics[k][0], r1.metrics[k][0], rtol=0.0, atol=atol, err_msg=k)
@@ -194,10 +184,8 @@ def test_rigid_bridle_matches_connect():
     rows = [dict(init_pitch_deg=5.0), dict(init_pitch_deg=0.0, wind_speed=-5.0, flight_speed=5.0)]
     res = {}
     for bridle in ("connect", "rigid"):
-        s = static()
-        s.update(n_links=3, duration_s=10.0, bridle=bridle)
-        prog = MODEL.build(s)
-        res[bridle] = host(jax.jit(jax.vmap(prog.evaluate))(batch(rows)))
+        prog = batched_program(MODEL, {**STATIC, "n_links": 3, "duration_s": 10.0, "bridle": bridle})
+        res[bridle] = host(prog(stack_traced(MODEL, rows)))
         assert (res[bridle].status == 0).all()
     c, r = res["connect"].metrics, res["rigid"].metrics
     # measured differences: final pitch 0.0053 / 0.024 deg, trail offset 2.8e-7 / 1.6e-4 m, tension 3e-7 / 6.4e-6

@@ -1,6 +1,7 @@
 """The lowered tether rollout is the physics: its StableHLO text must not change under a refactor.
 
-The hashes below are of `jax.jit(jax.vmap(program.evaluate)).lower(batch).as_text()` (no debug or location
+The hashes below are of `jax.jit(jax.vmap(program.evaluate)).lower(batch).as_text()` (evaluate with no
+prepared step) (no debug or location
 info; the module's own name left out) for the smoke structure and the paper structure (1 s), both bridle modes,
 float32, a batch of two default rows (the paper structure's lowering takes ~30 s on a 2-core CPU: those two cases
 are marked slow). Regenerate them ONLY when the physics, a default or the numerics change on
@@ -60,7 +61,7 @@ def lowered_text(static_over: dict) -> str:
     prog = MODEL.build(s)
     base = {p.name: p.default for p in MODEL.params if not p.static}
     batch = {k: jnp.asarray(np.stack([np.asarray(v, np.float32)] * 2)) for k, v in base.items()}
-    text = jax.jit(jax.vmap(prog.evaluate)).lower(batch).as_text(debug_info=False)
+    text = jax.jit(jax.vmap(lambda t: prog.evaluate(t, None))).lower(batch).as_text(debug_info=False)
     return re.sub(r"^module @\S+", "module", text, count=1, flags=re.M)
 
 

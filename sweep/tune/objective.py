@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from ..plan import make_buckets
-from ..runner import traced_inputs
+from ..batch import evaluate_one, stack_traced
 from ..study import Study, quiet_import
 from .spec import TuneSpec
 from .target import TargetTrace, resample_target
@@ -73,7 +73,7 @@ class Simulator:
 
     def evaluate(self, traced: dict):
         """The model's Output for one full set of traced parameters (the one call into the model)."""
-        return self.program.evaluate(traced)
+        return evaluate_one(self.program, traced)
 
     def __call__(self, p):
         return self.evaluate(self.traced(p))
@@ -84,7 +84,7 @@ def simulator(study: Study, spec: TuneSpec, table: pd.DataFrame) -> Simulator:
 
     model = study.model
     program = quiet_import(model.build, dict(make_buckets(model, table)[0].static))
-    base = {k: jnp.asarray(v[0]) for k, v in traced_inputs(model, table.iloc[[0]]).items()}
+    base = {k: jnp.asarray(v[0]) for k, v in stack_traced(model, table.iloc[[0]]).items()}
     return Simulator(program, base, spec.names)
 
 
