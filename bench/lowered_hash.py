@@ -8,14 +8,12 @@ persistent compilation-cache entries.
 """
 from __future__ import annotations
 
+import argparse
 import hashlib
-import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 CASES = [("oscillator", {}), ("chatter", {}), ("lobes", {}), ("chatter", {"posture_mode": "tcp"})]
 VARIED = ("depth_mm", "zeta", "omega_rad_s", "spindle_rpm")
@@ -62,8 +60,12 @@ def main():
     from sweep.registry import get_model
     from sweep.runner import BucketRunner
 
-    if len(sys.argv) > 1:
-        return study_hashes(sys.argv[1])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("study", nargs="?", help="a study file: fingerprint its buckets instead of the defaults")
+    args = ap.parse_args()
+    if args.study:
+        return study_hashes(args.study)
     for name, static in CASES:
         model = get_model(name)
         table = chunk(model, static)
