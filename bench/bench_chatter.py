@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from models.chatter import grid, robot
+from sweep_models.chatter import grid, robot
 
 
 # ---------------------------------------------------------------- inputs

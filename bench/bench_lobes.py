@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from models.lobes import cutting, sd, spectral, system, zoa
+from sweep_models.lobes import cutting, sd, spectral, system, zoa
 
 TEETH, KT, KN = 2, 6e8, 2e8
 _BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")

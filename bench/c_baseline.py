@@ -1,4 +1,4 @@
-"""MuJoCo C baseline for the tether benchmark: the same MjModel (models.tether.build), the same dt,
+"""MuJoCo C baseline for the tether benchmark: the same MjModel (sweep_models.tether.build), the same dt,
 integrator and solver, the same drag laws and PID (ported to numpy, vectorised over the configurations a
 process holds), stepped by `mujoco.mj_step` in a process pool over all CPU cores. Also times the bare
 stepping cost with `mujoco.rollout` (no drag, multi-threaded C), an upper bound for any C baseline.
@@ -35,8 +35,8 @@ def _cd(re, override):
 
 def _setup(static: dict):
     from sweep.registry import get_model
-    from models.tether import geometry
-    from models.tether.build import build
+    from sweep_models.tether import geometry
+    from sweep_models.tether.build import build
 
     model = get_model("tether")
     full = {**{p.name: p.default for p in model.params if p.static}, **static}

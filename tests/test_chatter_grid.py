@@ -3,7 +3,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from models.chatter import grid, robot
+from sweep_models.chatter import grid, robot
 from sweep.batch import evaluate_rows, metrics_frame
 from sweep.registry import get_model
 

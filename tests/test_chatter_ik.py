@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from models.chatter import ik, robot as rb
+from sweep_models.chatter import ik, robot as rb
 from sweep.batch import evaluate_rows, metrics_frame
 from sweep.registry import get_model
 

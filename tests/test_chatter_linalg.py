@@ -3,7 +3,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from models.chatter import criterion, linalg3
+from sweep_models.chatter import criterion, linalg3
 
 
 def _spd(n, seed, spread=1e3):

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from models.chatter import modal
+from sweep_models.chatter import modal
 
 check = jax.jit(jax.vmap(modal.check))
 
@@ -96,8 +96,8 @@ def _np_abscissa(M, C, Ks):
 def test_worst_frozen_angle_option():
     """eig_cut = "worst" is the max over the frozen tooth angles of the spectral abscissa, "mean" the abscissa
     at the tooth-period-mean matrices: both against numpy eigenvalues of the model's own K, M, C, B(phi)."""
-    from models.chatter import evaluate as ev
-    from models.chatter.linalg3 import rot
+    from sweep_models.chatter import evaluate as ev
+    from sweep_models.chatter.linalg3 import rot
 
     p = {f"{a}_{k}": v for a, d in (("k", (1.07e6, 0.2e6, -0.79e6, 0.78e6, 0.1e6, 3.3e6)),
                                      ("m", (24.8, 0.0, -14.7, 77.1, 0.0, 170.8)),

@@ -62,7 +62,7 @@ def test_robot_file_content_is_part_of_the_configuration(tmp_path):
     parameter's value, hence in every config_id and the table hash the store checks."""
     import sweep
 
-    from models.chatter.robot import KR500
+    from sweep_models.chatter.robot import KR500
 
     def robot_file(k2):
         return "\n".join([

@@ -34,7 +34,7 @@ def test_figures_come_only_from_the_models_registry(capsys, write_study, tmp_pat
     monkeypatch.chdir(tmp_path)
     marker = tmp_path / "payload-ran"
     (tmp_path / "payload.py").write_text(f"open({str(marker)!r}, 'w').write('x')\ndef f(*a): pass\n")
-    for spec in ("os:system", "builtins:print", "payload", "payload:f", "models.oscillator.figures:response"):
+    for spec in ("os:system", "builtins:print", "payload", "payload:f", "sweep_models.oscillator.figures:response"):
         study = write_study(f'figures = "{spec}"\n' + BASE)
         rc, _, err = cli(capsys, "run", study, "--out", tmp_path / "o", "--no-progress")
         assert_one_paragraph(rc, err, f"figures = {spec!r} is not a figure of model 'oscillator'",

@@ -2,6 +2,7 @@
 not a ModelBase subclass is listed and runs through `sweep.run` with no edit here; an object that lacks a
 member of the Model interface is refused naming it. `--resume` only resumes."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -61,3 +62,19 @@ def test_resume_flag_only_resumes(write_study, tmp_path, capsys):
                  "grid.zeta=0.1,0.3"]) == 2
     assert "the study changed" in capsys.readouterr().err
     assert len(sweep.load(out)) == 2  # the refused run changed nothing
+
+
+def test_every_model_folder_is_packaged_and_registered():
+    """models/<name>/ installs as sweep_models.<name> (pyproject's explicit package list) and is registered in
+    the entry-point group; no top-level package `models` is installed."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    conf = tomllib.loads((root / "pyproject.toml").read_text())
+    packages = set(conf["tool"]["setuptools"]["packages"])
+    folders = {p.parent.name for p in (root / "models").glob("*/__init__.py")}
+    assert {f"sweep_models.{f}" for f in folders} <= packages, "a model folder is missing from the package list"
+    assert not any(p == "models" or p.startswith("models.") for p in packages)
+    assert conf["tool"]["setuptools"]["package-dir"] == {"sweep_models": "models"}
+    eps = conf["project"]["entry-points"]["sweep.models"]
+    assert eps == {f: f"sweep_models.{f}:MODEL" for f in folders}

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 import sweep
-from models.oscillator import exact_position
+from sweep_models.oscillator import exact_position
 
 STUDY = """
 model = "oscillator"

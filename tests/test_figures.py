@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 from matplotlib.colors import LogNorm, Normalize, to_rgba
 
-from models import figstyle as fs
+from sweep_models import figstyle as fs
 
 # legend entries that name a drawn thing, not a run
 CATEGORIES = {"stable", "chatter", "critical depth", "tether", "antenna", "fin", "attachment point", "attachment",
@@ -119,10 +119,10 @@ def test_labels_carry_names_and_units():
 
 
 def test_models_do_not_read_the_engines_files():
-    import models.chatter.figures as c
-    import models.lobes.figures as lo
-    import models.oscillator.figures as o
-    import models.tether.figures as t
+    import sweep_models.chatter.figures as c
+    import sweep_models.lobes.figures as lo
+    import sweep_models.oscillator.figures as o
+    import sweep_models.tether.figures as t
 
     for mod in (t, c, lo, o):
         assert "manifest" not in inspect.getsource(mod), mod.__name__
@@ -161,7 +161,7 @@ def _tether_traces(metrics: pd.DataFrame, rows) -> pd.DataFrame:
 
 
 def test_tether_damping_sweep(drawn, tmp_path):
-    import models.tether.figures as f
+    import sweep_models.tether.figures as f
 
     m = _tether_rows(wind_speed=[0.0, -3.0, -6.0], damping=[1.0, 5.0, 20.0, 40.0])
     m.loc[2, "settling_time_s"] = np.nan
@@ -178,7 +178,7 @@ def test_tether_damping_sweep(drawn, tmp_path):
 
 
 def test_tether_smoke_and_link_count(drawn, tmp_path):
-    import models.tether.figures as f
+    import sweep_models.tether.figures as f
 
     m = _tether_rows(damping=[5.0, 20.0], wind_speed=[0.0, -5.0])
     f.smoke(tmp_path, m, _tether_traces(m, range(4)))
@@ -195,7 +195,7 @@ def test_tether_smoke_and_link_count(drawn, tmp_path):
 
 
 def test_tether_cases_keep_their_colours(drawn, tmp_path):
-    import models.tether.figures as f
+    import sweep_models.tether.figures as f
 
     b = _tether_rows(ext_force_n=["[0.0, 0.0, 0.0]", "[2.0, 0.0, 0.0]", "[0.0, 5.0, 0.0]"])
     b["case"] = ["no force", "2 N along x", "5 N along y"]
@@ -234,7 +234,7 @@ def _chatter_grid(**grid) -> pd.DataFrame:
 
 
 def test_chatter_smoke_and_feed_direction(drawn, tmp_path):
-    import models.chatter.figures as f
+    import sweep_models.chatter.figures as f
 
     m = _chatter_grid(tcp_x_m=[1.4, 1.9], tool_angle_deg=[0.0, 90.0], depth_mm=[1.0, 4.0])
     m.loc[m.tool_angle_deg == 0.0, "status"] = "unreachable"
@@ -254,7 +254,7 @@ def test_chatter_smoke_and_feed_direction(drawn, tmp_path):
 
 
 def test_chatter_posture_map_log_depth_and_discrete_angles(drawn, tmp_path):
-    import models.chatter.figures as f
+    import sweep_models.chatter.figures as f
 
     m = _chatter_grid(tcp_x_m=np.linspace(1.0, 2.0, 5), tcp_y_m=np.linspace(-1, 1, 4),
                       tool_angle_deg=[0.0, 90.0, 180.0, 270.0], depth_mm=[3.0])
@@ -272,7 +272,7 @@ def test_chatter_posture_map_log_depth_and_discrete_angles(drawn, tmp_path):
 
 
 def test_chatter_criterion_vs_eig_titles(drawn, tmp_path):
-    import models.chatter.figures as f
+    import sweep_models.chatter.figures as f
 
     rng = np.random.default_rng(4)
     n = 80
@@ -298,7 +298,7 @@ def _lobes_rows(**grid) -> pd.DataFrame:
 
 
 def test_lobes_figures(drawn, tmp_path):
-    import models.lobes.figures as f
+    import sweep_models.lobes.figures as f
 
     m = _lobes_rows(case=np.array(["x 1.8 m", "x 1.6 m"]), spindle_rpm=[1000.0, 2000.0, 4000.0],
                     depth_mm=[0.5, 1.0, 2.0])
@@ -323,7 +323,7 @@ def test_lobes_figures(drawn, tmp_path):
 
 # ---- oscillator ----
 def test_oscillator_response(drawn, tmp_path):
-    import models.oscillator.figures as f
+    import sweep_models.oscillator.figures as f
 
     m = _chatter_grid(omega_rad_s=[0.5, 1.0], zeta=[0.0, 0.1, 0.5], n_steps=[200, 1000])
     m["row"] = np.arange(len(m))

@@ -25,7 +25,7 @@ import scipy.linalg
 
 from jax.experimental import enable_x64
 
-from models.lobes import critical, cutting, sd, spectral, system, zoa
+from sweep_models.lobes import critical, cutting, sd, spectral, system, zoa
 
 KT, KN, FN, ZETA, MASS, TEETH = 6e8, 2e8, 922.0, 0.011, 0.03993, 2
 W0 = 2 * math.pi * FN

@@ -65,12 +65,12 @@ def test_robot_posture_equals_its_matrices(tmp_path, write_study):
     from jax.experimental import enable_x64
 
     import sweep
-    from models.chatter import TCP_NAMES, ik
-    from models.chatter import evaluate as cev
-    from models.chatter.frames import feed_rotation
-    from models.chatter.linalg3 import rot
-    from models.chatter.robot import resolve_robot
-    from models.lobes import MODEL
+    from sweep_models.chatter import TCP_NAMES, ik
+    from sweep_models.chatter import evaluate as cev
+    from sweep_models.chatter.frames import feed_rotation
+    from sweep_models.chatter.linalg3 import rot
+    from sweep_models.chatter.robot import resolve_robot
+    from sweep_models.lobes import MODEL
 
     pose = dict(tcp_x_m=1.8, tcp_y_m=0.3, tcp_z_m=0.6, axis_x=0.0, axis_y=0.0, axis_z=-1.0,
                 tool_angle_deg=180.0, spindle_tilt_deg=90.0, tool_offset_m=0.15, tool_length_m=0.25)

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from models.tether import aero
-from models.tether.options import AntennaDrag
+from sweep_models.tether import aero
+from sweep_models.tether.options import AntennaDrag
 
 RHO, NU, CD = 1.225, 1.5e-5, 0.4
 RO, RI, H = 1.2, 1.1, 0.1

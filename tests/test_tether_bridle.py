@@ -15,9 +15,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from models.tether import MODEL, geometry
+from sweep_models.tether import MODEL, geometry
 from sweep.batch import batched_program, evaluate_one, stack_traced
-from models.tether.build import Geometry, build
+from sweep_models.tether.build import Geometry, build
 
 TILT_MAX_DEG = 0.05     # the bound the model promises for any feasible bridle at rest
 

@@ -7,9 +7,9 @@ import pytest
 
 import dataclasses
 
-from models.tether import MODEL, STATIC_GEOM, geometry
-from models.tether.build import Geometry, build
-from models.tether.options import Bridle, Integrator
+from sweep_models.tether import MODEL, STATIC_GEOM, geometry
+from sweep_models.tether.build import Geometry, build
+from sweep_models.tether.options import Bridle, Integrator
 from sweep.batch import batched_program
 from sweep.model import ParamError
 

@@ -11,8 +11,8 @@ import jax
 import numpy as np
 import pytest
 
-from models.tether import MODEL, geometry
-from models.tether.build import G, Geometry
+from sweep_models.tether import MODEL, geometry
+from sweep_models.tether.build import G, Geometry
 from sweep.batch import batched_program, stack_traced, static_values
 
 # dt 2 ms (CPU time) with the softer bridle closure: MuJoCo clamps the connect time constant to 2 dt = 4 ms, where

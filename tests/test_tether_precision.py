@@ -9,8 +9,8 @@ import jax
 import numpy as np
 import pytest
 
-from models.tether import MODEL
-from models.tether.status import LABELS, Status
+from sweep_models.tether import MODEL
+from sweep_models.tether.status import LABELS, Status
 from sweep.batch import batched_program, stack_traced
 
 SMALL = dict(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=0.4, record_dt_s=0.02,

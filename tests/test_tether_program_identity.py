@@ -29,7 +29,7 @@ import pytest
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from models.tether import MODEL
+from sweep_models.tether import MODEL
 
 SMOKE = dict(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=5.0, record_dt_s=0.02)
 PAPER_1S = dict(duration_s=1.0)

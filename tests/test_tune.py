@@ -67,7 +67,7 @@ def test_gradient_matches_central_difference(write_study):
 
 def test_target_file(write_study, tmp_path):
     """The target is the closed form at zeta 0.4 on 121 samples; the model is RK4 on 301 samples."""
-    from models.oscillator import exact_position
+    from sweep_models.oscillator import exact_position
     t = np.linspace(0, 6, 121)
     pd.DataFrame({"t_s": t, "x_m": np.asarray(exact_position(2.0, 0.4, 1.0, t))}).to_csv(tmp_path / "meas.csv",
                                                                                           index=False)
