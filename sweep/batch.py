@@ -85,6 +85,20 @@ def _normalise(out: Output, n: int) -> Output:
 
 
 @dataclass
+class Launched:
+    """A batch whose evaluation was started: `wait()` returns its device outputs once they are ready."""
+
+    out: Output
+    compile_s: float
+    started: float   # time.perf_counter() when the device got it
+
+    def wait(self) -> Output:
+        import jax
+
+        return jax.block_until_ready(self.out)
+
+
+@dataclass
 class BatchedProgram:
     """jit(vmap(program.evaluate)) for one static combination, the batch axis sharded over `devices`
     (a 1-D mesh named "batch"; with one device the plain single-device program).
@@ -186,16 +200,20 @@ class BatchedProgram:
         self._executable(traced)
         return self.compile_s - c0
 
-    def run(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None) -> tuple[Output, float, float]:
-        """Evaluate a batch as given (no padding; its size a multiple of the device count): device outputs,
-        compile seconds spent now, run seconds (ended by block_until_ready)."""
-        import jax
-
+    def launch(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None) -> Launched:
+        """Start evaluating a batch as given (no padding; its size a multiple of the device count) and return
+        at once: the device works on it while the host goes on (JAX's asynchronous dispatch). Compiling on
+        the first use of a shape is not asynchronous."""
         c0 = self.compile_s
         compiled, args = self._executable(traced, n_shared)
         t = time.perf_counter()
-        out = jax.block_until_ready(compiled(*args))
-        return out, self.compile_s - c0, time.perf_counter() - t
+        return Launched(compiled(*args), self.compile_s - c0, t)
+
+    def run(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None) -> tuple[Output, float, float]:
+        """Evaluate a batch as given (no padding; its size a multiple of the device count): device outputs,
+        compile seconds spent now, run seconds (ended by block_until_ready)."""
+        job = self.launch(traced, n_shared)
+        return job.wait(), job.compile_s, time.perf_counter() - job.started
 
     def chunk_size(self, n: int, min_rows: int = 1) -> int:
         """A power of two >= max(n, min_rows), rounded up to a multiple of the device count: the padded size

@@ -5,13 +5,14 @@ The batch axis of every chunk is sharded over the selected local devices (sweep/
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, field
 
 import jax
 import numpy as np
 import pandas as pd
 
-from .batch import BatchedProgram, stack_traced
+from .batch import BatchedProgram, Launched, stack_traced
 from .model import DIVERGED, Output
 from .plan import Bucket
 from .study import CASE_LABEL
@@ -23,6 +24,16 @@ class ChunkResult:
     traces: pd.DataFrame | None
     compile_s: float
     run_s: float
+
+
+@dataclass
+class PendingChunk:
+    """A chunk launched on the device and not collected yet."""
+
+    rows: np.ndarray
+    job: Launched
+    device_free_at: float = 0.0
+    done_at: float = 0.0
 
 
 @dataclass
@@ -56,10 +67,25 @@ class BucketRunner:
     # ---- one chunk, from table rows to frames ----
     def run_chunk(self, table: pd.DataFrame, rows: np.ndarray, chunk_size: int,
                   trace_rows: set[int] | None) -> ChunkResult:
+        return self.collect(self.launch_chunk(table, rows, chunk_size), table, trace_rows)
+
+    def launch_chunk(self, table: pd.DataFrame, rows: np.ndarray, chunk_size: int,
+                     device_free_at: float = 0.0) -> PendingChunk:
+        """Start one chunk (padded to chunk_size) on the device and return at once. device_free_at: when the
+        chunk launched before this one was found finished (its run time ends there, this one's starts)."""
         n = len(rows)
         padded = np.concatenate([rows, np.repeat(rows[-1:], chunk_size - n)]) if n < chunk_size else rows
-        sub = table.iloc[padded]
-        out, compile_s, run_s = self.evaluate(stack_traced(self.model, sub))
+        return PendingChunk(rows, self.batched.launch(stack_traced(self.model, table.iloc[padded])), device_free_at)
+
+    def collect(self, pending: PendingChunk, table: pd.DataFrame, trace_rows: set[int] | None) -> ChunkResult:
+        """Wait for a launched chunk and turn its outputs into frames. Its run time is from when the device
+        could start it (its launch, or the previous chunk's end if that came later) to when it was found
+        finished."""
+        out = pending.job.wait()
+        done = time.perf_counter()
+        run_s = done - max(pending.job.started, pending.device_free_at)
+        pending.done_at = done
+        rows, n, compile_s = pending.rows, len(pending.rows), pending.job.compile_s
         metrics = self._metrics_frame(table.iloc[rows], out, n)
         traces = None
         if trace_rows and out.traces:
