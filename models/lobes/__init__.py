@@ -185,52 +185,7 @@ class Lobes(ModelBase):
         n_modes, n_dof = int(static["n_modes"]), int(static["n_dof"])
         compare = bool(static["compare_eq12"])
         common = CUT_NAMES + ("spindle_rpm", "depth_max_mm")
-        robot = None
-
-        if structure == "modes":
-            by_mass = static["modal_input"] == "mass"
-            fields = ("freq_hz", "zeta", "m_kg" if by_mass else "k_n_per_m", "dir_deg", "elev_deg")
-            shared = tuple(f"mode{i}_{f}" for i in range(1, n_modes + 1) for f in fields)
-
-            def structure_of(p):
-                dyn = ev.modal_dynamics(p, n_modes, by_mass)
-                nan = jnp.full((9,), jnp.nan, dyn.M.dtype)
-                return dyn, jnp.int32(ev.OK), nan[:3], nan[3:], None
-        elif structure == "matrix":
-            shared = MATRIX_NAMES
-
-            def structure_of(p):
-                K, M, C = ev.sym3(p, "k"), ev.sym3(p, "m"), ev.sym3(p, "c")
-                good = ev.spd(K, n_dof) & ev.spd(M, n_dof) & ev.spd(C, n_dof)
-                dyn = from_matrices(*ev.guarded(K, M, C, good), n_dof)
-                nan = jnp.full((9,), jnp.nan, K.dtype)
-                return dyn, jnp.where(good, ev.OK, ev.NOT_SPD).astype(jnp.int32), nan[:3], nan[3:], None
-        else:
-            robot = resolve_robot(structure, "structure")
-            mode, frame = static["posture_mode"], static["workpiece_frame"]
-            if mode == "joints":
-                shared = JOINT_NAMES + TOOL_NAMES + FRAME_NAMES + ("feed_dir_deg",)
-                posture = lambda p: chatter_ev.posture_joints(robot, p, frame)  # noqa: E731
-            elif mode == "tcp":
-                shared = TCP_NAMES + ("feed_dir_deg",)
-                flip, iters = not chatter_ik.home_x_is_radial(robot), int(static["ik_iters"])
-
-                def posture(p):
-                    # the IK branch nearest to the robot's home posture (the chatter model's ik_select =
-                    # "reference"), among those that reach the target within the joint limits
-                    br = chatter_ev.posture_tcp(robot, p, iters, flip, frame)
-                    return chatter_ev.select_branch(br, -br.dist)[0]
-            else:
-                raise ParamError("posture_mode", mode, CHATTER.param("posture_mode").allowed())
-
-            def structure_of(p):
-                post = posture(p)
-                R = feed_rotation(p["feed_dir_deg"])
-                K, M, C = (rot(R, X) for X in (post.K, post.M, post.C))
-                good = post.status == chatter_ev.OK
-                dyn = from_matrices(*ev.guarded(K, M, C, good), n_dof)
-                # chatter statuses 1-6 keep their meaning here (same codes and labels)
-                return dyn, post.status.astype(jnp.int32), post.tip_m, post.q_deg, post
+        shared, structure_of = structure_source(static, n_modes, n_dof)
         shared = shared + common + (("feed_per_tooth_mm",) if compare else ())
 
         def prepare(p):
@@ -272,6 +227,58 @@ class Lobes(ModelBase):
         full = chatter_ev.matmul_precision("highest")
         return Program(evaluate=full(evaluate), bytes_per_config=per_row, shared=shared, prepare=full(prepare),
                        info={"structure": structure, "method": st.method})
+
+
+def structure_source(static, n_modes: int, n_dof: int):
+    """(the traced names the structure depends on, structure_of(p) -> (dynamics, status, tip, q_deg,
+    posture)) for the static structure: modes given directly, mass/stiffness/damping matrices, or a
+    robot posture (through the chatter model's posture functions)."""
+    structure = static["structure"]
+    if structure == "modes":
+        by_mass = static["modal_input"] == "mass"
+        fields = ("freq_hz", "zeta", "m_kg" if by_mass else "k_n_per_m", "dir_deg", "elev_deg")
+        shared = tuple(f"mode{i}_{f}" for i in range(1, n_modes + 1) for f in fields)
+
+        def structure_of(p):
+            dyn = ev.modal_dynamics(p, n_modes, by_mass)
+            nan = jnp.full((9,), jnp.nan, dyn.M.dtype)
+            return dyn, jnp.int32(ev.OK), nan[:3], nan[3:], None
+    elif structure == "matrix":
+        shared = MATRIX_NAMES
+
+        def structure_of(p):
+            K, M, C = ev.sym3(p, "k"), ev.sym3(p, "m"), ev.sym3(p, "c")
+            good = ev.spd(K, n_dof) & ev.spd(M, n_dof) & ev.spd(C, n_dof)
+            dyn = from_matrices(*ev.guarded(K, M, C, good), n_dof)
+            nan = jnp.full((9,), jnp.nan, K.dtype)
+            return dyn, jnp.where(good, ev.OK, ev.NOT_SPD).astype(jnp.int32), nan[:3], nan[3:], None
+    else:
+        robot = resolve_robot(structure, "structure")
+        mode, frame = static["posture_mode"], static["workpiece_frame"]
+        if mode == "joints":
+            shared = JOINT_NAMES + TOOL_NAMES + FRAME_NAMES + ("feed_dir_deg",)
+            posture = lambda p: chatter_ev.posture_joints(robot, p, frame)  # noqa: E731
+        elif mode == "tcp":
+            shared = TCP_NAMES + ("feed_dir_deg",)
+            flip, iters = not chatter_ik.home_x_is_radial(robot), int(static["ik_iters"])
+
+            def posture(p):
+                # the IK branch nearest to the robot's home posture (the chatter model's ik_select =
+                # "reference"), among those that reach the target within the joint limits
+                br = chatter_ev.posture_tcp(robot, p, iters, flip, frame)
+                return chatter_ev.select_branch(br, -br.dist)[0]
+        else:
+            raise ParamError("posture_mode", mode, CHATTER.param("posture_mode").allowed())
+
+        def structure_of(p):
+            post = posture(p)
+            R = feed_rotation(p["feed_dir_deg"])
+            K, M, C = (rot(R, X) for X in (post.K, post.M, post.C))
+            good = post.status == chatter_ev.OK
+            dyn = from_matrices(*ev.guarded(K, M, C, good), n_dof)
+            # chatter statuses 1-6 keep their meaning here (same codes and labels)
+            return dyn, post.status.astype(jnp.int32), post.tip_m, post.q_deg, post
+    return shared, structure_of
 
 
 def mask(out: dict, status, reach):
