@@ -202,39 +202,78 @@ def parse_study(text: str, path: Path = Path("<string>"), overrides=None) -> Stu
 def build_study(raw: dict, text: str, path: Path) -> Study:
     src = str(path)
     check_keys(raw, TOP_KEYS, src)
+    model = _model_of(raw, src)
+    study = Study(path=path, text=text, model=model, name=_name_of(raw, path, src),
+                  description=_description_of(raw, src), raw=raw)
+    claim = _Claims(src)
+    study.fixed = _parse_fixed(model, raw.get("fixed", {}), src, claim)
+    study.grid = _parse_grid(model, raw.get("grid", {}), src, claim)
+    study.cases = _parse_cases(model, raw.get("cases", []), src, claim)
+    if "sample" in raw:
+        study.sample = _parse_sample(model, raw["sample"], src, claim)
+    study.traces = _parse_output(raw.get("output", {}), src)
+    study.figures = _parse_figures(model, raw.get("figures"), src)
+    precision = raw.get("precision", "float32")
+    if precision not in ("float32", "float64"):
+        raise InputError(f"{src}: precision = {precision!r} must be 'float32' or 'float64'")
+    study.precision = precision
+    if "tune" in raw:
+        if not isinstance(raw["tune"], dict):
+            raise InputError(f"{src}: [tune] must be a table")
+        study.tune = raw["tune"]
+    return study
+
+
+def _model_of(raw: dict, src: str):
     if "model" not in raw:
         raise InputError(f"{src}: the key `model` is required; available models are {registry.available()}")
     try:
-        model = quiet_import(registry.get_model, raw["model"])
+        return quiet_import(registry.get_model, raw["model"])
     except ParamError as e:
         raise InputError(f"{src}: {e}") from None
 
+
+def _name_of(raw: dict, path: Path, src: str) -> str:
     if "name" in raw:
-        name = check_name(raw["name"], src, False)
-    else:  # a study given as text or a dict has no file name to default to
-        name = "study" if src.startswith("<") else check_name(path.stem, src, True)
+        return check_name(raw["name"], src, False)
+    # a study given as text or a dict has no file name to default to
+    return "study" if src.startswith("<") else check_name(path.stem, src, True)
+
+
+def _description_of(raw: dict, src: str) -> str:
     description = raw.get("description", "")
     if not isinstance(description, str) or len(description) > 4000:
         raise InputError(f"{src}: description must be a string of at most 4000 characters")
-    study = Study(path=path, text=text, model=model, name=name, description=description, raw=raw)
-    seen: dict[str, str] = {}
+    return description
 
-    def claim(name: str, section: str) -> None:
-        if name in seen and seen[name] != section:
-            raise InputError(f"{src}: parameter {name!r} appears in both [{seen[name]}] and [{section}]; "
-                             f"give each parameter in one place only")
-        seen[name] = section
 
-    fixed = raw.get("fixed", {})
+class _Claims:
+    """Each parameter may be given in one section only: claim(name, section) says which."""
+
+    def __init__(self, src: str):
+        self.src, self.seen = src, {}
+
+    def __call__(self, name: str, section: str) -> None:
+        if name in self.seen and self.seen[name] != section:
+            raise InputError(f"{self.src}: parameter {name!r} appears in both [{self.seen[name]}] and "
+                             f"[{section}]; give each parameter in one place only")
+        self.seen[name] = section
+
+
+def _parse_fixed(model, fixed, src: str, claim: _Claims) -> dict:
     if not isinstance(fixed, dict):
         raise InputError(f"{src}: [fixed] must be a table of parameter = value")
+    out = {}
     for k, v in fixed.items():
-        study.fixed[k] = coerce_value(model, k, v, f"{src} [fixed]")
+        out[k] = coerce_value(model, k, v, f"{src} [fixed]")
         claim(k, "fixed")
+    return out
 
-    grid = raw.get("grid", {})
+
+def _parse_grid(model, grid, src: str, claim: _Claims) -> dict:
     if not isinstance(grid, dict):
         raise InputError(f"{src}: [grid] must be a table of parameter = [values]")
+    out = {}
     for k, vals in grid.items():
         _param(model, k, f"{src} [grid]")
         if not isinstance(vals, list):
@@ -242,19 +281,22 @@ def build_study(raw: dict, text: str, path: Path) -> Study:
         if not vals:
             raise InputError(f"{src} [grid]: {k} = [] is empty, so the sweep would have no rows; "
                              f"give at least one value")
-        study.grid[k] = [coerce_value(model, k, v, f"{src} [grid]") for v in vals]
+        out[k] = [coerce_value(model, k, v, f"{src} [grid]") for v in vals]
         seen_vals = {}
-        for i, v in enumerate(study.grid[k]):
+        for i, v in enumerate(out[k]):
             key = repr(v)
             if key in seen_vals:
                 raise InputError(f"{src} [grid]: {k} lists {v!r} twice (positions {seen_vals[key] + 1} and "
                                  f"{i + 1}); every configuration must be distinct, remove the duplicate")
             seen_vals[key] = i
         claim(k, "grid")
+    return out
 
-    cases = raw.get("cases", [])
+
+def _parse_cases(model, cases, src: str, claim: _Claims) -> list:
     if not isinstance(cases, list) or not all(isinstance(c, dict) for c in cases):
         raise InputError(f"{src}: cases must be given as [[cases]] tables")
+    out = []
     for i, case in enumerate(cases):
         where = f"{src} [[cases]] #{i + 1}"
         row = {}
@@ -266,31 +308,19 @@ def build_study(raw: dict, text: str, path: Path) -> Study:
                 continue
             row[k] = coerce_value(model, k, v, where)
             claim(k, "cases")
-        study.cases.append(row)
+        out.append(row)
+    return out
 
-    if "sample" in raw:
-        study.sample = _parse_sample(model, raw["sample"], src, claim)
 
-    out = raw.get("output", {})
+def _parse_output(out, src: str):
+    """[output] traces: true, false or a number of rows."""
     if not isinstance(out, dict):
         raise InputError(f"{src}: [output] must be a table")
     check_keys(out, OUTPUT_KEYS, f"{src} [output]")
     traces = out.get("traces", False)
     if isinstance(traces, bool) or (isinstance(traces, int) and traces >= 0):
-        study.traces = traces
-    else:
-        raise InputError(f"{src} [output]: traces = {traces!r} must be true, false or a number of rows >= 0")
-
-    study.figures = _parse_figures(model, raw.get("figures"), src)
-    precision = raw.get("precision", "float32")
-    if precision not in ("float32", "float64"):
-        raise InputError(f"{src}: precision = {precision!r} must be 'float32' or 'float64'")
-    study.precision = precision
-    if "tune" in raw:
-        if not isinstance(raw["tune"], dict):
-            raise InputError(f"{src}: [tune] must be a table")
-        study.tune = raw["tune"]
-    return study
+        return traces
+    raise InputError(f"{src} [output]: traces = {traces!r} must be true, false or a number of rows >= 0")
 
 
 def _parse_figures(model, figures, src: str) -> tuple[str, ...]:
