@@ -82,7 +82,7 @@ def test_robot_file_content_is_part_of_the_configuration(tmp_path):
     sweep.run(study, out=out, progress=False, figures=False, resume=True)        # unchanged: resumes
     rpath.write_text(robot_file("4.3e6"))
     # the edited file makes new configurations: the run in the same folder computes them, reusing nothing
-    grown = sweep.run(study, out=out, progress=False, figures=False, resume=True)
+    grown = sweep.run(study, out=out, progress=False, figures=False)
     b = sweep.run(study, out=tmp_path / "out2", progress=False, figures=False)
     assert (b.kc_xx.to_numpy() != a.kc_xx.to_numpy()).all()
     assert set(grown.config_id) == set(b.config_id) and not set(grown.config_id) & set(a.config_id)
