@@ -1,5 +1,5 @@
 """Engine overhead on an oscillator sweep: rows/s of `sweep.run` with and without the progress bars and the
-HTML report, against the bare compute of the same chunks (inputs to device, jit(vmap(evaluate)), back), all
+HTML report, and with its chunk loop not pipelined (the baseline of the pipelined loop), against the bare compute of the same chunks (inputs to device, jit(vmap(evaluate)), back), all
 in one process, interleaved, compile excluded (each variant's compile_s is subtracted; the bare loop runs
 precompiled programs).
 
@@ -58,7 +58,23 @@ def bare(raw: dict, runners_cache: dict) -> tuple[float, int]:
     return total, len(table)
 
 
-def engine(raw: dict, progress: bool, report: bool, root: Path, k: int) -> tuple[float, float]:
+def sequential_run_bucket(ctx, b, runner, todo, prog) -> None:
+    """The engine's chunk loop without pipelining (each chunk computed, then collected and written, before
+    the next is launched): the baseline of the pipelined loop in sweep/api.py."""
+    from sweep import api
+    from sweep import devices as dev
+
+    prog.start_bucket(b, len(b.rows) - sum(len(b.chunk_rows(c)) for c in todo))
+    key = dev.program_key(ctx.study.model.name, b.static, b.chunk_size, ctx.devices,
+                          ctx.store.manifest["fingerprint"])
+    for c in todo:
+        api._store_chunk(ctx, b, runner, c, runner.launch_chunk(ctx.table, b.chunk_rows(c), b.chunk_size), prog)
+    prog.end_bucket()
+    dev.mark_compiled([key])
+
+
+def engine(raw: dict, progress: bool, report: bool, root: Path, k: int,
+           pipelined: bool = True) -> tuple[float, float]:
     """(wall seconds, compile seconds) of one sweep.run into a fresh folder."""
     import io
     from contextlib import redirect_stderr
@@ -67,8 +83,16 @@ def engine(raw: dict, progress: bool, report: bool, root: Path, k: int) -> tuple
 
     out = root / f"run{k}"
     t = time.process_time() if CPU else time.perf_counter()
-    with redirect_stderr(io.StringIO()):  # bars are drawn (tqdm writes them) into a buffer, not a terminal
-        sweep.run(raw, out=out, progress=progress, report=report, figures=False)
+    from sweep import api
+
+    pipelined_loop = api._run_bucket
+    if not pipelined:
+        api._run_bucket = sequential_run_bucket
+    try:
+        with redirect_stderr(io.StringIO()):  # bars are drawn (tqdm writes them) into a buffer, not a terminal
+            sweep.run(raw, out=out, progress=progress, report=report, figures=False)
+    finally:
+        api._run_bucket = pipelined_loop
     wall = (time.process_time() if CPU else time.perf_counter()) - t
     import json
 
@@ -92,15 +116,16 @@ def main() -> None:
     dev.configure(None)
     cache: dict = {}
     bare(raw, cache)  # compile the bare programs
-    variants = {"engine, no bar, no report": (False, False), "engine + progress bar": (True, False),
-                "engine + bar + report": (True, True)}
+    variants = {"engine, chunks not pipelined": (False, False, False),
+                "engine, no bar, no report": (False, False, True), "engine + progress bar": (True, False, True),
+                "engine + bar + report": (True, True, True)}
     res = {"bare compute": []} | {k: [] for k in variants}
     with tempfile.TemporaryDirectory() as tmp:
         k = 0
         for _ in range(a.repeats):
             res["bare compute"].append(bare(raw, cache)[0])
-            for name, (p, r) in variants.items():
-                wall, comp = engine(raw, p, r, Path(tmp), k)
+            for name, (p, r, pipe) in variants.items():
+                wall, comp = engine(raw, p, r, Path(tmp), k, pipe)
                 res[name].append(wall - comp)
                 k += 1
     n = (a.rows // 256) * 256
