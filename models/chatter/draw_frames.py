@@ -1,6 +1,6 @@
 """Draw the cutting frame, the tooth angle and the paper's frame (models/chatter/frames.png).
 
-    python -m models.chatter.draw_frames [out.png]
+    python -m sweep_models.chatter.draw_frames [out.png]
 """
 from __future__ import annotations
 

@@ -4,8 +4,8 @@
 cutting frame, the interval / mean force matrices, and the critical depth at that speed (SD bisection or ZOA
 roots). `row(...)`: the verdict at the row's depth (SD: spectral radius of the monodromy matrix; ZOA: depth
 against the critical depth). Robot postures come from the chatter model's public functions
-(models.chatter.evaluate.posture_joints / posture_tcp, frames.feed_rotation); the Eq. 12 verdict for the
-side-by-side comparison is models.chatter.evaluate.cutting + combine, called as they are.
+(sweep_models.chatter.evaluate.posture_joints / posture_tcp, frames.feed_rotation); the Eq. 12 verdict for the
+side-by-side comparison is sweep_models.chatter.evaluate.cutting + combine, called as they are.
 """
 from __future__ import annotations
 

@@ -35,7 +35,7 @@ ENUM_FIELDS = {"attach_axes": AttachAxes, "integrator": Integrator, "solver": So
 @dataclass(frozen=True)
 class Geometry:
     """The structure one MjModel is built from. No defaults here: they are the model's Param declarations
-    (models.tether.geometry fills them in). The choices are converted to their enums on construction, and a
+    (sweep_models.tether.geometry fills them in). The choices are converted to their enums on construction, and a
     Geometry that cannot be built raises ParamError (the one feasibility test of the model)."""
     n_links: int
     branch_links: int
