@@ -68,7 +68,8 @@ def sequential_run_bucket(ctx, b, runner, todo, prog) -> None:
     key = dev.program_key(ctx.study.model.name, b.static, b.chunk_size, ctx.devices,
                           ctx.store.manifest["fingerprint"])
     for c in todo:
-        api._store_chunk(ctx, b, runner, c, runner.launch_chunk(ctx.table, b.chunk_rows(c), b.chunk_size), prog)
+        api._store_chunk(ctx, b, runner, c, runner.launch_chunk(ctx.table, b.chunk_rows(c), b.chunk_size), prog,
+                         0.0)
     prog.end_bucket()
     dev.mark_compiled([key])
 

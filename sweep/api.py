@@ -283,28 +283,29 @@ def _run_bucket(ctx: RunContext, b, runner, todo: list[int], prog: Progress) -> 
                           ctx.store.manifest["fingerprint"])
     # Pipelined: chunk c+1 is launched before chunk c is collected and written, so the device computes
     # while the host builds frames and writes parquet (JAX dispatch is asynchronous).
-    pending = None
+    pending, device_free_at = None, 0.0
     for c in todo:
         if not runner.batched.executables:
             prog.compiling(b)
         launched = runner.launch_chunk(ctx.table, b.chunk_rows(c), b.chunk_size)
         if pending is not None:
-            _store_chunk(ctx, b, runner, *pending, prog)
-            launched.device_free_at = pending[1].done_at
+            device_free_at = _store_chunk(ctx, b, runner, *pending, prog, device_free_at)
         pending = (c, launched)
     if pending is not None:
-        _store_chunk(ctx, b, runner, *pending, prog)
+        _store_chunk(ctx, b, runner, *pending, prog, device_free_at)
     prog.end_bucket()
     dev.mark_compiled([key])
 
 
-def _store_chunk(ctx: RunContext, b, runner, c: int, pending, prog: Progress) -> None:
-    """Collect a launched chunk, write its parts, record it in the manifest."""
-    res = runner.collect(pending, ctx.table, ctx.trace_rows)
+def _store_chunk(ctx: RunContext, b, runner, c: int, pending, prog: Progress, device_free_at: float) -> float:
+    """Collect a launched chunk, write its parts, record it in the manifest; returns when the device was
+    found done with it (where the next chunk's run time starts)."""
+    res = runner.collect(pending, ctx.table, ctx.trace_rows, device_free_at)
     name = chunk_name(b.index, c)
     parts = ctx.store.write_parts(name, res.metrics, res.traces)
     record_chunk(ctx, name, chunk_info(res), res.compile_s, res.run_s, len(pending.rows), parts)
     prog.chunk_done(b, len(pending.rows), res.compile_s, res.run_s)
+    return res.done_at
 
 
 def record_chunk(ctx: RunContext, name: str, info: dict, compile_s: float, run_s: float, n_rows: int,

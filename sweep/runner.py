@@ -24,6 +24,7 @@ class ChunkResult:
     traces: pd.DataFrame | None
     compile_s: float
     run_s: float
+    done_at: float = 0.0   # time.perf_counter() when the chunk was found finished
 
 
 @dataclass
@@ -32,8 +33,6 @@ class PendingChunk:
 
     rows: np.ndarray
     job: Launched
-    device_free_at: float = 0.0
-    done_at: float = 0.0
 
 
 @dataclass
@@ -69,22 +68,20 @@ class BucketRunner:
                   trace_rows: set[int] | None) -> ChunkResult:
         return self.collect(self.launch_chunk(table, rows, chunk_size), table, trace_rows)
 
-    def launch_chunk(self, table: pd.DataFrame, rows: np.ndarray, chunk_size: int,
-                     device_free_at: float = 0.0) -> PendingChunk:
-        """Start one chunk (padded to chunk_size) on the device and return at once. device_free_at: when the
-        chunk launched before this one was found finished (its run time ends there, this one's starts)."""
+    def launch_chunk(self, table: pd.DataFrame, rows: np.ndarray, chunk_size: int) -> PendingChunk:
+        """Start one chunk (padded to chunk_size) on the device and return at once."""
         n = len(rows)
         padded = np.concatenate([rows, np.repeat(rows[-1:], chunk_size - n)]) if n < chunk_size else rows
-        return PendingChunk(rows, self.batched.launch(stack_traced(self.model, table.iloc[padded])), device_free_at)
+        return PendingChunk(rows, self.batched.launch(stack_traced(self.model, table.iloc[padded])))
 
-    def collect(self, pending: PendingChunk, table: pd.DataFrame, trace_rows: set[int] | None) -> ChunkResult:
+    def collect(self, pending: PendingChunk, table: pd.DataFrame, trace_rows: set[int] | None,
+                device_free_at: float = 0.0) -> ChunkResult:
         """Wait for a launched chunk and turn its outputs into frames. Its run time is from when the device
-        could start it (its launch, or the previous chunk's end if that came later) to when it was found
-        finished."""
+        could start it (its launch, or device_free_at: when the chunk before it was found finished, if that
+        came later) to when it was found finished (ChunkResult.done_at)."""
         out = pending.job.wait()
         done = time.perf_counter()
-        run_s = done - max(pending.job.started, pending.device_free_at)
-        pending.done_at = done
+        run_s = done - max(pending.job.started, device_free_at)
         rows, n, compile_s = pending.rows, len(pending.rows), pending.job.compile_s
         metrics = self._metrics_frame(table.iloc[rows], out, n)
         traces = None
@@ -93,7 +90,7 @@ class BucketRunner:
             lanes = np.array([i for i, r in enumerate(row_ids) if int(r) in trace_rows], dtype=np.int64)
             if len(lanes):
                 traces = self._traces_frame(table.iloc[rows[lanes]], out.traces, lanes)
-        return ChunkResult(metrics, traces, compile_s, run_s)
+        return ChunkResult(metrics, traces, compile_s, run_s, done)
 
     def _metrics_frame(self, rows: pd.DataFrame, out: Output, n: int) -> pd.DataFrame:
         model = self.model
