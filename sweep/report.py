@@ -125,15 +125,15 @@ def _png(fig) -> str:
     return base64.b64encode(buf.getvalue()).decode()
 
 
-def _norm(values: np.ndarray):
-    """Log colour scale where positive data spans more than two decades (a linear one would paint most
-    cells one colour); linear otherwise."""
-    from matplotlib.colors import LogNorm, Normalize
+# The report's default figures switch to a log colour scale above two decades of positive data (the model
+# figures' own threshold is figstyle.LOG_DECADES).
+REPORT_LOG_DECADES = 2.0
 
-    v = values[np.isfinite(values)]
-    if len(v) and v.min() > 0 and v.max() / v.min() > 100:
-        return LogNorm(v.min(), v.max())
-    return Normalize(v.min(), v.max()) if len(v) else Normalize(0, 1)
+
+def _norm(values: np.ndarray):
+    from . import figstyle
+
+    return figstyle.colour_norm(values, decades=REPORT_LOG_DECADES)
 
 
 def _group_colours(values: list):

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 from matplotlib.colors import LogNorm, Normalize, to_rgba
 
-from sweep_models import figstyle as fs
+from sweep import figstyle as fs
 
 # legend entries that name a drawn thing, not a run
 CATEGORIES = {"stable", "chatter", "critical depth", "tether", "antenna", "fin", "attachment point", "attachment",

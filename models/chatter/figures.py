@@ -9,7 +9,7 @@ from matplotlib.colors import LogNorm, Normalize, SymLogNorm
 import numpy as np
 import pandas as pd
 
-from .. import figstyle as fs
+from sweep import figstyle as fs
 from . import MODEL
 
 UM = 1e6  # N/m -> N/um

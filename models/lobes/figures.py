@@ -7,7 +7,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .. import figstyle as fs
+from sweep import figstyle as fs
 from . import MODEL
 
 UNITS = fs.units_of(MODEL)

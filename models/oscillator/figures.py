@@ -5,7 +5,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .. import figstyle as fs
+from sweep import figstyle as fs
 from . import MODEL
 
 UNITS = fs.units_of(MODEL)

@@ -7,7 +7,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from .. import figstyle as fs
+from sweep import figstyle as fs
 from . import MODEL
 
 UNITS = fs.units_of(MODEL)

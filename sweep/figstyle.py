@@ -1,4 +1,5 @@
-"""Conventions shared by the figures of the built-in models.
+"""Figure conventions for models' figure functions (the built-in models use them; so does the report's
+colour scale).
 
 - Legend entries name the parameter and its unit (`damping = 5 N·m·s/rad, wind_speed = -5 m/s`); units come
   from the model's Param / Metric declarations.
@@ -120,22 +121,22 @@ def linestyles(values: pd.Series) -> dict:
     return {v: LINESTYLES[i % len(LINESTYLES)] for i, v in enumerate(uniq)}
 
 
-def spans_decades(values) -> bool:
-    """True where the finite values are all > 0 and span more than LOG_DECADES decades."""
+def spans_decades(values, decades: float = LOG_DECADES) -> bool:
+    """True where the finite values are all > 0 and span more than `decades` decades."""
     v = np.asarray(values, dtype=float).ravel()
     v = v[np.isfinite(v)]
-    return bool(len(v)) and v.min() > 0 and math.log10(v.max() / v.min()) > LOG_DECADES
+    return bool(len(v)) and v.min() > 0 and math.log10(v.max() / v.min()) > decades
 
 
-def colour_norm(values, vmin: float | None = None, vmax: float | None = None):
-    """LogNorm where the finite values are positive and span more than LOG_DECADES decades, else a linear
+def colour_norm(values, vmin: float | None = None, vmax: float | None = None, decades: float = LOG_DECADES):
+    """LogNorm where the finite values are positive and span more than `decades` decades, else a linear
     Normalize. vmin/vmax (None: the data's) bound the scale; a log scale starts at the smallest value where
     vmin is not positive."""
     v = np.asarray(values, dtype=float).ravel()
     v = v[np.isfinite(v)]
     lo = float(vmin) if vmin is not None else (float(v.min()) if len(v) else 0.0)
     hi = float(vmax) if vmax is not None else (float(v.max()) if len(v) else 1.0)
-    if spans_decades(v):
+    if spans_decades(v, decades):
         lo = lo if lo > 0 else float(v.min())
         if hi > lo:
             return LogNorm(lo, hi)
