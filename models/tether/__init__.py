@@ -178,9 +178,6 @@ class Tether(ModelBase):
     status_codes = {int(k): v for k, v in STATUS_LABELS.items()}
     time_trace = "t_s"
 
-    def defaults(self) -> dict:
-        return {p.name: p.default for p in self.params}
-
     def check(self, table) -> None:
         """The relations between fields (each field's own range is its Param's, checked before this), vectorised
         over the table: a million-row sweep is checked in under a second on a 2-core CPU. Each error names the first
@@ -270,10 +267,9 @@ class Tether(ModelBase):
         ext_link = min(int(math.floor(float(static["ext_force_pos"]) * g.n_links)), g.n_links - 1)
         evaluate_raw, mx = make_rollout(b, config, ext_link)
         traced = self.traced_names
-        defaults = self.defaults()
 
         def evaluate(traced_params, prepared):  # no prepare step: prepared is None
-            p = {k: traced_params.get(k, defaults[k]) for k in traced}
+            p = {k: traced_params.get(k, _DEFAULTS[k]) for k in traced}
             metrics, status, tr = evaluate_raw(p)
             return Output(metrics=metrics, status=status, traces=tr)
 
