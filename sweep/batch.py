@@ -34,7 +34,9 @@ def next_pow2(n: int) -> int:
     return 1 << int(np.ceil(np.log2(max(1, n))))
 
 
-def _dtypes():
+def dtypes() -> tuple[type, type]:
+    """(float, int) numpy dtypes of traced values: 64-bit with jax_enable_x64 (precision = "float64"), else
+    32-bit."""
     import jax
 
     return (np.float64, np.int64) if jax.config.jax_enable_x64 else (np.float32, np.int32)
@@ -44,7 +46,7 @@ def stack_traced(model, rows) -> dict[str, np.ndarray]:
     """{name: array[N, ...]} of the model's traced parameters over `rows` (a DataFrame, or a sequence of
     dicts of parameter values); a parameter missing from the rows takes its default. Floats and arrays
     are cast to float64/float32 and ints to int64/int32 as jax_enable_x64 is on or off; bools stay bool."""
-    fdt, idt = _dtypes()
+    fdt, idt = dtypes()
     frame = isinstance(rows, pd.DataFrame)
     if not frame:
         rows = list(rows)

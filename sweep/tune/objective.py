@@ -8,18 +8,10 @@ import numpy as np
 import pandas as pd
 
 from ..plan import make_buckets
-from ..batch import evaluate_one, stack_traced
+from ..batch import dtypes, evaluate_one, stack_traced
 from ..study import Study, quiet_import
 from .spec import TuneSpec
 from .target import TargetTrace, resample_target
-
-
-def float_dtype():
-    """The float dtype of the study's precision (jax_enable_x64 is set from `precision` before compute)."""
-    import jax
-    import jax.numpy as jnp
-
-    return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
 
 
 def trace_loss(traces: dict, target: dict, mask, channels):
@@ -99,7 +91,7 @@ def fit_target(spec: TuneSpec, sim: Simulator, run_traces: Callable, forward: Ca
         target = {c: jnp.asarray(traces[c]) for c in spec.channels}
         return TargetTrace(target, jnp.ones_like(target[spec.channels[0]]))
     t_model = np.asarray(forward(jnp.asarray(spec.init))[time])
-    return resample_target(target_df, t_model, spec.channels, time, spec.target, float_dtype())
+    return resample_target(target_df, t_model, spec.channels, time, spec.target, dtypes()[0])
 
 
 def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame, target_df: pd.DataFrame | None) -> Objective:

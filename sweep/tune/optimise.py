@@ -9,7 +9,8 @@ from typing import Callable, NamedTuple
 import numpy as np
 import pandas as pd
 
-from .objective import Objective, float_dtype
+from ..batch import dtypes
+from .objective import Objective
 from .spec import TuneSpec
 
 
@@ -86,7 +87,7 @@ def optimise(spec: TuneSpec, obj: Objective, progress: bool) -> tuple[pd.DataFra
     from tqdm import tqdm
 
     opt = make_optimizer(spec)
-    u = jnp.asarray(initial_u(spec, obj), float_dtype())
+    u = jnp.asarray(initial_u(spec, obj), dtypes()[0])
     state = jax.vmap(opt.init)(u)
     t_c = time.perf_counter()
     step = make_step(obj, opt).lower(u, state).compile()
