@@ -115,20 +115,19 @@ def _dispatch(args) -> int:
             print(plan_text(args.study, args.out, overrides=args.overrides, chunk=args.chunk, device=args.device,
                             max_rows=args.max_rows, force=getattr(args, "force", False),
                             resume=True if getattr(args, "resume", False) else None), flush=True)
-        elif args.backend == "ray":
-            from .ray_backend import run_ray
-
-            run_ray(args.study, args.out, overrides=args.overrides, address=args.address,
-                    resume=True if args.resume else None, force=args.force, chunk=args.chunk,
-                    max_rows=args.max_rows, progress=not args.no_progress, figures=not args.no_figures,
-                    report=not args.no_report, allow_changed_code=args.allow_changed_code)
         else:
-            from .api import run
+            common = dict(overrides=args.overrides, resume=True if args.resume else None, force=args.force,
+                          chunk=args.chunk, max_rows=args.max_rows, progress=not args.no_progress,
+                          figures=not args.no_figures, report=not args.no_report,
+                          allow_changed_code=args.allow_changed_code)
+            if args.backend == "ray":
+                from .ray_backend import run_ray
 
-            run(args.study, args.out, overrides=args.overrides, resume=True if args.resume else None,
-                force=args.force, chunk=args.chunk, device=args.device, max_rows=args.max_rows,
-                progress=not args.no_progress, figures=not args.no_figures, report=not args.no_report,
-                allow_changed_code=args.allow_changed_code)
+                run_ray(args.study, args.out, address=args.address, **common)
+            else:
+                from .api import run
+
+                run(args.study, args.out, device=args.device, **common)
     elif args.cmd == "show":
         from .summary import show
 
