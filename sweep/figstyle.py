@@ -16,17 +16,21 @@ import math
 from pathlib import Path
 from typing import Iterable, Mapping
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm, Normalize  # noqa: E402
+import numpy as np
+import pandas as pd
 
 LOG_DECADES = 1.5
 SEQUENTIAL_SPAN = (0.0, 0.85)  # of a sequential map: its lightest end is hard to see on white
 LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 3)))
+
+
+def _mpl():
+    """matplotlib with the Agg backend, imported on first use (the rules above need no matplotlib, and its
+    import costs a few tenths of a second)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    return matplotlib
 
 
 def units_of(model) -> dict[str, str]:
@@ -98,12 +102,12 @@ def value_colours(values: pd.Series, cmap: str | None = None) -> dict:
     ordered values, a categorical map in order of first appearance for unordered ones."""
     if is_ordered(values):
         uniq = sorted(pd.unique(values.dropna()).tolist())
-        cm = matplotlib.colormaps[cmap or "viridis"]
+        cm = _mpl().colormaps[cmap or "viridis"]
         lo, hi = SEQUENTIAL_SPAN
         n = len(uniq)
         return {v: cm(lo + (hi - lo) * (i / (n - 1) if n > 1 else 0.5)) for i, v in enumerate(uniq)}
     uniq = list(dict.fromkeys(values.astype(str).tolist()))
-    cm = matplotlib.colormaps[cmap or ("tab10" if len(uniq) <= 10 else "tab20")]
+    cm = _mpl().colormaps[cmap or ("tab10" if len(uniq) <= 10 else "tab20")]
     return {v: cm(i % cm.N) for i, v in enumerate(uniq)}
 
 
@@ -132,6 +136,9 @@ def colour_norm(values, vmin: float | None = None, vmax: float | None = None, de
     """LogNorm where the finite values are positive and span more than `decades` decades, else a linear
     Normalize. vmin/vmax (None: the data's) bound the scale; a log scale starts at the smallest value where
     vmin is not positive."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    _mpl()
     v = np.asarray(values, dtype=float).ravel()
     v = v[np.isfinite(v)]
     lo = float(vmin) if vmin is not None else (float(v.min()) if len(v) else 0.0)
@@ -149,7 +156,9 @@ def discrete_colours(values, cmap: str = "viridis"):
     uniq = np.unique(np.asarray(values, dtype=float)[np.isfinite(np.asarray(values, dtype=float))])
     if not len(uniq):
         uniq = np.array([0.0])
-    cm = matplotlib.colormaps[cmap]
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    cm = _mpl().colormaps[cmap]
     lo, hi = SEQUENTIAL_SPAN
     n = len(uniq)
     listed = ListedColormap([cm(lo + (hi - lo) * (i / (n - 1) if n > 1 else 0.5)) for i in range(n)])
@@ -188,6 +197,9 @@ def fig_dir(out_dir) -> Path:
 
 
 def save(fig, path: Path, dpi: int = 110) -> Path:
+    import matplotlib.pyplot as plt
+
+    _mpl()
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return path

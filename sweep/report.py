@@ -1,36 +1,27 @@
-"""`sweep report results/x`: one self-contained HTML page (figures embedded as PNG data, no network).
+"""`sweep report results/x`: one self-contained HTML page (no network needed: plotly.js and the model's PNG
+figures are embedded).
 
 What was swept (with units), status and NaN counts, for every metric a default figure against the swept
-parameters (a line for one parameter, lines per value of the second for two, a heat map for a full 2-D
-grid, a parallel-coordinates view for more), the compile and run time of each bucket (from the manifest), the
-model's own figures, the best rows for a chosen metric, and the provenance (versions, device, commit, code
-fingerprint, the study as run).
+parameters (sweep/report_figures.py: a line for one parameter, lines per value of the second for two, a
+heat map for a full 2-D grid, a parallel-coordinates view for more; interactive, drawn by plotly.js in the
+browser), the compile and run time of each bucket (from the manifest), the model's own figures, the best
+rows for a chosen metric, and the provenance (versions, device, commit, code fingerprint, the study as run).
 """
 from __future__ import annotations
 
 import base64
 import html
-import io
+import importlib.util
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .report_figures import Swept, metric_figure, plan_figures
 from .store import REPORT, Store, atomic_write_bytes
+
 MAX_VALUES_SHOWN = 12
-
-
-@dataclass
-class Swept:
-    name: str
-    unit: str
-    values: list
-    numeric: bool
-
-    def label(self) -> str:
-        return f"{self.name} [{self.unit}]" if self.unit and self.unit != "-" else self.name
 
 
 def units(manifest: dict) -> dict[str, str]:
@@ -107,162 +98,48 @@ def bucket_times(manifest: dict) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-# ---- figures ----
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _png(fig) -> str:
-    plt = _plt()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=72, bbox_inches="tight")
-    plt.close(fig)
-    return base64.b64encode(buf.getvalue()).decode()
-
-
-# The report's default figures switch to a log colour scale above two decades of positive data (the model
-# figures' own threshold is figstyle.LOG_DECADES).
-REPORT_LOG_DECADES = 2.0
-
-
-def _norm(values: np.ndarray):
-    from . import figstyle
-
-    return figstyle.colour_norm(values, decades=REPORT_LOG_DECADES)
-
-
-def _group_colours(values: list):
-    """One colour per value of a grouping parameter, ordered along a sequential map, the same in every
-    figure of the report (a value keeps its colour)."""
-    import matplotlib
-
-    cmap = matplotlib.colormaps["viridis"]
-    n = len(values)
-    return {v: cmap(0.9 * i / max(1, n - 1)) for i, v in enumerate(values)}
-
-
-def metric_figure(df: pd.DataFrame, metric: str, swept: list[Swept], munit: str) -> tuple[str, str] | None:
-    """(kind, base64 PNG) of the default figure of one metric, or None if it is constant or all NaN."""
-    y = df[metric].astype(float) if df[metric].dtype.kind in "biuf" else None
-    if y is None or not np.isfinite(y).any() or np.nanmax(y) == np.nanmin(y) or not swept:
-        return None
-    plt = _plt()
-    ylab = f"{metric} [{munit}]" if munit and munit != "-" else metric
-    fig, ax = plt.subplots(figsize=(5.2, 3.4))
-    kind = "line"
-    if len(swept) == 1 or (len(swept) == 2 and not _is_grid(df, swept)):
-        x = swept[0]
-        if len(swept) == 2:
-            kind = "scatter"
-            sc = ax.scatter(_axis(df, x), _axis(df, swept[1]), c=y, s=14, cmap="viridis", norm=_norm(y.to_numpy()))
-            ax.set_ylabel(swept[1].label())
-            fig.colorbar(sc, ax=ax, label=ylab)
-        else:
-            order = np.argsort(_axis(df, x), kind="stable")
-            ax.plot(np.asarray(_axis(df, x))[order], y.to_numpy()[order], "o-", ms=3, lw=1.2)
-            ax.set_ylabel(ylab)
-        ax.set_xlabel(x.label())
-        _ticks(ax, x)
-    elif len(swept) == 2:
-        x, g = sorted(swept, key=lambda s: -len(s.values))
-        if len(g.values) <= 8 or not (x.numeric and g.numeric):
-            colours = _group_colours(g.values)
-            for gv in g.values:
-                sub = df[df[g.name] == gv]
-                order = np.argsort(_axis(sub, x), kind="stable")
-                ax.plot(np.asarray(_axis(sub, x))[order], sub[metric].to_numpy(float)[order], "o-", ms=3, lw=1.2,
-                        color=colours[gv], label=f"{gv:g}" if g.numeric else str(gv))
-            ax.legend(title=g.label(), fontsize=7, title_fontsize=7, ncol=2 if len(g.values) > 4 else 1)
-            ax.set_xlabel(x.label())
-            ax.set_ylabel(ylab)
-            _ticks(ax, x)
-        else:
-            kind = "heatmap"
-            grid = df.pivot_table(index=g.name, columns=x.name, values=metric, aggfunc="mean")
-            # one image rather than a mesh of grid.size quads (the same cells)
-            im = ax.imshow(grid.to_numpy(), origin="lower", aspect="auto", interpolation="nearest",
-                           extent=(0, grid.shape[1], 0, grid.shape[0]), cmap="viridis",
-                           norm=_norm(grid.to_numpy().ravel()))
-            for axis, vals in ((ax.xaxis, grid.columns), (ax.yaxis, grid.index)):
-                pick = np.unique(np.linspace(0, len(vals) - 1, min(len(vals), 12)).round().astype(int))
-                axis.set_ticks(pick + 0.5, [f"{vals[i]:g}" for i in pick], fontsize=6)
-            ax.set_xlabel(x.label())
-            ax.set_ylabel(g.label())
-            fig.colorbar(im, ax=ax, label=ylab)
-    else:
-        kind = "parallel"
-        _parallel(ax, df, swept, y, ylab)
-    ax.set_title(metric, fontsize=9)
-    return kind, _png(fig)
-
-
-def _axis(df: pd.DataFrame, s: Swept):
-    if s.numeric:
-        return df[s.name].to_numpy(float)
-    pos = {v: i for i, v in enumerate(s.values)}
-    return df[s.name].map(pos).to_numpy(float)
-
-
-def _ticks(ax, s: Swept) -> None:
-    if not s.numeric:
-        ax.set_xticks(range(len(s.values)), [str(v)[:16] for v in s.values], fontsize=7, rotation=30)
-    elif all(v > 0 for v in s.values) and s.values[-1] / s.values[0] > 100:
-        ax.set_xscale("log")
-
-
-def _is_grid(df: pd.DataFrame, swept: list[Swept]) -> bool:
-    return int(np.prod([len(s.values) for s in swept])) == len(df.drop_duplicates([s.name for s in swept]))
-
-
-def _parallel(ax, df, swept: list[Swept], y: pd.Series, ylab: str) -> None:
-    """Parallel coordinates: one vertical axis per swept parameter and one for the metric, each scaled to
-    [0, 1]; one line per row, coloured by the metric."""
-    cols = [_axis(df, s) for s in swept] + [y.to_numpy(float)]
-    scaled = []
-    for c in cols:
-        lo, hi = np.nanmin(c), np.nanmax(c)
-        scaled.append((c - lo) / (hi - lo) if hi > lo else np.full_like(c, 0.5))
-    data = np.stack(scaled, axis=1)
-    norm = _norm(y.to_numpy(float))
-    import matplotlib
-    from matplotlib.collections import LineCollection
-
-    cmap = matplotlib.colormaps["viridis"]
-    step = max(1, len(data) // 2000)
-    xs = np.arange(len(cols), dtype=float)
-    segs = [np.column_stack([xs, row]) for row in data[::step]]
-    vals = y.to_numpy(float)[::step]
-    colours = [cmap(norm(v)) if np.isfinite(v) else (0.7, 0.7, 0.7, 1.0) for v in vals]
-    ax.add_collection(LineCollection(segs, colors=colours, linewidths=0.6, alpha=0.6))
-    ax.set_xlim(-0.1, len(cols) - 0.9)
-    ax.set_ylim(-0.05, 1.05)
-    labels = [s.label() for s in swept] + [ylab]
-    ax.set_xticks(range(len(cols)), labels, fontsize=7, rotation=20)
-    ax.set_yticks([0, 1], ["min", "max"], fontsize=7)
-    for i in range(len(cols)):
-        ax.axvline(i, color="k", lw=0.5)
-    sm = matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
-    ax.figure.colorbar(sm, ax=ax, label=ylab)
-
-
 # ---- the page ----
 CSS = """body{font-family:system-ui,sans-serif;margin:1.5em;max-width:1200px;color:#222}
 h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;margin-top:1.6em}
 table{border-collapse:collapse;font-size:.85em}td,th{border:1px solid #ddd;padding:2px 6px;text-align:right}
 th{background:#f4f4f4}.figs{display:flex;flex-wrap:wrap;gap:8px}.fig{border:1px solid #eee;padding:4px}
 .fig img{max-width:560px}.muted{color:#777}pre{background:#f7f7f7;padding:8px;overflow:auto;font-size:.8em}"""
-CHECK_JS = """window.addEventListener('load',function(){var im=document.querySelectorAll('img');var ok=0;
-for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)ok++;}
-document.body.setAttribute('data-figures-rendered',ok+'/'+im.length);});"""
+# Draws the figures, then records on <body> how many figures (plots and images) rendered: a plot counts
+# when plotly.js drew its traces, an image when it decoded.
+DRAW_JS = """window.addEventListener('load',function(){
+var specs=JSON.parse(document.getElementById('figure-data').textContent);var cfg={displaylogo:false};
+var jobs=Object.keys(specs).map(function(id){var f=specs[id];
+return Plotly.newPlot(id,f.data,f.layout,cfg).then(function(div){
+return div.querySelector('.main-svg')&&div.querySelector('.scatterlayer .trace path, .heatmaplayer image')?1:0;},
+function(){return 0;});});
+Promise.all(jobs).then(function(drawn){var ok=drawn.reduce(function(a,b){return a+b;},0);
+var im=document.querySelectorAll('img');for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)ok++;}
+document.body.setAttribute('data-figures-rendered',ok+'/'+(drawn.length+im.length));});});"""
+_PLOTLY_JS: str | None = None
+
+
+def plotly_js() -> str:
+    """plotly.js as shipped with the plotly package (read once per process)."""
+    global _PLOTLY_JS
+    if _PLOTLY_JS is None:
+        spec = importlib.util.find_spec("plotly")
+        path = Path(next(iter(spec.submodule_search_locations)), "package_data", "plotly.min.js") if spec else None
+        if path is None or not path.is_file():
+            from .errors import RunError
+
+            raise RunError("the report needs plotly.js from the plotly package (pip install plotly), which is not "
+                           "installed; the results are saved (sweep report rewrites the page)")
+        _PLOTLY_JS = path.read_text(encoding="utf-8")
+    return _PLOTLY_JS
 
 
 def _e(x) -> str:
     return html.escape(str(x))
+
+
+def _script_json(obj) -> str:
+    """JSON safe inside a <script> element."""
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
 
 
 def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int = 10) -> str:
@@ -272,7 +149,7 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
     metrics = metric_names(df, m)
     study = m.get("study", {})
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(study.get('name'))} - sweep report"
-             f"</title><style>{CSS}</style><script>{CHECK_JS}</script></head><body>",
+             f"</title><style>{CSS}</style><script>{DRAW_JS}</script></head><body>",
              f"<h1>{_e(study.get('name'))} <span class='muted'>({_e(m.get('model'))})</span></h1>"]
     desc = (study.get("effective") or {}).get("description")
     if desc:
@@ -302,15 +179,16 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
                      "manifest.</p>" + times.to_html(index=False, table_id="buckets", na_rep="",
                                                       float_format=lambda x: f"{x:.4g}"))
     parts.append("<h2>Metrics against the swept parameters</h2><div class='figs'>")
-    flat = []
+    flat, specs = [], {}
+    plan = plan_figures(df, swept)
     for name in metrics:
-        fig = metric_figure(df, name, swept, u.get(name, ""))
+        fig = metric_figure(plan, df, name, u.get(name, ""))
         if fig is None:
             flat.append(name)
             continue
-        kind, png = fig
-        parts.append(f"<div class='fig' data-kind='{kind}'><img alt='{_e(name)}' "
-                     f"src='data:image/png;base64,{png}'></div>")
+        fid = f"fig-{len(specs)}"
+        specs[fid] = fig
+        parts.append(f"<div class='fig' data-kind='{plan.kind}' data-metric='{_e(name)}'><div id='{fid}'></div></div>")
     parts.append("</div>")
     if flat:
         parts.append("<p class='muted'>Constant, non-numeric or all-NaN (no figure): " +
@@ -343,6 +221,8 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
     parts.append("".join(f"<tr><th style='text-align:left'>{_e(k)}</th><td style='text-align:left'>{_e(v)}</td></tr>"
                          for k, v in prov) + "</table>")
     parts.append(f"<details><summary>study file as run</summary><pre>{_e(study.get('text', ''))}</pre></details>")
+    parts.append(f"<script type='application/json' id='figure-data'>{_script_json(specs)}</script>")
+    parts.append(f"<script>{plotly_js() if specs else 'var Plotly=null;'}</script>")
     parts.append("</body></html>")
     return "\n".join(parts)
 

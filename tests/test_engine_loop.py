@@ -297,23 +297,69 @@ def test_report_default_figures_by_number_of_swept_parameters(tmp_path):
     assert kinds(sampled)[0] == ["scatter"]
     more = pd.DataFrame({"a": rng.random(30), "b": rng.random(30), "c": rng.random(30), "y": rng.random(30)})
     assert kinds(more)[0] == ["parallel"]
+    if chromium() is not None:  # every kind drawn by plotly.js in the browser, not only written
+        for name, df in (("one", one), ("lines", lines), ("heat", heat), ("sampled", sampled), ("more", more)):
+            f = tmp_path / f"{name}.html"
+            f.write_text(kinds(df)[1])
+            assert 'data-figures-rendered="1/1"' in render_dom(f, tmp_path / "profile"), name
+
+
+def test_the_heat_map_is_the_mean_per_cell_and_decodes_to_the_values():
+    import base64
+
+    from sweep.report_figures import Swept, metric_figure, plan_figures
+
+    a, b = np.meshgrid(np.arange(12.0), np.arange(10.0))
+    df = pd.DataFrame({"a": np.r_[a.ravel(), a.ravel()], "b": np.r_[b.ravel(), b.ravel()]})
+    df["y"] = np.r_[(a + 2 * b).ravel(), (a - b).ravel()]
+    df.loc[3, "y"] = np.nan  # a NaN row is left out of its cell's mean
+    swept = [Swept("a", "m", list(np.arange(12.0)), True), Swept("b", "s", list(np.arange(10.0)), True)]
+    plan = plan_figures(df, swept)
+    assert plan.kind == "heatmap"
+    trace = metric_figure(plan, df, "y", "N")["data"][0]
+    z = np.frombuffer(base64.b64decode(trace["z"]["bdata"]), dtype=np.float32).reshape(10, 12)
+    want = df.pivot_table(index="b", columns="a", values="y", aggfunc="mean").to_numpy()
+    np.testing.assert_allclose(z, want, rtol=1e-6)
+    assert trace["z"]["shape"] == "10,12"
+    # a log colour bar over 19 decades keeps at most 8 ticks, at powers of ten
+    from sweep.report_figures import colour_field
+
+    _, bar = colour_field(np.logspace(-8, 10, 50), "e")
+    assert len(bar["tickvals"]) <= 9 and bar["tickvals"][0] == -8 and all(np.diff(bar["tickvals"]) == 3)
 
 
 def test_colour_scales_fit_the_data():
-    from matplotlib.colors import LogNorm, Normalize
+    from sweep.report_figures import colour_field, group_colours
 
-    from sweep.report import _group_colours, _norm
-
-    assert isinstance(_norm(np.array([1e-3, 1.0, 50.0])), LogNorm)
-    assert type(_norm(np.array([-1.0, 0.0, 5.0]))) is Normalize and type(_norm(np.array([1.0, 20.0]))) is Normalize
-    c1, c2 = _group_colours([0.0, 90.0, 180.0, 270.0]), _group_colours([0.0, 90.0, 180.0, 270.0])
+    z, bar = colour_field(np.array([1e-3, 1.0, 50.0]), "y [N]")
+    assert np.allclose(z, [-3.0, 0.0, np.log10(50.0)]) and "log scale" in bar["title"]["text"]
+    assert bar["tickvals"] == [-3, -2, -1, 0, 1, 2] and bar["ticktext"][0] == "1e-3"
+    for linear in ([-1.0, 0.0, 5.0], [1.0, 20.0]):  # signed data, or under two decades: the values themselves
+        z, bar = colour_field(np.array(linear), "y")
+        assert np.array_equal(z, linear) and "tickvals" not in bar
+    c1, c2 = group_colours([0.0, 90.0, 180.0, 270.0], True), group_colours([0.0, 90.0, 180.0, 270.0], True)
     assert c1 == c2 and c1[0.0] != c1[270.0]  # a value keeps its colour; a sequential map, not a cyclic one
-    lum = [0.299 * r + 0.587 * g + 0.114 * b for r, g, b, _ in c1.values()]
+    rgb = [tuple(float(v) for v in c[4:-1].split(",")) for c in c1.values()]
+    lum = [0.299 * r + 0.587 * g + 0.114 * b for r, g, b in rgb]
     assert lum == sorted(lum), "colours ordered like the values"
+    labels = group_colours(["a", "b", "c"], False)
+    assert len(set(labels.values())) == 3
 
 
 def chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+def browser_flags(profile: Path) -> list[str]:
+    """Headless Chromium on a closed network: any load from elsewhere fails instead of being fetched."""
+    return [chromium(), "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--host-resolver-rules=MAP * ~NOTFOUND", f"--user-data-dir={profile}"]
+
+
+def render_dom(page: Path, profile: Path) -> str:
+    return subprocess.run(browser_flags(profile) + ["--virtual-time-budget=10000", "--dump-dom", page.as_uri()],
+                          capture_output=True, text=True, timeout=120).stdout
 
 
 def test_report_renders_in_a_headless_browser(finished, tmp_path):
@@ -323,17 +369,20 @@ def test_report_renders_in_a_headless_browser(finished, tmp_path):
     page = finished / "out" / "report.html"
     assert page.is_file(), "sweep run writes the report"
     text = page.read_text()
-    assert "http://" not in text and "https://" not in text, "self-contained: no network"
-    n_img = text.count("<img ")
-    assert n_img == 5 + 1  # one per metric (all five vary) and the model's figure named by the study
-    flags = [browser, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
-             f"--user-data-dir={tmp_path / 'profile'}"]
-    dom = subprocess.run(flags + ["--virtual-time-budget=5000", "--dump-dom", page.as_uri()], capture_output=True,
-                         text=True, timeout=120).stdout
-    assert f'data-figures-rendered="{n_img}/{n_img}"' in dom, dom[-500:]
+    # self-contained: the page's markup loads nothing from elsewhere (plotly.js is inlined; the links inside
+    # its text are its own constants), and it renders below with every host unresolvable
+    markup = re.sub(r"<script[^>]*>.*?</script>", "", text, flags=re.S)
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", markup), "self-contained: no network"
+    assert "<script src" not in text and "<link " not in markup
+    n_plots, n_img = len(re.findall(r"<div class='fig' data-kind=", text)), text.count("<img ")
+    assert (n_plots, n_img) == (5, 1)  # one plot per metric (all five vary) and the model's figure of the study
+    flags = browser_flags(tmp_path / "profile")
+    dom = render_dom(page, tmp_path / "profile")
+    assert f'data-figures-rendered="{n_plots + n_img}/{n_plots + n_img}"' in dom, dom[-500:]
+    assert dom.count('class="main-svg"') >= n_plots, "plotly.js drew every plot"
     for table in ("swept", "status", "best", "provenance"):
         assert f'id="{table}"' in dom or f"id='{table}'" in dom
     shot = tmp_path / "report.png"
-    subprocess.run(flags + ["--window-size=1280,2400", f"--screenshot={shot}", page.as_uri()], capture_output=True,
-                   timeout=120)
+    subprocess.run(flags + ["--window-size=1280,2400", "--virtual-time-budget=10000", f"--screenshot={shot}",
+                            page.as_uri()], capture_output=True, timeout=120)
     assert shot.stat().st_size > 50_000
