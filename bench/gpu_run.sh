@@ -5,8 +5,7 @@
 #
 #   bash bench/gpu_run.sh OUTDIR [VARIANT,...]
 #
-# 0. installs this project (its models register through the entry-point group sweep.models): editable when
-#    MuJoCo MJX is importable already, else with the wheels of .whl/ into a temporary folder on PYTHONPATH;
+# 0. installs this project (bench/gpu_env.sh);
 # 1. the acceptance check (bench/gpu_check.py), and the bench_tether.py variants named (compiled alongside the
 #    check, timed one by one after it);
 # 2. the MuJoCo C baseline on all host cores (bench/c_baseline.py), connect bridle dt 1 ms and rigid dt 5 ms.
@@ -18,23 +17,8 @@ OUTDIR=${1:?usage: bash bench/gpu_run.sh OUTDIR [VARIANT,...]}
 VARIANTS=${2:-}
 mkdir -p "$OUTDIR"
 WORK=$(mktemp -d)
-SITE=
 trap 'rm -rf "$WORK" ${SITE:+"$SITE"}' EXIT
-# Building this project needs a setuptools that builds wheels (>= 70.1, or an older one with the wheel
-# package); where the python has none, pip builds in isolation with a setuptools wheel from .whl/.
-if python3 -c "import setuptools.command.bdist_wheel" 2>/dev/null || python3 -c "import setuptools, wheel" 2>/dev/null
-then BUILD=(--no-build-isolation)
-else BUILD=(--find-links .whl)
-fi
-if python3 -c "import mujoco.mjx" 2>/dev/null; then
-  python3 -m pip install -q --no-deps "${BUILD[@]}" -e . || exit 1
-else
-  SITE=$(mktemp -d)
-  python3 -m pip install -q --no-index --no-deps "${BUILD[@]}" --target "$SITE" .whl/*.whl . || exit 1
-  export PYTHONPATH=$SITE${PYTHONPATH:+:$PYTHONPATH}
-fi
-export PYTHONUNBUFFERED=1
-export SWEEP_CACHE_DIR=${SWEEP_CACHE_DIR:-$HOME/.cache/sweep-engine/jax}
+source "$(dirname "$0")/gpu_env.sh" || exit 1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python3 -c "import os, jax, mujoco; from mujoco import mjx; from sweep.registry import available
 print('jax', jax.__version__, 'mujoco', mujoco.__version__, 'cores', os.cpu_count(), 'models', available())" \

@@ -25,7 +25,6 @@ import datetime as _dt
 import errno
 import fcntl
 import hashlib
-import io
 import json
 import os
 import re
@@ -83,8 +82,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def parquet_bytes(df: pd.DataFrame) -> bytes:
+    """Dictionary encoding only for the text columns (status labels, tags repeat; an attempt on float columns
+    of distinct values costs half the write time and saves nothing)."""
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    text = [f.name for f in table.schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
     buf = pa.BufferOutputStream()
-    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), buf)
+    pq.write_table(table, buf, use_dictionary=text)
     return buf.getvalue().to_pybytes()
 
 
@@ -141,7 +144,7 @@ def _read_verified(path: Path, entry: dict | None) -> tuple[pa.Table | None, str
         if len(data) != entry.get("bytes") or hashlib.sha256(data).hexdigest() != entry.get("sha256"):
             return None, "altered or truncated (its size or sha256 differs from the manifest's)"
     try:
-        return pq.read_table(io.BytesIO(data)), None
+        return pq.read_table(pa.BufferReader(data)), None
     except (pa.ArrowException, OSError, ValueError) as e:
         return None, f"unreadable as parquet ({e.__class__.__name__})"
 
@@ -401,11 +404,14 @@ class Store:
             if problem:
                 damaged[name] = f"{kind} part {problem}"
                 continue
-            frames.append(table.to_pandas())
+            frames.append(table)
         if not frames:
             return pd.DataFrame(), damaged
-        df = pd.concat(frames, ignore_index=True)
-        return df.sort_values([c for c in ("row", "step") if c in df]).reset_index(drop=True), damaged
+        df = pa.concat_tables(frames, promote_options="default").to_pandas()
+        keys = [c for c in ("row", "step") if c in df]
+        if kind == "metrics" and df["row"].is_monotonic_increasing:
+            return df, damaged
+        return df.sort_values(keys).reset_index(drop=True), damaged
 
     def load_metrics(self, damaged: dict | None = None) -> pd.DataFrame:
         df, bad = self._load("metrics")

@@ -259,7 +259,7 @@ def fill(disk: Path, leave_pages: int = 0) -> Path:
 
 def test_disk_full_mid_run_keeps_the_saved_rows_and_resumes_once_space_is_back(reference, tmp_path, tmpfs,
                                                                                monkeypatch, capsys):
-    disk = tmpfs(tmp_path / "disk", "2m")
+    disk = tmpfs(tmp_path / "disk", "12m")  # room for the parts and the report (~5 MB: plotly.js)
     path, out = copy_study(reference, tmp_path), disk / "out"
     filled = []
 
@@ -282,7 +282,7 @@ def test_disk_full_mid_run_keeps_the_saved_rows_and_resumes_once_space_is_back(r
 
 def test_disk_full_at_the_first_manifest_write_leaves_nothing_and_a_rerun_starts(reference, tmp_path, tmpfs,
                                                                                  capsys):
-    disk = tmpfs(tmp_path / "disk", "1m")
+    disk = tmpfs(tmp_path / "disk", "12m")
     path, out = copy_study(reference, tmp_path), disk / "results" / "out"
     filler = fill(disk, leave_pages=1)  # room for the lock file's page, not for the manifest
     rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
@@ -303,7 +303,7 @@ def test_read_only_output_folder_and_parent(reference, tmp_path, tmpfs, capsys):
     rc, _, err = run_cli(capsys, "run", path, "--out", ro_parent / "new", "--no-progress")
     assert rc == 2 and "is not writable" in err and "Traceback" not in err, err
     # a finished run on a file system remounted read-only: show still reads it, a rerun says why it cannot
-    disk = tmpfs(tmp_path / "disk", "2m")
+    disk = tmpfs(tmp_path / "disk", "12m")
     sweep.run(path, out=disk / "out", chunk=2, progress=False)
     subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)
     capsys.readouterr()
