@@ -196,7 +196,7 @@ def finish(ctx: RunContext, figures: bool = True, report: bool = False) -> pd.Da
         if not complete_before:
             m["finished_at"] = now()
             m["timing"] = {**ctx.totals, "wall_s": round(time.perf_counter() - ctx.t_start, 3)}
-            ctx.store.save_manifest()
+            ctx.store.save_manifest(indent=1)
         df = ctx.store.load_metrics()
         have_figs = all((ctx.store.figures_dir / f).is_file() for f in m.get("figures", []))
         redraw = not complete_before or not have_figs
@@ -350,7 +350,7 @@ def make_figures(study: Study, store: Store, metrics: pd.DataFrame) -> list[Path
     written = {f.name for f in fig_dir.iterdir() if f.is_file() and before.get(f.name) != f.stat().st_mtime_ns}
     written |= {p.name for p in made if p.parent.resolve() == fig_dir.resolve()}
     store.manifest["figures"] = sorted(set(store.manifest.get("figures", [])) | written)
-    store.save_manifest()
+    store.save_manifest(indent=1)
     return made
 
 

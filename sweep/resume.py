@@ -130,8 +130,8 @@ def reconcile(store: Store, buckets: list, table: pd.DataFrame, trace_rows: set,
     for b in buckets:
         for c in range(b.n_chunks):
             name, rows = chunk_name(b.index, c), b.chunk_rows(c)
-            cids = [str(x) for x in ids[rows]]
-            tids = [str(ids[r]) for r in rows if has_traces and int(r) in trace_rows]
+            cids = [str(x) for x in ids[rows].tolist()]
+            tids = [cids[i] for i, r in enumerate(rows.tolist()) if r in trace_rows] if has_traces else []
             entry = prev_chunks.get(name) if isinstance(prev_chunks.get(name), dict) else None
             check = store.verify_chunk(name, entry, cids, tids)
             new = {"bucket": b.index, "rows": len(rows)}

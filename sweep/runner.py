@@ -87,7 +87,7 @@ class BucketRunner:
         traces = None
         if trace_rows and out.traces:
             row_ids = table["row"].to_numpy()[rows]
-            lanes = np.array([i for i, r in enumerate(row_ids) if int(r) in trace_rows], dtype=np.int64)
+            lanes = np.array([i for i, r in enumerate(row_ids.tolist()) if r in trace_rows], dtype=np.int64)
             if len(lanes):
                 traces = self._traces_frame(table.iloc[rows[lanes]], out.traces, lanes)
         return ChunkResult(metrics, traces, compile_s, run_s, done)

@@ -310,8 +310,11 @@ class Store:
             raise
         self._created = []
 
-    def save_manifest(self) -> None:
-        atomic_write_bytes(self.out / MANIFEST, json.dumps(self.manifest, indent=1, default=str).encode())
+    def save_manifest(self, indent: int | None = None) -> None:
+        """Compact while chunks are being recorded (it is rewritten after every chunk; json's indenting
+        encoder is several times slower); the finished run's manifest is written indented."""
+        text = json.dumps(self.manifest, indent=indent, default=str, separators=None if indent else (",", ":"))
+        atomic_write_bytes(self.out / MANIFEST, text.encode())
 
     # ---- chunks ----
     def part(self, kind: str, name: str) -> Path:
