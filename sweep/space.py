@@ -73,32 +73,75 @@ def _token(value) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"))
 
 
+CONFIG_ID_SCHEME = 2  # recorded in the manifest; a folder written under another scheme is not resumed
+_SCHEME_TAG = "sweep.config_id/2"
+_M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
+# byte -> its two hex digits as two UCS-4 code points in one native uint64, so that 8 bytes of a hash gather
+# into the 16 characters of a numpy 'U16' string
+_HEX = np.array([[ord(c) for c in f"{i:02x}"] for i in range(256)], dtype=np.uint32).view(np.uint64).ravel()
+
+
+def _sha64(text: str) -> np.uint64:
+    """The first 8 bytes of sha256(text, UTF-8) as a big-endian unsigned integer."""
+    return np.uint64(int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "big"))
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser, in place on a uint64 array (a bijection of 64-bit words; products wrap)."""
+    z ^= z >> _S30
+    z *= _M1
+    z ^= z >> _S27
+    z *= _M2
+    z ^= z >> _S31
+    return z
+
+
+def _column_tokens(name: str, col: pd.Series) -> np.ndarray:
+    """One uint64 token per row of a column (see config_ids)."""
+    kind = col.dtype.kind
+    if kind in "fiub":
+        if kind == "f":
+            x = col.to_numpy(dtype=np.float64) + 0.0  # a copy; -0.0 + 0.0 is 0.0
+            x[np.isnan(x)] = np.nan  # one NaN bit pattern
+            bits = x.view(np.uint64)
+        else:
+            bits = col.to_numpy().astype(np.uint64)  # a copy; integers modulo 2**64, bools 0 or 1
+        tag = {"f": "float64", "b": "bool"}.get(kind, "int64")
+        bits ^= _sha64(f"{tag}:{_token(name)}")
+        return bits
+    try:  # one token per distinct value (pd.factorize keeps the first spelling of equal values)
+        codes, uniques = pd.factorize(col, use_na_sentinel=False)
+        uniques = np.asarray(uniques, dtype=object).tolist()
+    except TypeError:  # unhashable values (array parameters: lists): one per distinct object
+        values = col.to_numpy(dtype=object)
+        codes, _ = pd.factorize(np.fromiter(map(id, values), dtype=np.int64, count=len(values)))
+        first = np.empty(codes.max(initial=-1) + 1, dtype=np.int64)
+        first[codes[::-1]] = np.arange(len(codes) - 1, -1, -1)
+        uniques = values[first].tolist()
+    toks = np.array([_sha64(f"{_token(name)}:{_token(u)}") for u in uniques], dtype=np.uint64)
+    return toks[codes]
+
+
 def config_ids(model_name: str, table: pd.DataFrame, names: list[str]) -> np.ndarray:
-    """Stable 16-hex-digit id per row: sha256 of the model name and every resolved parameter value."""
-    token_cols = []
-    for name in names:
-        col = table[name]
-        if col.dtype != object or not any(isinstance(v, list) for v in col.iloc[:1]):
-            # one token per distinct value (pd.factorize keeps the first spelling of equal values, as a
-            # dict keyed by value would), gathered back to the rows
-            codes, uniques = pd.factorize(col, use_na_sentinel=False)
-            toks = np.array([f'"{name}":{_token(u)}' for u in np.asarray(uniques, dtype=object).tolist()],
-                            dtype=object)
-            token_cols.append(toks[codes])
-            continue
-        cache: dict = {}
-        toks = []
-        for v in col.tolist():
-            key = json.dumps(v)
-            t = cache.get(key)
-            if t is None:
-                t = cache[key] = f'"{name}":{_token(v)}'
-            toks.append(t)
-        token_cols.append(toks)
-    prefix = f'{{"model":{_token(model_name)},'
-    sha = hashlib.sha256
-    return np.array([sha((prefix + ",".join(parts) + "}").encode()).hexdigest()[:16]
-                     for parts in zip(*token_cols)], dtype=object)
+    """Stable 16-hex-digit id per row (a str each), a 64-bit hash of the model name and of every resolved
+    parameter value, in numpy over all rows at once (scheme 2; the manifest records CONFIG_ID_SCHEME).
+
+    sha64(s) is the first 8 bytes (big-endian) of sha256(s); J(v) the JSON text of v (`_token`); mix the
+    splitmix64 finaliser on uint64 (wrapping). Token of a row's value v in column `name`: a float64, int64
+    or bool column gives the 64 bits of v (IEEE 754 bits with -0.0 as 0.0 and one NaN; the integer's two's
+    complement; 0 or 1) XOR sha64("float64:" | "int64:" | "bool:" + J(name)); any other column (strings,
+    array parameters, the case label) gives sha64(J(name) + ":" + J(v)). Then h = sha64("sweep.config_id/2:"
+    + J(model_name)), h = mix(h XOR token) for every column in `names` order, and the id is h as 16
+    lowercase hex digits. Equal values give equal ids whatever the column's origin; rows that differ in
+    one value never share an id (each step is a bijection)."""
+    n = len(table)
+    h = np.full(n, _sha64(f"{_SCHEME_TAG}:{_token(model_name)}"), dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for name in names:
+            h ^= _column_tokens(name, table[name])
+            _mix(h)
+    return np.take(_HEX, h.astype(">u8").view(np.uint8)).view("U16").astype(object)
 
 
 def expand(study: Study, max_rows: int = DEFAULT_MAX_ROWS) -> pd.DataFrame:
