@@ -17,7 +17,7 @@ from .plan import chunk_name, choose_chunk_size, make_buckets
 from .progress import Progress
 from .provenance import code_fingerprint
 from .resume import Carried, carry_over, mode_of, reconcile, verify_carried
-from .space import DEFAULT_MAX_ROWS, expand
+from .space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS, expand
 from .store import (FORMAT, Store, check_out_path, git_commit, now, only_leftovers, read_manifest,
                     suggest_output, table_hash)
 from .study import Study, as_study, quiet_import
@@ -143,7 +143,7 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
     if mode != "resume":
         versions.append(this_version)
     manifest = {
-        "format": FORMAT, "kind": "sweep",
+        "format": FORMAT, "kind": "sweep", "config_id_scheme": CONFIG_ID_SCHEME,
         "study": this_version, "study_versions": versions,
         "model": model.name, "n_rows": len(table), "table_hash": table_hash(table["config_id"]),
         "fingerprint": fingerprint, "versions": fingerprint["versions"], "git_commit": run_info["git_commit"],

@@ -4,7 +4,8 @@
 - grow: the same study name and model, a changed study: every row whose config_id is still in the table
   (and has its traces where the new study wants them) is carried over into `carried` parts; only the
   other rows are planned and computed. The manifest lists every study version.
-- refused: another code fingerprint (unless allowed), another study or model in the folder.
+- refused: another code fingerprint (unless allowed), another study or model in the folder, ids of another
+  config_id scheme (its rows cannot be matched to this table's).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import pandas as pd
 from .errors import InputError
 from .plan import chunk_name
 from .provenance import differences
+from .space import CONFIG_ID_SCHEME
 from .store import Store, table_hash
 
 CARRY_CHUNK = 65536
@@ -50,6 +52,13 @@ def mode_of(previous: dict | None, out: Path, study, table: pd.DataFrame, finger
         raise InputError(f"output directory {str(out)!r} holds results of study {prev_study.get('name')!r} "
                          f"(model {previous.get('model')!r}), not of {study.name!r} (model "
                          f"{study.model.name!r}); choose another --out, or pass --force to discard them")
+    scheme = previous.get("config_id_scheme")
+    if scheme != CONFIG_ID_SCHEME:
+        which = "no scheme recorded: the sha256 ids of earlier engines" if scheme is None else f"scheme {scheme!r}"
+        raise InputError(f"output directory {str(out)!r} holds results written by an engine with another "
+                         f"config_id scheme ({which}; this engine writes scheme {CONFIG_ID_SCHEME}), so its rows "
+                         f"cannot be matched to this study's configurations: rerun with --force to discard them "
+                         f"and start afresh, or choose a new --out")
     changed = differences(previous["fingerprint"], fingerprint)
     if changed and not allow_changed_code:
         raise InputError(f"output directory {str(out)!r} holds rows computed under other code or packages: "

@@ -133,6 +133,12 @@ def compare(a: Path, b: Path, metrics: str | None = None) -> str:
     if sa.manifest.get("model") != sb.manifest.get("model"):
         raise InputError(f"{str(a)!r} ran model {sa.manifest.get('model')!r}, {str(b)!r} model "
                          f"{sb.manifest.get('model')!r}: there is nothing to compare")
+    schemes = [m.get("config_id_scheme") for m in (sa.manifest, sb.manifest)]
+    if schemes[0] != schemes[1]:
+        said = [f"scheme {x!r}" if x is not None else "no scheme recorded: the earlier sha256 ids" for x in schemes]
+        raise InputError(f"{str(a)!r} and {str(b)!r} were written by engines with other config_id schemes "
+                         f"({said[0]}; {said[1]}), so their rows cannot be matched; rerun the older one with "
+                         f"--force or into a new --out")
     shared = da.merge(db, on="config_id", suffixes=("_a", "_b"))
     names = [n for n in metric_names(da, sa.manifest) if n in db and da[n].dtype.kind == "f"]
     if metrics:

@@ -152,6 +152,38 @@ def test_changed_model_code_or_packages_refuse_a_resume(capsys, write_study, tmp
     assert len(runs) == 2 and runs[0]["fingerprint"]["model_code_sha256"] != "0" * 64
 
 
+@pytest.mark.parametrize("scheme", [None, 1, "2"])
+def test_a_folder_of_another_config_id_scheme_is_refused_before_any_compute(capsys, write_study, tmp_path, scheme):
+    """Ids of another scheme cannot be matched to this table's: resuming, growing, planning into the folder
+    or comparing with it is refused (with no scheme recorded: ids of the earlier sha256 scheme)."""
+    study = write_study(BASE)
+    out = tmp_path / "o"
+    assert cli(capsys, "run", study, "--out", out, "--no-progress", "--no-report")[0] == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["config_id_scheme"] == 2
+    if scheme is None:
+        del m["config_id_scheme"]
+    else:
+        m["config_id_scheme"] = scheme
+    (out / "manifest.json").write_text(json.dumps(m))
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    grown = write_study('name = "s"\n' + BASE.replace("[0.1, 0.2]", "[0.1, 0.2, 0.3]"), name="g")
+    for args in ([study], [study, "--resume"], [study, "--allow-changed-code"], [grown]):
+        rc, _, err = cli(capsys, "run", *args, "--out", out, "--no-progress")
+        assert_one_paragraph(rc, err, "written by an engine with another config_id scheme",
+                             "no scheme recorded" if scheme is None else f"scheme {scheme!r}", "--force", "--out")
+    rc, _, err = cli(capsys, "plan", study, "--out", out)
+    assert_one_paragraph(rc, err, "another config_id scheme")
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before  # nothing computed or written
+    other = tmp_path / "new"
+    assert cli(capsys, "run", study, "--out", other, "--no-progress", "--no-report")[0] == 0
+    rc, _, err = cli(capsys, "compare", out, other)
+    assert_one_paragraph(rc, err, "other config_id schemes", "cannot be matched")
+    rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--force", "--no-report")
+    assert rc == 0, err
+    assert json.loads((out / "manifest.json").read_text())["config_id_scheme"] == 2
+
+
 def test_the_fingerprint_follows_the_models_source(tmp_path, monkeypatch):
     import importlib
 
