@@ -1,12 +1,16 @@
 """The tables of every smoke study against stored copies: a change meant to keep behaviour (a refactor)
 must leave every row, column and status as it was.
 
-The stored tables (tests/golden/) were written by `sweep run` of each study on the pinned CPU stack
-(jax 0.7.0, mujoco 3.3.7, float32). Non-float columns (configuration ids, parameters, statuses, flags)
-must be equal; floats must be bit-identical on the machine that wrote them, and the comparison allows
-rtol 1e-5 so that another x86 CPU (other vector width, other XLA code for it) does not fail it: about 80
-float32 ulps. For scale: a 1e-4 relative change of the damping moves 29 of the 75 float metrics of the tether
-smoke study by more than that (final pitch by 3.2e-5, overshoot 9.4e-6 relative). NaN must stay NaN.
+The studies run here in float64 (`precision = "float64"`, the same programs as the float32 default but
+for the dtype), so that the comparison is about the code, not about the CPU: float32 results differ
+between x86 CPUs by ~1e-6 of a column's scale (other vector widths, other XLA code), and quantities that
+are zero by symmetry (the tether's roll, lateral offsets, the bridle gap) differ there by their whole
+value. In float64 the stored tables (tests/golden/, written by `python tests/test_smoke_tables.py --write`
+on the pinned CPU stack, jax 0.7.0, mujoco 3.3.7) are bit-identical on the machine that wrote them, and
+the comparison allows rtol 1e-7 plus 1e-9 x max(1, the column's largest magnitude), in the column's
+unit: far above float64 rounding carried through a 5 s tether run (the GPU's float64 agrees with the CPU's
+to 2e-9 deg after 60 s), far below any change of the code's results. Non-float columns (configuration ids,
+parameters, statuses, flags) must be equal; NaN must stay NaN.
 Regenerate the copies only for an intended change of results, and say so in the commit.
 """
 from pathlib import Path
@@ -18,7 +22,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "golden"
 STUDIES = ["smoke", "chatter_smoke", "lobes_smoke", "oscillator_demo"]
-RTOL = 1e-5
+RTOL = 1e-7
+ATOL = 1e-9  # x max(1, the column's largest magnitude)
+OVERRIDES = ["precision=float64"]
 
 
 def assert_same_table(got: pd.DataFrame, want: pd.DataFrame, what: str) -> None:
@@ -33,7 +39,7 @@ def assert_same_table(got: pd.DataFrame, want: pd.DataFrame, what: str) -> None:
             ok = ~np.isnan(b)
             scale = np.max(np.abs(b[ok]), initial=0.0)
             err = np.abs(a[ok] - b[ok])
-            bad = err > RTOL * np.abs(b[ok]) + 1e-7 * scale
+            bad = err > RTOL * np.abs(b[ok]) + ATOL * max(1.0, scale)
             assert not bad.any(), f"{what}.{c}: {bad.sum()} values differ, largest {err.max():.3g}"
         else:
             assert [str(x) for x in a] == [str(x) for x in b], f"{what}.{c}: values differ"
@@ -44,7 +50,7 @@ def test_smoke_study_tables_unchanged(name, tmp_path):
     import sweep
 
     out = tmp_path / name
-    got = sweep.run(ROOT / "studies" / f"{name}.toml", out=out, progress=False, figures=False)
+    got = sweep.run(ROOT / "studies" / f"{name}.toml", out=out, overrides=OVERRIDES, progress=False, figures=False)
     key = ["row"]
     assert_same_table(got.sort_values(key).reset_index(drop=True),
                       pd.read_parquet(GOLDEN / f"{name}.metrics.parquet").sort_values(key).reset_index(drop=True),
@@ -56,3 +62,27 @@ def test_smoke_study_tables_unchanged(name, tmp_path):
         assert_same_table(traces.sort_values(["row", "step"]).reset_index(drop=True),
                           pd.read_parquet(stored_traces).sort_values(["row", "step"]).reset_index(drop=True),
                           f"{name} traces")
+
+
+def write_golden() -> None:
+    """Run every smoke study (float64) and store its tables as the new reference."""
+    import tempfile
+
+    import sweep
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in STUDIES:
+            out = Path(tmp) / name
+            sweep.run(ROOT / "studies" / f"{name}.toml", out=out, overrides=OVERRIDES, progress=False,
+                      figures=False).to_parquet(GOLDEN / f"{name}.metrics.parquet", index=False)
+            traces = sweep.load_traces(out)
+            if traces is not None:
+                traces.to_parquet(GOLDEN / f"{name}.traces.parquet", index=False)
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--write"]:
+        sys.exit("usage: python tests/test_smoke_tables.py --write   (regenerates tests/golden/)")
+    write_golden()
