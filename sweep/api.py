@@ -13,7 +13,7 @@ import pandas as pd
 from . import devices as dev
 from .errors import InputError, Interrupted, RunError
 from .model import DIVERGED
-from .plan import chunk_name, choose_chunk_size, make_buckets
+from .plan import TracedRows, chunk_name, choose_chunk_size, make_buckets
 from .progress import Progress
 from .provenance import code_fingerprint
 from .resume import Carried, carry_over, mode_of, reconcile, verify_carried
@@ -27,12 +27,12 @@ def default_out(study: Study) -> Path:
     return Path("results") / study.name
 
 
-def trace_rows(study: Study, n: int) -> set[int]:
+def trace_rows(study: Study, n: int) -> TracedRows:
     if study.traces is True:
-        return set(range(n))
+        return TracedRows(n)
     if study.traces is False:
-        return set()
-    return set(range(min(int(study.traces), n)))
+        return TracedRows(0)
+    return TracedRows(min(int(study.traces), n))
 
 
 def prepare(study, out=None, *, max_rows=DEFAULT_MAX_ROWS, overrides=None):
@@ -55,7 +55,7 @@ class RunContext:
     store: Store
     buckets: list
     devices: list
-    trace_rows: set
+    trace_rows: TracedRows
     programs: list
     t_start: float
     mode: str = "fresh"

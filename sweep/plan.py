@@ -33,6 +33,26 @@ class Bucket:
         return ", ".join(f"{k}={v}" for k, v in self.static.items() if not isinstance(v, list)) or "all"
 
 
+@dataclass(frozen=True)
+class TracedRows:
+    """The table rows whose time series are kept: the rows numbered below `n` (a study's `traces = N`
+    keeps the first N rows' traces, `traces = true` all of them). Set-like over row numbers."""
+    n: int
+
+    def __contains__(self, row) -> bool:
+        return 0 <= int(row) < self.n
+
+    def __iter__(self):
+        return iter(range(self.n))
+
+    def __len__(self) -> int:
+        return self.n
+
+    def mask(self, row_numbers: np.ndarray) -> np.ndarray:
+        """Which of these row numbers keep their traces."""
+        return np.asarray(row_numbers) < self.n
+
+
 def chunk_name(bucket: int, chunk: int) -> str:
     return f"b{bucket:03d}-c{chunk:05d}"
 

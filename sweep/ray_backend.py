@@ -16,7 +16,7 @@ _RUNNERS: dict = {}  # per worker process: (model, static, precision) -> BucketR
 
 
 def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: str, sub_table,
-                chunk_size: int, trace_rows: list[int]):
+                chunk_size: int, trace_rows):
     from pathlib import Path
 
     import numpy as np
@@ -36,8 +36,7 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
         model = registry.get_model(model_name)
         bucket = Bucket(-1, static, np.arange(len(sub_table)), chunk_size)
         runner = _RUNNERS[key] = BucketRunner(model, bucket, list(jax.local_devices()))
-    res = runner.run_chunk(sub_table, np.arange(len(sub_table)), chunk_size,
-                           set(trace_rows))
+    res = runner.run_chunk(sub_table, np.arange(len(sub_table)), chunk_size, trace_rows)
     parts = Store(Path(out)).write_parts(name, res.metrics, res.traces)
     return name, chunk_info(res), res.compile_s, res.run_s, len(sub_table), parts
 
@@ -75,9 +74,8 @@ def _run_tasks(ray, ctx: RunContext, address, progress: bool, num_cpus, max_retr
     for b, c in ctx.pending():
         rows = b.chunk_rows(c)
         sub = ctx.table.iloc[rows].reset_index(drop=True)
-        trace_rows = [int(r) for r in rows if int(r) in ctx.trace_rows]
         refs.append(task.remote(model.name, b.static, ctx.study.precision, out_dir, chunk_name(b.index, c), sub,
-                                b.chunk_size, trace_rows))
+                                b.chunk_size, ctx.trace_rows))
     from tqdm import tqdm
 
     with tqdm(total=len(ctx.table), initial=ctx.totals["rows_resumed"], unit="cfg", disable=not progress,

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import InputError
-from .plan import chunk_name
+from .plan import TracedRows, chunk_name
 from .provenance import differences
 from .space import CONFIG_ID_SCHEME
 from .store import Store, table_hash
@@ -92,7 +92,7 @@ def verify_carried(store: Store, previous: dict) -> Carried:
     return out
 
 
-def carry_over(store: Store, previous: dict, table: pd.DataFrame, trace_rows: set, has_traces: bool,
+def carry_over(store: Store, previous: dict, table: pd.DataFrame, trace_rows: TracedRows, has_traces: bool,
                gen: int) -> Carried:
     """Grow: write the rows of the earlier version that the new table still has into carried parts
     (row numbers of the new table), before anything of the earlier run is deleted."""
@@ -129,18 +129,18 @@ def carry_over(store: Store, previous: dict, table: pd.DataFrame, trace_rows: se
     return out
 
 
-def reconcile(store: Store, buckets: list, table: pd.DataFrame, trace_rows: set, has_traces: bool,
+def reconcile(store: Store, buckets: list, table: pd.DataFrame, trace_rows: TracedRows, has_traces: bool,
               prev_chunks: dict) -> tuple[dict, list[str], list[Path]]:
     """Per planned chunk: done (its parts verified) or pending. Returns the manifest's chunks, one line per
     repair, and the files to delete once the new manifest is written (never before: until then the earlier
     manifest may still need them)."""
     chunks, repairs, delete = {}, [], []
-    ids = table["config_id"].to_numpy()
+    ids = table["config_id"].to_numpy(dtype=object)
     for b in buckets:
         for c in range(b.n_chunks):
             name, rows = chunk_name(b.index, c), b.chunk_rows(c)
-            cids = [str(x) for x in ids[rows].tolist()]
-            tids = [cids[i] for i, r in enumerate(rows.tolist()) if r in trace_rows] if has_traces else []
+            cids = ids[rows].tolist()
+            tids = ids[rows[trace_rows.mask(rows)]].tolist() if has_traces else []
             entry = prev_chunks.get(name) if isinstance(prev_chunks.get(name), dict) else None
             check = store.verify_chunk(name, entry, cids, tids)
             new = {"bucket": b.index, "rows": len(rows)}

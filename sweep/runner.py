@@ -14,7 +14,7 @@ import pandas as pd
 
 from .batch import BatchedProgram, Launched, stack_traced
 from .model import DIVERGED, Output
-from .plan import Bucket
+from .plan import Bucket, TracedRows
 from .study import CASE_LABEL
 
 
@@ -65,7 +65,7 @@ class BucketRunner:
 
     # ---- one chunk, from table rows to frames ----
     def run_chunk(self, table: pd.DataFrame, rows: np.ndarray, chunk_size: int,
-                  trace_rows: set[int] | None) -> ChunkResult:
+                  trace_rows: TracedRows | None) -> ChunkResult:
         return self.collect(self.launch_chunk(table, rows, chunk_size), table, trace_rows)
 
     def launch_chunk(self, table: pd.DataFrame, rows: np.ndarray, chunk_size: int) -> PendingChunk:
@@ -74,7 +74,7 @@ class BucketRunner:
         padded = np.concatenate([rows, np.repeat(rows[-1:], chunk_size - n)]) if n < chunk_size else rows
         return PendingChunk(rows, self.batched.launch(stack_traced(self.model, table.iloc[padded])))
 
-    def collect(self, pending: PendingChunk, table: pd.DataFrame, trace_rows: set[int] | None,
+    def collect(self, pending: PendingChunk, table: pd.DataFrame, trace_rows: TracedRows | None,
                 device_free_at: float = 0.0) -> ChunkResult:
         """Wait for a launched chunk and turn its outputs into frames. Its run time is from when the device
         could start it (its launch, or device_free_at: when the chunk before it was found finished, if that
@@ -86,8 +86,7 @@ class BucketRunner:
         metrics = self._metrics_frame(table.iloc[rows], out, n)
         traces = None
         if trace_rows and out.traces:
-            row_ids = table["row"].to_numpy()[rows]
-            lanes = np.array([i for i, r in enumerate(row_ids.tolist()) if r in trace_rows], dtype=np.int64)
+            lanes = np.flatnonzero(trace_rows.mask(table["row"].to_numpy()[rows]))
             if len(lanes):
                 traces = self._traces_frame(table.iloc[rows[lanes]], out.traces, lanes)
         return ChunkResult(metrics, traces, compile_s, run_s, done)
@@ -99,12 +98,13 @@ class BucketRunner:
         missing = [m.name for m in model.metrics if m.name not in values]
         if missing:
             raise RuntimeError(f"model {model.name!r} did not return metrics {missing}")
-        cols = {"config_id": rows["config_id"].to_numpy(), "row": rows["row"].to_numpy()}
+        # .array keeps a column's own storage (text stays arrow-backed: no round trip through Python str)
+        cols = {"config_id": rows["config_id"].array, "row": rows["row"].to_numpy()}
         if CASE_LABEL in rows:
-            cols[CASE_LABEL] = rows[CASE_LABEL].to_numpy()
+            cols[CASE_LABEL] = rows[CASE_LABEL].array
         for p in model.params:
             v = rows[p.name]
-            cols[p.name] = v.map(json.dumps).to_numpy() if p.kind == "array" else v.to_numpy()
+            cols[p.name] = v.map(json.dumps).to_numpy() if p.kind == "array" else v.array
         codes = np.asarray(status)[:n].astype(np.int64)
         bad = np.zeros(n, dtype=bool)
         for m in model.metrics:
