@@ -115,6 +115,7 @@ class FigurePlan:
     order: np.ndarray | None = None        # line: rows sorted along x
     groups: list | None = None             # grouped lines: (value, rows sorted along x) per group value
     cells: np.ndarray | None = None        # heat map: cell of each row (g index * nx + x index)
+    cell_rows: np.ndarray | None = None    # heat map: rows per cell
     shape: tuple[int, int] | None = None   # heat map: (ng, nx)
     ticks: tuple | None = None             # heat map: (x values, g values)
     picked: np.ndarray | None = None       # parallel: the rows drawn
@@ -141,7 +142,9 @@ def plan_figures(df: pd.DataFrame, swept: list[Swept]) -> FigurePlan | None:
             return FigurePlan("line", swept, x, g, groups=groups)
         xi, xu = pd.factorize(df[x.name], sort=True)
         gi, gu = pd.factorize(df[g.name], sort=True)
-        return FigurePlan("heatmap", swept, x, g, cells=gi * len(xu) + xi, shape=(len(gu), len(xu)),
+        cells = gi * len(xu) + xi
+        return FigurePlan("heatmap", swept, x, g, cells=cells, shape=(len(gu), len(xu)),
+                          cell_rows=np.bincount(cells, minlength=len(gu) * len(xu)),
                           ticks=(np.asarray(xu, dtype=float), np.asarray(gu, dtype=float)))
     step = max(1, -(-len(df) // MAX_PARALLEL_LINES))
     picked = np.arange(0, len(df), step)
@@ -202,8 +205,11 @@ def _heatmap(plan: FigurePlan, df, y, ylab):
     """The mean of the metric per cell (NaN rows left out; a cell without a finite value is blank)."""
     fin = np.isfinite(y)
     n_cells = plan.shape[0] * plan.shape[1]
-    sums = np.bincount(plan.cells[fin], weights=y[fin], minlength=n_cells)
-    counts = np.bincount(plan.cells[fin], minlength=n_cells)
+    if fin.all():
+        sums, counts = np.bincount(plan.cells, weights=y, minlength=n_cells), plan.cell_rows
+    else:
+        sums = np.bincount(plan.cells[fin], weights=y[fin], minlength=n_cells)
+        counts = np.bincount(plan.cells[fin], minlength=n_cells)
     with np.errstate(all="ignore"):
         mean = np.where(counts > 0, sums / counts, np.nan).reshape(plan.shape)
     z, bar = colour_field(mean, ylab)
