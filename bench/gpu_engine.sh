@@ -15,6 +15,6 @@ python3 -c "import jax, numpy, pandas, pyarrow; print('jax', jax.__version__, 'n
 pandas.__version__, 'pyarrow', pyarrow.__version__)" | tee -a "$OUTDIR/engine_overhead.txt"
 # a row of 2000, 20,000 and 100,000 RK4 steps: the engine's share shrinks as a row gets dearer
 for spec in 2000:3 20000:3 100000:2; do
-  SWEEP_CACHE_MIN_COMPILE_S=0 timeout 240 python3 bench/bench_engine_overhead.py --rows 131072 \
+  SWEEP_CACHE_MIN_COMPILE_S=0 timeout 150 python3 bench/bench_engine_overhead.py --rows 131072 \
     --steps ${spec%%:*} --repeats ${spec##*:} 2>&1 | grep -v -i warp | tee -a "$OUTDIR/engine_overhead.txt"
 done
