@@ -6,7 +6,6 @@ import pandas as pd
 import pytest
 
 import sweep
-from sweep_models.oscillator import exact_position
 
 STUDY = """
 model = "oscillator"
