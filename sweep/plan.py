@@ -36,11 +36,8 @@ class Bucket:
 @dataclass(frozen=True)
 class TracedRows:
     """The table rows whose time series are kept: the rows numbered below `n` (a study's `traces = N`
-    keeps the first N rows' traces, `traces = true` all of them). Set-like over row numbers."""
+    keeps the first N rows' traces, `traces = true` all of them)."""
     n: int
-
-    def __contains__(self, row) -> bool:
-        return 0 <= int(row) < self.n
 
     def __iter__(self):
         return iter(range(self.n))

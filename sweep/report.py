@@ -10,6 +10,7 @@ rows for a chosen metric, and the provenance (versions, device, commit, code fin
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import importlib.util
 import json
@@ -115,22 +116,19 @@ function(){return 0;});});
 Promise.all(jobs).then(function(drawn){var ok=drawn.reduce(function(a,b){return a+b;},0);
 var im=document.querySelectorAll('img');for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)ok++;}
 document.body.setAttribute('data-figures-rendered',ok+'/'+(drawn.length+im.length));});});"""
-_PLOTLY_JS: str | None = None
 
 
+@functools.cache
 def plotly_js() -> str:
     """plotly.js as shipped with the plotly package (read once per process)."""
-    global _PLOTLY_JS
-    if _PLOTLY_JS is None:
-        spec = importlib.util.find_spec("plotly")
-        path = Path(next(iter(spec.submodule_search_locations)), "package_data", "plotly.min.js") if spec else None
-        if path is None or not path.is_file():
-            from .errors import RunError
+    spec = importlib.util.find_spec("plotly")
+    path = Path(next(iter(spec.submodule_search_locations)), "package_data", "plotly.min.js") if spec else None
+    if path is None or not path.is_file():
+        from .errors import RunError
 
-            raise RunError("the report needs plotly.js from the plotly package (pip install plotly), which is not "
-                           "installed; the results are saved (sweep report rewrites the page)")
-        _PLOTLY_JS = path.read_text(encoding="utf-8")
-    return _PLOTLY_JS
+        raise RunError("the report needs plotly.js from the plotly package (pip install plotly), which is not "
+                       "installed; the results are saved (sweep report rewrites the page)")
+    return path.read_text(encoding="utf-8")
 
 
 def _e(x) -> str:

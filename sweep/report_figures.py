@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .figstyle import SEQUENTIAL_SPAN, spans_decades
+from .figstyle import SEQUENTIAL_SPAN, axis_label, spans_decades
 
 # The report's default figures switch to a log colour scale above two decades of positive data (the model
 # figures' own threshold is figstyle.LOG_DECADES).
@@ -43,7 +43,7 @@ class Swept:
     numeric: bool
 
     def label(self) -> str:
-        return f"{self.name} [{self.unit}]" if self.unit and self.unit != "-" else self.name
+        return axis_label(self.name, {self.name: self.unit})
 
 
 def typed(values) -> dict:
@@ -64,10 +64,6 @@ def colour_field(values: np.ndarray, label: str) -> tuple[np.ndarray, dict]:
     ticks = list(range(lo, hi + 1, max(1, -(-(hi - lo) // MAX_LOG_TICKS))))
     return lg, {"title": {"text": f"{label} (log scale)", "side": "right"}, "tickvals": ticks,
                 "ticktext": [f"1e{k}" for k in ticks]}
-
-
-def is_log(values: np.ndarray) -> bool:
-    return spans_decades(values, REPORT_LOG_DECADES)
 
 
 def group_colours(values: list, numeric: bool) -> dict:
@@ -111,7 +107,9 @@ class FigurePlan:
     kind: str
     swept: list[Swept]
     x: Swept
+    xs: np.ndarray                         # x of every row (a non-numeric parameter: its value's position)
     g: Swept | None = None
+    gs: np.ndarray | None = None           # scatter: the second parameter of every row
     order: np.ndarray | None = None        # line: rows sorted along x
     groups: list | None = None             # grouped lines: (value, rows sorted along x) per group value
     cells: np.ndarray | None = None        # heat map: cell of each row (g index * nx + x index)
@@ -127,9 +125,11 @@ def plan_figures(df: pd.DataFrame, swept: list[Swept]) -> FigurePlan | None:
         return None
     if len(swept) == 1:
         x = swept[0]
-        return FigurePlan("line", swept, x, order=np.argsort(axis_values(df, x), kind="stable"))
+        xs = axis_values(df, x)
+        return FigurePlan("line", swept, x, xs, order=np.argsort(xs, kind="stable"))
     if len(swept) == 2 and not is_grid(df, swept):
-        return FigurePlan("scatter", swept, swept[0], swept[1])
+        x, g = swept
+        return FigurePlan("scatter", swept, x, axis_values(df, x), g, axis_values(df, g))
     if len(swept) == 2:
         x, g = sorted(swept, key=lambda s: -len(s.values))
         xs = axis_values(df, x)
@@ -139,16 +139,16 @@ def plan_figures(df: pd.DataFrame, swept: list[Swept]) -> FigurePlan | None:
             for gv in g.values:
                 sel = np.flatnonzero(gcol == gv)
                 groups.append((gv, sel[np.argsort(xs[sel], kind="stable")]))
-            return FigurePlan("line", swept, x, g, groups=groups)
+            return FigurePlan("line", swept, x, xs, g, groups=groups)
         xi, xu = pd.factorize(df[x.name], sort=True)
         gi, gu = pd.factorize(df[g.name], sort=True)
         cells = gi * len(xu) + xi
-        return FigurePlan("heatmap", swept, x, g, cells=cells, shape=(len(gu), len(xu)),
+        return FigurePlan("heatmap", swept, x, xs, g, cells=cells, shape=(len(gu), len(xu)),
                           cell_rows=np.bincount(cells, minlength=len(gu) * len(xu)),
                           ticks=(np.asarray(xu, dtype=float), np.asarray(gu, dtype=float)))
     step = max(1, -(-len(df) // MAX_PARALLEL_LINES))
     picked = np.arange(0, len(df), step)
-    return FigurePlan("parallel", swept, swept[0], picked=picked,
+    return FigurePlan("parallel", swept, swept[0], axis_values(df, swept[0]), picked=picked,
                       scaled=np.stack([_unit_scale(axis_values(df, s))[picked] for s in swept], axis=1))
 
 
@@ -163,7 +163,7 @@ def metric_figure(plan: FigurePlan | None, df: pd.DataFrame, metric: str, munit:
     y = df[metric].to_numpy(float) if df[metric].dtype.kind in "biuf" else None
     if plan is None or y is None or not np.isfinite(y).any() or np.nanmax(y) == np.nanmin(y):
         return None
-    ylab = f"{metric} [{munit}]" if munit and munit != "-" else metric
+    ylab = axis_label(metric, {metric: munit})
     draw = {"line": _lines if plan.groups is not None else _line, "scatter": _scatter, "heatmap": _heatmap,
             "parallel": _parallel}[plan.kind]
     data, layout = draw(plan, df, y, ylab)
@@ -174,8 +174,7 @@ def metric_figure(plan: FigurePlan | None, df: pd.DataFrame, metric: str, munit:
 
 
 def _line(plan: FigurePlan, df, y, ylab):
-    xs = axis_values(df, plan.x)[plan.order]
-    data = [{"type": "scatter", "mode": "lines+markers", "x": typed(xs), "y": typed(y[plan.order]),
+    data = [{"type": "scatter", "mode": "lines+markers", "x": typed(plan.xs[plan.order]), "y": typed(y[plan.order]),
              "marker": {"size": 5}, "name": ylab}]
     return data, {"xaxis": _axis(plan.x), "yaxis": {"title": {"text": ylab}}}
 
@@ -183,7 +182,7 @@ def _line(plan: FigurePlan, df, y, ylab):
 def _scatter(plan: FigurePlan, df, y, ylab):
     x, z = plan.x, plan.g
     c, bar = colour_field(y, ylab)
-    data = [{"type": "scatter", "mode": "markers", "x": typed(axis_values(df, x)), "y": typed(axis_values(df, z)),
+    data = [{"type": "scatter", "mode": "markers", "x": typed(plan.xs), "y": typed(plan.gs),
              "marker": {"size": 6, "color": typed(c), "colorscale": SCALE, "showscale": True, "colorbar": bar},
              "customdata": typed(y),
              "hovertemplate": f"{x.name} %{{x}}<br>{z.name} %{{y}}<br>{ylab} %{{customdata:.6g}}<extra></extra>"}]
@@ -193,8 +192,7 @@ def _scatter(plan: FigurePlan, df, y, ylab):
 def _lines(plan: FigurePlan, df, y, ylab):
     g = plan.g
     colours = group_colours(g.values, g.numeric)
-    xs_all = axis_values(df, plan.x)
-    data = [{"type": "scatter", "mode": "lines+markers", "x": typed(xs_all[rows]), "y": typed(y[rows]),
+    data = [{"type": "scatter", "mode": "lines+markers", "x": typed(plan.xs[rows]), "y": typed(y[rows]),
              "name": f"{gv:g}" if g.numeric else str(gv), "line": {"color": colours[gv], "width": 1.5},
              "marker": {"size": 5, "color": colours[gv]}} for gv, rows in plan.groups]
     return data, {"xaxis": _axis(plan.x), "yaxis": {"title": {"text": ylab}},
