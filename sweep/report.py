@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .figstyle import axis_label
 from .report_figures import Swept, metric_figure, plan_figures
 from .store import REPORT, Store, atomic_write_bytes
 
@@ -87,7 +88,7 @@ def bucket_times(manifest: dict) -> pd.DataFrame:
         n_done = sum(int(c.get("rows", 0)) for c in done)
         run_s = sum(float(c.get("run_s", 0.0)) for c in done)
         row = {"bucket": b.get("index")}
-        row.update({(f"{k} [{u[k]}]" if u.get(k) not in (None, "", "-") else k): st.get(k) for k in keys})
+        row.update({axis_label(k, u): st.get(k) for k in keys})
         row.update({"rows": b.get("rows"), "chunks done": f"{len(done)}/{b.get('chunks', len(mine))}",
                     "compile_s": sum(float(c.get("compile_s", 0.0)) for c in done), "run_s": run_s,
                     "run_ms_per_row": 1e3 * run_s / n_done if n_done else float("nan")})
