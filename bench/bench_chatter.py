@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import profiling  # bench/profiling.py: bench/ is on sys.path when a script of it runs
 from sweep_models.chatter import grid, robot
 
 
@@ -222,6 +223,8 @@ def main(argv=None):
     ap.add_argument("--numpy-eig-max", type=float, default=2e4, help="numpy eigen systems per timing")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--out", default=None, help="write results as JSON")
+    ap.add_argument("--profile", default="", help="folder: a profiler trace of one call of each kind at the "
+                    "largest size (bench/profile_summary.py reads it)")
     args = ap.parse_args(argv)
     dev = jax.devices()[0]
     info = dict(jax=jax.__version__, device=str(dev), platform=dev.platform, cpu_count=os.cpu_count(),
@@ -277,6 +280,10 @@ def main(argv=None):
                      numpy_extrapolated=Pn < P, numpy_s_extrapolated_full=t_np * units / units_np,
                      speedup=(units / t_jax) / (units_np / t_np), max_abs_diff=check)
             results.append(r)
+            if args.profile and (P, C) == max(sizes, key=lambda s: s[0] * s[1]):
+                call = (lambda: crit(post, cuts_fn(jcut), jd, jf)) if kind == "criterion" else \
+                    (lambda: eig(post, cuts_fn(jcut), jd, jf))
+                r["profile_trace"] = profiling.profile_call(call, os.path.join(args.profile, kind))
             unit = "criterion configs" if kind == "criterion" else "eigen checks"
             ext = " (numpy rate from a subsample, extrapolated)" if Pn < P else ""
             print(f"{kind:9s} P={P:6d} C={C:5d}: jax {r['jax_per_s']:.3e} {unit}/s ({t_jax:.3f} s)  numpy "

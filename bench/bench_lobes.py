@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import profiling  # bench/profiling.py: bench/ is on sys.path when a script of it runs
 from sweep_models.lobes import cutting, sd, spectral, system, zoa
 
 TEETH, KT, KN = 2, 6e8, 2e8
@@ -286,6 +287,8 @@ def run_zoa(args, res):
     res["zoa_compile_plus_first_s"] = time.perf_counter() - t0
     tz = timed(runz, args.repeats, warm=False)
     res.update(zoa_depths=nz, zoa_s=tz, zoa_depths_per_s=nz / tz, zoa_finite_fraction=float(np.isfinite(crit).mean()))
+    if args.profile:
+        res["zoa_profile_trace"] = profiling.profile_call(runz, os.path.join(args.profile, "zoa"))
     print(f"ZOA JAX   {nz} critical depths in {tz:.3f} s: {nz / tz:.3g} /s (n_freq {args.n_freq}, "
           f"{args.zoa_systems} systems x {args.zoa_cuts} cuts prepared in the timed call)", flush=True)
 
@@ -310,6 +313,7 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--skip", type=str, default="", help="comma list of parts to skip: sd, numpy, zoa")
     ap.add_argument("--out", type=str, default="")
+    ap.add_argument("--profile", default="", help="folder: a profiler trace of one ZOA call (bench/profile_summary.py)")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
 

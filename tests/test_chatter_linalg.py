@@ -29,3 +29,12 @@ def test_structural_modes_solve_the_generalised_problem():
     res = K @ V - M @ V * w2[:, None, :]
     assert np.abs(res).max() / np.abs(K @ V).max() < 1.5e-6   # measured 4.2e-7
     np.testing.assert_allclose(V.transpose(0, 2, 1) @ M @ V, np.broadcast_to(np.eye(3), V.shape), atol=2e-6)  # 7e-7
+
+
+def test_argmax3_argmin3_match_jnp_including_ties():
+    rng = np.random.default_rng(4)
+    x = rng.integers(0, 3, size=(500, 3)).astype(np.float32)     # many ties
+    x = np.concatenate([x, rng.normal(size=(500, 3)).astype(np.float32)])
+    xs = jnp.asarray(x)
+    np.testing.assert_array_equal(np.asarray(jax.vmap(linalg3.argmax3)(xs)), np.argmax(x, axis=1))
+    np.testing.assert_array_equal(np.asarray(jax.vmap(linalg3.argmin3)(xs)), np.argmin(x, axis=1))

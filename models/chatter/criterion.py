@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .linalg3 import mv, unit
+from .linalg3 import argmax3, mv, unit
 
 
 
@@ -52,9 +52,9 @@ def deformation_ratio(Kinv, w2, V, f, kind: str):
             v = V[:, 0]
         else:
             share = jnp.sum(f[:, None] * V, axis=0) ** 2 / w2
-            v = mv(V, (jnp.arange(3) == jnp.argmax(share)).astype(V.dtype))
+            v = mv(V, (jnp.arange(3) == argmax3(share)).astype(V.dtype))
         v = unit(v)
-        return jnp.where(jnp.dot(v, f) >= 0, v, -v)
+        return jnp.where(jnp.sum(v * f) >= 0, v, -v)   # not jnp.dot: a batched dot is a library call on GPU
     raise ValueError(f"deformation must be one of {DEFORMATIONS}, not {kind!r}")
 
 

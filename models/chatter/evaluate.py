@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from . import criterion, cutting as cut_mod, exact, ik, modal
 from .frames import feed_rotation, workpiece_frame
-from .linalg3 import mm, mv, rot, sym_inv3
+from .linalg3 import argmin3, mm, mv, rot, sym_inv3
 from .robot import Robot, cartesian
 
 __all__ = ["feed_rotation", "workpiece_frame"]  # re-exported: older callers import them from here
@@ -217,7 +217,7 @@ def combine(post: Posture, cut: Cut, depth_mm, feed_dir_deg, min_amplitude=0.1, 
         "margin_x_mean": mean[0], "margin_y_mean": mean[1], "margin_z_mean": mean[2],
         "margin_min": jnp.min(worst_active),
         "stable_eq12": jnp.min(worst_active) > 0, "depth_lim_mm": lim_mm,
-        "limiting_row": jnp.argmin(worst_active).astype(jnp.int32),
+        "limiting_row": argmin3(worst_active),
     }
     if not full:
         return out

@@ -99,7 +99,8 @@ def _first_at_or_after(u0, ua):
 
 def row_coefficients(pc: Pieces, KA, A, s, f_z):
     """alpha, beta coefficients [3 rows, 2 intervals, 3] of one posture x one cut."""
-    const = jnp.zeros_like(pc.b1x).at[..., 0].set(KA[:, None])
+    # KA in the constant coefficient (index 0): a select, not .at[].set (a scatter: its own kernel on GPU)
+    const = jnp.where(jnp.arange(3) == 0, KA[:, None, None], 0.0).astype(pc.b1x.dtype)
     alpha = s[:, None, None] * (const + f_z * A[2] * pc.b1x)
     beta = s[:, None, None] * (A[0] * pc.b1x + A[1] * pc.b1y)
     return alpha, beta

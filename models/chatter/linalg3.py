@@ -37,6 +37,18 @@ def mv(A, x):
     return jnp.sum(A * x[..., None, :], axis=-1)
 
 
+def argmax3(x):
+    """jnp.argmax of a 3-vector (the first of equal maxima) as compares and selects: a variadic reduce would
+    end the fused kernel on GPU."""
+    first = x[1] > x[0]
+    return jnp.where(x[2] > jnp.where(first, x[1], x[0]), 2, jnp.where(first, 1, 0)).astype(jnp.int32)
+
+
+def argmin3(x):
+    """jnp.argmin of a 3-vector (the first of equal minima), like argmax3."""
+    return argmax3(-x)
+
+
 def rot(R, X):
     """R^T X R."""
     return mm(jnp.swapaxes(R, -1, -2), mm(X, R))
