@@ -60,6 +60,11 @@ VARIANTS = {
     "rigid5": ({"bridle": "rigid", "dt_s": 0.005}, 4096, 2.0, {}),
     "rigid5_60s": ({"bridle": "rigid", "dt_s": 0.005}, 4096, 60.0, {}),
     "connect_60s": ({}, 4096, 60.0, {}),
+    # MuJoCo Warp through MJX (models/tether/backend.py): needs warp-lang; its kernels load on the first run,
+    # so these variants run once untimed before the timed run (the "warmup" of bench/jobs.py)
+    "warp": ({"backend": "warp"}, 4096, 0.5, {}),
+    "warp_b16384": ({"backend": "warp"}, 16384, 0.5, {}),
+    "warp_rigid5": ({"backend": "warp", "bridle": "rigid", "dt_s": 0.005}, 4096, 2.0, {}),
 }
 
 
@@ -76,6 +81,8 @@ def variant_specs(names: list[str], work: Path, small: bool = False) -> list[dic
                 "fixed": fixed, "env": env, "out": str(work / f"{name}.npz"), "n_links": 3 if small else 28}
         if name == "profile":
             spec["profile"] = str(work / "profile")
+        if fixed.get("backend") == "warp":
+            spec["warmup"] = True
         out.append(spec)
     return out
 

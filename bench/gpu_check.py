@@ -14,6 +14,8 @@ flight 1 -> 3 -> 5 m/s into a 2 m/s headwind, headwind 4 m/s, flight 2 m/s; rele
 deg). Pass: 0 diverged configurations in every float32 set on the GPU, and for the first 16 rows of each set
 the GPU float32 and GPU float64 results within TOLERANCES of the CPU float64 reference stored in
 bench/reference/tether_check_cpu.json (made with the pinned CPU stack, see the README's "Versions").
+`--backend warp` runs the float32 sets with MuJoCo Warp (models/tether/backend.py) against the same reference
+and tolerances; Warp is float32 only, so that check has no float64 jobs.
 """
 from __future__ import annotations
 
@@ -61,6 +63,7 @@ def make_table(spec: dict):
     s = SETS[spec["set"]]
     if spec.get("small"):
         s = {"n": 2 * N_COMPARE, "fixed": {**s["fixed"], **SMALL}}
+    s = {**s, "fixed": {**s["fixed"], **spec.get("fixed", {})}}
     fixed = "\n".join(f"{k} = {json.dumps(v)}" for k, v in s["fixed"].items())
     ranges = "\n".join(f"{k} = [{lo}, {hi}]" for k, (lo, hi) in RANGES.items())
     study = parse_study(f'model = "tether"\nname = "gpu_check_{spec["set"]}"\n[fixed]\n{fixed}\n'
@@ -81,15 +84,17 @@ def make_table(spec: dict):
     return study.model, table
 
 
-def specs(out_dir: Path, reference: bool, small: bool = False) -> list[dict]:
+def specs(out_dir: Path, reference: bool, small: bool = False, backend: str = "jax") -> list[dict]:
     base = {"table": "gpu_check", "small": small}
     if reference:  # the CPU: the first rows only, both precisions
         return [{**base, "name": f"{s}_{p}", "set": s, "precision": p, "rows": N_COMPARE,
                  "out": str(out_dir / f"{s}_{p}.npz")} for p in ("float64", "float32") for s in SETS]
+    if backend != "jax":
+        base["fixed"] = {"backend": backend}
     return ([{**base, "name": f"{s}_float32", "set": s, "precision": "float32", "together": True,
               "out": str(out_dir / f"{s}_float32.npz")} for s in SETS]
             + [{**base, "name": f"{s}_float64", "set": s, "precision": "float64", "rows": N_COMPARE,
-                "together": True, "out": str(out_dir / f"{s}_float64.npz")} for s in SETS])
+                "together": True, "out": str(out_dir / f"{s}_float64.npz")} for s in SETS if backend == "jax"])
 
 
 def rows_of(npz_path: str, n: int) -> dict:
@@ -120,6 +125,8 @@ def main(argv=None) -> int:
                     "after the check (NAME[,NAME...], see bench_tether.py --list)")
     ap.add_argument("--only", default="", help="run only these jobs (e.g. connect_float32): a partial check")
     ap.add_argument("--small", action="store_true", help="a tiny structure and few rows: tests the check itself")
+    ap.add_argument("--backend", default="jax", choices=("jax", "warp"), help="the tether's backend for the float32 "
+                    "sets (warp: float32 only, so no float64 jobs)")
     ap.add_argument("--judge", default="", help="judge the outputs of an earlier run in this folder again "
                     "(e.g. against a new reference) instead of running")
     args = ap.parse_args(argv)
@@ -131,7 +138,9 @@ def main(argv=None) -> int:
     work = Path(args.work or (Path(args.out).parent if args.out else ROOT / "results" / "gpu_check"))
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    sp = specs(work, args.reference, args.small)
+    if args.reference and args.backend != "jax":
+        raise SystemExit("--reference is the CPU float64 reference: backend jax only")
+    sp = specs(work, args.reference, args.small, args.backend)
     if args.only:
         sp = [x for x in sp if x["name"] in args.only.split(",")]
     extra = []
@@ -179,13 +188,17 @@ def judge(results: list[dict], sp: list[dict]) -> dict:
     """The verdict of a GPU run: divergence counts and comparisons with the CPU float64 reference."""
     by_name = {r["name"]: r for r in results}
     ref = json.loads(REFERENCE.read_text()) if REFERENCE.exists() else None
-    verdict = {"results": results, "reference_versions": ref and ref["versions"], "comparisons": {}, "pass": True}
+    verdict = {"results": results, "reference_versions": ref and ref["versions"], "comparisons": {}, "pass": True,
+               "backend": next((x.get("fixed", {}).get("backend") for x in sp if x.get("fixed")), "jax")}
     for s in SETS:
+        # the precisions run for this set (backend warp: float32 only); a set not run at all fails on both
+        run = {x["precision"] for x in sp if x["set"] == s}
+        precisions = [p for p in ("float32", "float64") if p in run or not run]
         r32 = by_name.get(f"{s}_float32", {})
         ok_div = "run_s" in r32 and r32["not_ok"] == 0
         verdict["comparisons"][s] = {"diverged": r32.get("not_ok"), "rows": r32.get("rows"), "pass_diverged": ok_div}
         verdict["pass"] &= ok_div
-        for p in ("float32", "float64"):
+        for p in precisions:
             r = by_name.get(f"{s}_{p}", {})
             if "run_s" not in r or ref is None:
                 verdict["comparisons"][s][f"gpu_{p}_vs_cpu_float64"] = {
@@ -200,10 +213,11 @@ def judge(results: list[dict], sp: list[dict]) -> dict:
 
 
 def report(verdict: dict, out: str) -> int:
-    print(f"\n{'set':>8} {'vs CPU float64':>15} " + " ".join(f"{k:>22}" for k in TOLERANCES))
+    print(f"\nbackend {verdict.get('backend', 'jax')}")
+    print(f"{'set':>8} {'vs CPU float64':>15} " + " ".join(f"{k:>22}" for k in TOLERANCES))
     for s, c in verdict["comparisons"].items():
-        for p in ("float32", "float64"):
-            cc = c.get(f"gpu_{p}_vs_cpu_float64", {})
+        for p in [p for p in ("float32", "float64") if f"gpu_{p}_vs_cpu_float64" in c]:
+            cc = c[f"gpu_{p}_vs_cpu_float64"]
             cells = [("ERR" if k not in cc else f"{cc[k]['max_abs_diff']:.2e}{'' if cc[k]['pass'] else ' FAIL'}")
                      for k in TOLERANCES]
             print(f"{s:>8} {'GPU ' + p:>15} " + " ".join(f"{x:>22}" for x in cells))

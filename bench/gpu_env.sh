@@ -17,4 +17,13 @@ else
   export PYTHONPATH=$SITE${PYTHONPATH:+:$PYTHONPATH}
 fi
 export PYTHONUNBUFFERED=1
+# Import notices left out of the scripts' output (MJX's probe for warp-lang where it is absent, TensorFlow's);
+# a line that merely names warp (the warp lever variants) stays.
+export QUIET='^Failed to import (warp|mujoco_warp)|tensorflow'
+# MuJoCo Warp (the tether's backend = "warp"): from the wheels above or from a folder already on PYTHONPATH
+# ("" where it runs, else why not)
+WARP_PROBLEM=$(python3 -c "from sweep_models.tether.backend import problem; from sweep_models.tether.options import Backend
+print(problem(Backend.WARP) or 'none')" 2>/dev/null | tail -1)
+case "$WARP_PROBLEM" in none) WARP_PROBLEM= ;; "") WARP_PROBLEM="the project's tether model does not import" ;; esac
+export WARP_PROBLEM
 export SWEEP_CACHE_DIR=${SWEEP_CACHE_DIR:-$HOME/.cache/sweep-engine/jax}

@@ -22,18 +22,18 @@ source "$(dirname "$0")/gpu_env.sh" || exit 1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python3 -c "import os, jax, mujoco; from mujoco import mjx; from sweep.registry import available
 print('jax', jax.__version__, 'mujoco', mujoco.__version__, 'cores', os.cpu_count(), 'models', available())" \
-  2>&1 | grep -v -i warp
+  2>&1 | grep -v -E "$QUIET"
 DEADLINE=${CHECK_DEADLINE_S:-430}
 timeout $((DEADLINE + 30)) python3 bench/gpu_check.py --out "$OUTDIR/check.json" --work "$WORK" --deadline $DEADLINE \
-  ${VARIANTS:+--bench "$VARIANTS"} 2>&1 | grep -v -i "warp\|tensorflow"
+  ${VARIANTS:+--bench "$VARIANTS"} 2>&1 | grep -v -E "$QUIET"
 rc=${PIPESTATUS[0]}
 trace=$(find "$WORK/profile" -name 'perfetto_trace.json.gz' 2>/dev/null | head -1)
 [ -n "$trace" ] && cp "$trace" "$OUTDIR/profile.json.gz"
 tar czf "$OUTDIR/work.tgz" -C "$WORK" --exclude=profile . 2>/dev/null
 if [ -z "${SKIP_C_BASELINE:-}" ]; then
   timeout 60 python3 bench/c_baseline.py --configs 128 --duration 0.2 \
-    --out "$OUTDIR/c_baseline_connect_dt1.json" 2>&1 | grep -v -i warp
+    --out "$OUTDIR/c_baseline_connect_dt1.json" 2>&1 | grep -v -E "$QUIET"
   timeout 60 python3 bench/c_baseline.py --configs 256 --duration 2 --extra $'bridle = "rigid"\ndt_s = 0.005' \
-    --out "$OUTDIR/c_baseline_rigid_dt5.json" 2>&1 | grep -v -i warp
+    --out "$OUTDIR/c_baseline_rigid_dt5.json" 2>&1 | grep -v -E "$QUIET"
 fi
 exit $rc

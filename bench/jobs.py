@@ -10,7 +10,8 @@ the device) and the `alone` jobs one at a time (timed with the device to themsel
 A worker spec is a dict: {"name", "table": the bench module whose `make_table(spec) -> (model, table)`
 builds its configurations ("gpu_check", "bench_tether"), "precision": "float32"|"float64", "out": path of the
 .npz it writes, "together": bool, "env": extra environment variables (e.g. XLA_FLAGS), "profile": folder for a
-JAX profiler trace of a second run}; the rest is for `make_table`.
+JAX profiler trace of a second run, "warmup": run once before READY, untimed (MuJoCo Warp loads its kernels on the
+first run)}; the rest is for `make_table`.
 """
 from __future__ import annotations
 
@@ -53,7 +54,10 @@ def worker(spec: dict) -> None:
     compile_s = runner.compile(traced)
     info = dict(runner.program.info or {})
     info.pop("xml", None)
-    print("READY " + json.dumps({"build_s": build_s, "compile_s": compile_s}), flush=True)
+    ready = {"build_s": build_s, "compile_s": compile_s}
+    if spec.get("warmup"):
+        ready["warmup_s"] = runner.evaluate(traced)[2]
+    print("READY " + json.dumps(ready), flush=True)
     if sys.stdin.readline().strip() != "GO":
         return
     out, _, run_s = runner.evaluate(traced)

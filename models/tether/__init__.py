@@ -11,9 +11,10 @@ import numpy as np
 import pandas as pd
 
 from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
+from .backend import problem as backend_problem
 from .build import Geometry, bridle_problem
-from .options import (AntennaDrag, AttachAxes, Bridle, DragModel, Integrator, Jacobian, MatmulPrecision, Solver,
-                      choices, option)
+from .options import (AntennaDrag, AttachAxes, Backend, Bridle, DragModel, Integrator, Jacobian, MatmulPrecision,
+                      Solver, choices, option)
 from .status import LABELS as STATUS_LABELS
 
 TRACES = (
@@ -102,6 +103,9 @@ PARAMS = (
       choices=choices(MatmulPrecision)),
     P("steps_per_iteration", "-", 1, "MuJoCo steps per iteration of the compiled inner loop (loop unrolling: "
       "speed only, the results are the same)", kind="int", static=True, low=1, high=50),
+    P("backend", "-", "jax", "implementation of the MuJoCo step: 'jax' (MJX's JAX code; the default) or 'warp' "
+      "(MuJoCo Warp through MJX: float32, no gradients, needs mujoco-mjx >= 3.17 and warp-lang; see README)",
+      kind="str", choices=choices(Backend)),
     P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
       choices=choices(DragModel)),
     P("antenna_drag", "-", "paper", "antenna drag law: 'paper' (front area 2 Ro h times |cos tilt|, Eq. 3 "
@@ -183,6 +187,11 @@ class Tether(ModelBase):
         over the table: a million-row sweep is checked in under a second on a 2-core CPU. Each error names the first
         offending row."""
         col = self._column(table)
+        backends = col("backend").to_numpy()
+        for value in sorted(set(backends)):
+            why = backend_problem(option(Backend, "backend", value))
+            if why:
+                raise ParamError("backend", value, why, f"row {table.index[int(np.argmax(backends == value))]}")
         bad = bridle_problem(*(col(k).to_numpy(float) for k in BRIDLE_FIELDS))
         if bad:
             i, name, value, reason = bad
@@ -249,13 +258,18 @@ class Tether(ModelBase):
 
     def build(self, static) -> Program:
         import jax                 # imported here: importing the model (to plan or check a study) stays cheap
-        from mujoco import mjx
 
+        from . import backend
         from .build import build
         from .rollout import RolloutConfig, float_dtype, make_rollout
 
         static = {**{p.name: p.default for p in self.params if p.static}, **dict(static)}
         g = geometry(static)       # raises ParamError for a structure that cannot be built
+        step_impl = option(Backend, "backend", static["backend"])
+        if step_impl is Backend.WARP and float_dtype() == jax.numpy.float64:
+            raise ParamError("backend", step_impl.value, backend.FLOAT64)
+        if backend.problem(step_impl):
+            raise ParamError("backend", step_impl.value, backend.problem(step_impl))
         b = build(g)
         n_samples, decim = steps(static)
         config = RolloutConfig(
@@ -263,7 +277,7 @@ class Tether(ModelBase):
             drag_model=option(DragModel, "drag_model", static["drag_model"]),
             antenna_drag=option(AntennaDrag, "antenna_drag", static["antenna_drag"]),
             matmul_precision=option(MatmulPrecision, "matmul_precision", static["matmul_precision"]),
-            final_window_s=float(static["final_window_s"]), fdt=float_dtype())
+            final_window_s=float(static["final_window_s"]), fdt=float_dtype(), backend=step_impl)
         ext_link = min(int(math.floor(float(static["ext_force_pos"]) * g.n_links)), g.n_links - 1)
         evaluate_raw, mx = make_rollout(b, config, ext_link)
         traced = self.traced_names
@@ -274,7 +288,7 @@ class Tether(ModelBase):
             return Output(metrics=metrics, status=status, traces=tr)
 
         data_bytes = sum(int(np.prod(x.shape)) * 4 for x in jax.tree_util.tree_leaves(
-            jax.eval_shape(lambda: mjx.make_data(mx))))
+            jax.eval_shape(lambda: backend.make_data(b.mj, mx, step_impl))))
         trace_bytes = n_samples * len(TRACES) * 4
         return Program(evaluate=evaluate, bytes_per_config=int(12 * data_bytes + 2 * trace_bytes + 65536),
                        info={**b.info, "n_samples": n_samples, "decim": decim, "xml": b.xml})

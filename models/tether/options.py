@@ -55,6 +55,12 @@ class AntennaDrag(enum.StrEnum):
     PROJECTED = "projected"
 
 
+class Backend(enum.StrEnum):
+    """Implementation of the MuJoCo step: MJX's own JAX code, or MuJoCo Warp through MJX (models/tether/backend.py)."""
+    JAX = "jax"
+    WARP = "warp"
+
+
 class MatmulPrecision(enum.StrEnum):
     """float32 matmul precision of the whole rollout."""
     HIGHEST = "highest"

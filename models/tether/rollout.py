@@ -18,7 +18,6 @@ rollout runs in float64.
 """
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
@@ -28,10 +27,10 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from . import aero
+from . import aero, backend
 from .build import G, Built
 from .metrics import RAD2DEG, final_mean, overshoot, settling_time, zyx_angles_deg
-from .options import AntennaDrag, DragModel, MatmulPrecision
+from .options import AntennaDrag, Backend, DragModel, MatmulPrecision
 from .status import GAP_LIMIT_M, QVEL_LIMIT, Status
 
 N_SHAPE = 11      # points along the main tether in the final-shape metrics
@@ -72,6 +71,7 @@ class RolloutConfig:
     final_window_s: float        # window of the final means
     fdt: object                  # float dtype of the rollout (float_dtype())
     settle_tol_deg: float = 0.5  # band of the settling time
+    backend: Backend = Backend.JAX   # implementation of the MuJoCo step (backend.py)
 
     def arr(self, x):
         return jnp.asarray(x, dtype=self.fdt)
@@ -86,15 +86,6 @@ class Tables:
     @property
     def n_slide(self) -> int:
         return len(self.b.slide_dofs)
-
-
-def _put_model(mj):
-    """mjx.put_model with the JAX implementation asked for explicitly where the argument exists (newer MJX
-    may default to Warp on CUDA, where Model.replace of traced fields under vmap is not what this rollout
-    needs)."""
-    if "impl" in inspect.signature(mjx.put_model).parameters:
-        return mjx.put_model(mj, impl="jax")
-    return mjx.put_model(mj)
 
 
 def _safe_norm(v):
@@ -283,7 +274,7 @@ def initial_state(cfg: RolloutConfig, tab: Tables, m, p) -> SampleState:
                                             p["init_roll_deg"] / RAD2DEG))
     # no mjx.forward here (it would double the compiled graph): the first step sees the zeroed kinematic
     # fields of make_data, so its aero forces are masked to zero (step 0), and its momentum is zero.
-    d = mjx.make_data(m).replace(qpos=qpos0)
+    d = backend.make_data(b.mj, m, cfg.backend).replace(qpos=qpos0)
     zeros = jnp.zeros(tab.n_slide, dtype=cfg.fdt)
     return SampleState(StepState(d, zeros, zeros, jnp.int32(0)), jnp.zeros(3, cfg.fdt),
                        jnp.int32(Status.OK), jnp.array(jnp.nan, cfg.fdt), jnp.zeros((), cfg.fdt))
@@ -354,6 +345,7 @@ def evaluate(cfg: RolloutConfig, tab: Tables, mx, p):
 
 def make_rollout(b: Built, cfg: RolloutConfig, ext_link: int):
     """(evaluate(traced params) -> (metrics, status, traces) for one configuration, the mjx.Model)."""
-    mx = _put_model(b.mj)
+    mx = backend.put_model(b.mj, cfg.backend)
     tab = Tables(b=b, ext_body=int(b.link_body[ext_link]))
-    return partial(evaluate, cfg, tab, mx), mx
+    run = partial(evaluate, cfg, tab, mx)
+    return (backend.forward_only(run) if cfg.backend is Backend.WARP else run), mx

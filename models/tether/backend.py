@@ -1,0 +1,94 @@
+"""The implementation of the MuJoCo step (static parameter `backend`): MJX's JAX code or MuJoCo Warp.
+
+`backend = "warp"` puts the model with `mjx.put_model(mj, impl="warp")`: MJX (3.17 and later) calls the
+MuJoCo Warp kernels through XLA's FFI, one kernel per stage over every configuration of the batch, instead of
+compiling its JAX code. The same `mjx.step`, `mjx.Model.replace` and `mjx.Data.replace` calls serve both: the
+traced per-configuration joint parameters (dof_damping, jnt_stiffness, dof_armature) become batch dimensions of
+the Warp model under vmap, and the drag goes through xfrc_applied as with JAX. Warp is float32 only and has no
+derivative: the FFI call cannot be differentiated, so reverse-mode gradients (tune) need backend = "jax".
+
+Cheap to import (no JAX, no MuJoCo): `problem()` is what the model's check calls before any compute.
+"""
+from __future__ import annotations
+
+import importlib.metadata
+import importlib.util
+
+from .options import Backend
+
+MJX_MIN = (3, 17)     # mujoco-mjx that vendors MuJoCo Warp and offers put_model(impl="warp")
+NEEDS = ("backend = 'warp' needs mujoco-mjx >= 3.17 with warp-lang (tested: jax 0.11.2, mujoco 4.0.1, "
+         "mujoco-mjx 3.17.0, warp-lang 1.18.0, as in requirements-gpu.txt)")
+FLOAT64 = "backend = 'warp' runs float32 only (MuJoCo Warp is single precision): precision = 'float64' needs " \
+          "backend = 'jax'"
+NO_GRADIENT = ("backend = 'warp' has no reverse-mode gradient (MJX's FFI call into MuJoCo Warp cannot be "
+               "differentiated): tune and other gradients need backend = 'jax'")
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def _release(version: str) -> tuple[int, ...]:
+    out = []
+    for part in version.split(".")[:2]:
+        digits = "".join(c for c in part if c.isdigit())
+        out.append(int(digits or 0))
+    return tuple(out)
+
+
+def problem(backend: Backend) -> str:
+    """Why `backend` cannot run in this environment ("" if it can), naming the versions it needs."""
+    if backend is not Backend.WARP:
+        return ""
+    mjx = _version("mujoco-mjx")
+    if mjx is None or _release(mjx) < MJX_MIN:
+        return f"{NEEDS}; this environment has mujoco-mjx {mjx or 'not installed'}"
+    if importlib.util.find_spec("warp") is None:
+        return f"{NEEDS}; warp-lang is not importable here (mujoco-mjx {mjx})"
+    return ""
+
+
+def put_model(mj, backend: Backend):
+    """The mjx.Model of an MjModel for the backend (JAX asked for explicitly where MJX offers a choice: newer MJX
+    may default to Warp on CUDA)."""
+    import inspect
+
+    from mujoco import mjx
+
+    if backend is Backend.WARP:
+        return mjx.put_model(mj, impl="warp")
+    if "impl" in inspect.signature(mjx.put_model).parameters:
+        return mjx.put_model(mj, impl="jax")
+    return mjx.put_model(mj)
+
+
+def make_data(mj, m, backend: Backend):
+    """A fresh mjx.Data for the model m (Warp builds it from the MjModel mj, JAX from m)."""
+    from mujoco import mjx
+
+    if backend is Backend.WARP:
+        return mjx.make_data(mj, impl="warp")
+    return mjx.make_data(m)
+
+
+def forward_only(f):
+    """f (the rollout of one configuration) with a reverse-mode derivative that fails with NO_GRADIENT, raised
+    while the gradient is traced (before any compute), instead of the FFI's own error."""
+    import jax
+
+    from sweep.model import ParamError
+
+    g = jax.custom_vjp(f)
+
+    def fwd(p):
+        return f(p), None
+
+    def bwd(_, __):
+        raise ParamError("backend", Backend.WARP.value, NO_GRADIENT)
+
+    g.defvjp(fwd, bwd)
+    return g
