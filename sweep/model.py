@@ -55,8 +55,13 @@ class Param:
     kind: "float" | "int" | "bool" | "str" | "array" (a nested list of numbers of any fixed shape;
     its shape is structural, its values are traced).
     static: True if the value changes the structure/compiled program (str params are always static).
-    low/high: inclusive bounds unless low_open/high_open; None means unbounded on that side.
+    low/high: inclusive bounds unless low_open/high_open; None means unbounded on that side. For an array
+        they bound every element (an element outside is reported by its index, e.g. `speed_profile[3]`).
     choices: allowed values for str (or any) params.
+    shape: for an array, the allowed shape: one entry per axis, an int for a fixed length or None for any
+        length >= 1 (e.g. (None,) a vector of any length, (None, 3) rows of three); None: any shape.
+        The length an array is given with is structural (rows of different shapes fall in different
+        buckets); its values are traced.
     """
 
     name: str
@@ -70,10 +75,14 @@ class Param:
     low_open: bool = False
     high_open: bool = False
     choices: tuple | None = None
+    shape: tuple | None = None
 
     def __post_init__(self):
         if self.kind not in KINDS:
             raise TypeError(f"Param {self.name}: kind must be one of {KINDS}")
+        if self.shape is not None and (self.kind != "array" or not all(
+                n is None or (isinstance(n, int) and n >= 1) for n in self.shape)):
+            raise TypeError(f"Param {self.name}: shape is for array parameters: a tuple of lengths >= 1 or None")
         if self.kind == "str" and not self.static:
             object.__setattr__(self, "static", True)
 
@@ -83,18 +92,57 @@ class Param:
         if self.choices is not None:
             return f"{self.name}{unit} must be one of {list(self.choices)}"
         if self.kind == "array":
-            return f"{self.name}{unit} must be a list of numbers ({self.doc})" if self.doc else \
-                f"{self.name}{unit} must be a list of numbers"
+            what = "a list of numbers" if self.shape is None else f"an array of shape {self.shape_text()}"
+            return f"{self.name}{unit} must be {what}" + (f" ({self.doc})" if self.doc else "")
         if self.kind == "bool":
             return f"{self.name} must be true or false"
         if self.kind == "str":
             return f"{self.name} must be a string" + (f" ({self.doc})" if self.doc else "")
+        what = "an integer" if self.kind == "int" else "a number"
+        return f"{self.name}{unit} must be {what} in {self.interval()}"
+
+    def interval(self) -> str:
+        """The bounds as an interval, e.g. "[0.0, inf)"."""
         lo = "-inf" if self.low is None else repr(self.low)
         hi = "inf" if self.high is None else repr(self.high)
         lb = "(" if (self.low_open or self.low is None) else "["
         rb = ")" if (self.high_open or self.high is None) else "]"
-        what = "an integer" if self.kind == "int" else "a number"
-        return f"{self.name}{unit} must be {what} in {lb}{lo}, {hi}{rb}"
+        return f"{lb}{lo}, {hi}{rb}"
+
+    def shape_text(self) -> str:
+        """The declared shape with free lengths as K, L, ...: (K,) or (K, 3)."""
+        free = iter("KLMN")
+        return "(" + ", ".join(str(n) if n is not None else next(free) for n in self.shape) + \
+            ("," if len(self.shape) == 1 else "") + ")"
+
+    def _outside(self, x):
+        """Mask of the elements of x outside the bounds."""
+        bad = np.zeros(np.shape(x), dtype=bool)
+        if self.low is not None:
+            bad |= (x < self.low) | ((x == self.low) if self.low_open else False)
+        if self.high is not None:
+            bad |= (x > self.high) | ((x == self.high) if self.high_open else False)
+        return bad
+
+    def _coerce_array(self, value, where: str) -> list:
+        bad = lambda: ParamError(self.name, value, self.allowed(), where)  # noqa: E731
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise bad() from None
+        if arr.ndim == 0 or arr.size == 0:
+            raise bad()
+        if self.shape is not None and (arr.ndim != len(self.shape) or any(
+                n is not None and n != m for n, m in zip(self.shape, arr.shape))):
+            raise ParamError(self.name, arr.tolist(), f"{self.allowed()}; got shape {arr.shape}", where)
+        bad_elem = ~np.isfinite(arr) | self._outside(arr)
+        if bad_elem.any():
+            idx = tuple(int(i) for i in np.argwhere(bad_elem)[0])
+            elem = f"{self.name}[{']['.join(map(str, idx))}]"
+            unit = f" [{self.unit}]" if self.unit and self.unit != "-" else ""
+            raise ParamError(elem, float(arr[idx]), f"every element of {self.name}{unit} must be a number in "
+                             f"{self.interval()}", where)
+        return arr.tolist()
 
     def coerce(self, value: Any, where: str = "") -> Any:
         """Check type, bounds and choices of one value; return it in canonical Python form."""
@@ -111,13 +159,7 @@ class Param:
                                  f"{self.name} must be a string of at most {MAX_STR_CHARS} characters "
                                  f"without NUL (got {len(value)} characters)", where)
         elif self.kind == "array":
-            try:
-                arr = np.asarray(value, dtype=float)
-            except (TypeError, ValueError):
-                raise bad() from None
-            if arr.ndim == 0 or arr.size == 0 or not np.isfinite(arr).all():
-                raise bad()
-            return arr.tolist()
+            return self._coerce_array(value, where)
         elif self.kind == "int":
             if isinstance(value, (bool, np.bool_)):
                 raise bad()

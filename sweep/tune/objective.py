@@ -49,6 +49,8 @@ class Objective:
     target: dict | None
     u_low: object
     u_high: object
+    sim: "Simulator | None" = None      # the configuration's simulator (the steady objective's designs)
+    batch: dict | None = None           # steady: the sampled conditions {Key: array[n]} every loss uses
 
 
 @dataclass(frozen=True)
@@ -57,11 +59,22 @@ class Simulator:
 
     program: object
     base: dict  # traced parameter name -> 0-d (or fixed-shape) array of the configuration
-    names: tuple[str, ...]
+    elements: tuple[tuple[str, int | None], ...]  # per tuned number: (parameter, element index or None)
 
     def traced(self, p) -> dict:
-        """The configuration's traced parameters with the tuned ones (ordered as `names`) set to p."""
-        return {**self.base, **{n: p[i].astype(self.base[n].dtype) for i, n in enumerate(self.names)}}
+        """The configuration's traced parameters with the tuned ones (ordered as the spec's names) set to p:
+        a float parameter to its number, a vector parameter to the stack of its elements."""
+        import jax.numpy as jnp
+
+        out, vectors = dict(self.base), {}
+        for i, (name, index) in enumerate(self.elements):
+            if index is None:
+                out[name] = p[i].astype(self.base[name].dtype)
+            else:
+                vectors.setdefault(name, []).append(p[i])
+        for name, xs in vectors.items():
+            out[name] = jnp.stack(xs).astype(self.base[name].dtype)
+        return out
 
     def evaluate(self, traced: dict):
         """The model's Output for one full set of traced parameters (the one call into the model)."""
@@ -77,7 +90,7 @@ def simulator(study: Study, spec: TuneSpec, table: pd.DataFrame) -> Simulator:
     model = study.model
     program = quiet_import(model.build, dict(make_buckets(model, table)[0].static))
     base = {k: jnp.asarray(v[0]) for k, v in stack_traced(model, table.iloc[[0]]).items()}
-    return Simulator(program, base, spec.names)
+    return Simulator(program, base, tuple(spec.element_of(i) for i in range(len(spec.names))))
 
 
 def fit_target(spec: TuneSpec, sim: Simulator, run_traces: Callable, forward: Callable, time: str | None,
@@ -112,10 +125,19 @@ def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame, target_df:
 
         def loss(u):
             return trace_loss(sim(to_p(u)).traces, target, mask, spec.channels)
+    elif spec.objective == "steady":
+        from .steady import batch_loss
+
+        batch = spec.extra.batch.draw()
+
+        def loss(u):
+            return batch_loss(lambda tr: sim.evaluate(tr).traces, sim.traced(to_p(u)), batch, spec.extra,
+                              spec.channels, time)
+        return Objective(loss, to_p, to_u, forward, None, to_u(jnp.asarray(spec.low)), to_u(high), sim, batch)
     else:
         def loss(u):
             p = to_p(u)
             traces = sim(p).traces
             return settle_loss(traces[spec.channels[0]], traces[time], p, high, spec.penalty_weight,
                                spec.settle_to)
-    return Objective(loss, to_p, to_u, forward, target, to_u(jnp.asarray(spec.low)), to_u(high))
+    return Objective(loss, to_p, to_u, forward, target, to_u(jnp.asarray(spec.low)), to_u(high), sim)

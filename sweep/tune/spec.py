@@ -8,22 +8,27 @@ import numpy as np
 
 from ..errors import InputError
 from ..study import Study, check_keys, coerce_value, did_you_mean
+from .steady import STEADY_KEYS, check_no_steady_keys, parse_steady
 
 TUNE_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "target",
-             "penalty_weight", "settle_to", "params"}
+             "penalty_weight", "settle_to", "params"} | STEADY_KEYS
 PARAM_KEYS = {"init", "low", "high", "log"}
-OBJECTIVES = ("fit_trace", "settle")
+OBJECTIVES = ("fit_trace", "settle", "steady")
 
 
 @dataclass(frozen=True)
 class TunedParam:
-    """One tuned parameter: its start and bounds (model units), optimised in log space if `log`."""
+    """One tuned number: its start and bounds (model units), optimised in log space if `log`. `param` and
+    `index` name the model parameter it sets: a float parameter (index None) or element `index` of a vector
+    parameter (then `name` is `<param>_<index>`, the history's column)."""
 
     name: str
     init: float
     low: float
     high: float
     log: bool
+    param: str = ""
+    index: int | None = None
 
 
 @dataclass(frozen=True)
@@ -46,6 +51,13 @@ class TuneSpec:
     target: str | Mapping[str, float] | None
     penalty_weight: float
     settle_to: float | None = None
+    elements: tuple[tuple[str, int | None], ...] = ()  # per entry of names: (parameter, element index or
+                                                       # None for a float parameter); () = names are floats
+    extra: Mapping | None = None  # the validated keys of an objective defined outside this module
+
+    def element_of(self, i: int) -> tuple[str, int | None]:
+        """(model parameter, element index or None) that tuned number i sets."""
+        return self.elements[i] if self.elements else (self.names[i], None)
 
 
 def number(value, where: str, positive: bool = False, integer: bool = False):
@@ -59,8 +71,13 @@ def number(value, where: str, positive: bool = False, integer: bool = False):
     return value
 
 
+def is_vector(p) -> bool:
+    """A traced array parameter of one axis (a vector: tuned element by element)."""
+    return p.kind == "array" and not p.static and (p.shape is None or len(p.shape) == 1)
+
+
 def tunable_names(model) -> list[str]:
-    return [p.name for p in model.params if not p.static and p.kind == "float"]
+    return [p.name for p in model.params if not p.static and (p.kind == "float" or is_vector(p))]
 
 
 def check_tunable(study: Study, name: str, where: str) -> None:
@@ -71,17 +88,55 @@ def check_tunable(study: Study, name: str, where: str) -> None:
         raise InputError(f"{where}: {name!r} is not a parameter of model {model.name!r}"
                          f"{did_you_mean(name, all_names)}; tunable parameters are {tunable}")
     p = model.param(name)
-    if p.static or p.kind != "float":
+    if p.static or not (p.kind == "float" or is_vector(p)):
         raise InputError(f"{where}: {name} is a {'static (structural)' if p.static else p.kind} parameter and "
                          f"cannot be tuned by gradient; tunable parameters are {tunable}")
     if name in study.fixed:
         raise InputError(f"{where}: {name} is also in [fixed]; give it in one place only")
 
 
-def parse_param(study: Study, name: str, spec) -> TunedParam:
-    """One entry of [tune.params]: { init = ., low = ., high = . [, log = true] }."""
+def parse_vector(study: Study, name: str, spec, where: str) -> list[TunedParam]:
+    """A vector parameter's entry: { init = [...], low = . or [...], high = . or [...] [, log = .] }, one
+    TunedParam per element (named <name>_<i>); init is checked like the parameter's value (shape and
+    element bounds), low and high (a number for every element, or one per element) element by element."""
+    p = study.model.param(name)
+    if not isinstance(spec, dict) or not {"init", "low", "high"} <= set(spec) or not set(spec) <= PARAM_KEYS:
+        raise InputError(f"{where} = {spec!r} must be {{ init = [...], low = . or [...], high = . or [...] "
+                         f"[, log = false] }}")
+    init = np.asarray(coerce_value(study.model, name, spec["init"], f"{where}.init"), dtype=float)
+    if init.ndim != 1:
+        raise InputError(f"{where}.init: {name} is tuned as a vector; give a flat list of numbers")
+    k = init.size
+    bounds = {}
+    for key in ("low", "high"):
+        v = spec[key]
+        vals = [v] * k if not isinstance(v, list) else v
+        if len(vals) != k:
+            raise InputError(f"{where}.{key} = {v!r} must be a number or a list of {k} numbers (one per "
+                             f"element of init)")
+        bounds[key] = np.array([number(x, f"{where}.{key}[{i}]") for i, x in enumerate(vals)], float)
+        coerce_value(study.model, name, bounds[key].tolist(), f"{where}.{key}")
+    low, high = bounds["low"].tolist(), bounds["high"].tolist()
+    init = init.tolist()
+    for i in range(k):
+        if not low[i] < high[i]:
+            raise InputError(f"{where}: low[{i}] = {low[i]!r} must be below high[{i}] = {high[i]!r}")
+        if not low[i] <= init[i] <= high[i]:
+            raise InputError(f"{where}: init[{i}] = {init[i]!r} is outside its bounds [{low[i]!r}, {high[i]!r}]")
+    log = spec.get("log", min(low) > 0)
+    if not isinstance(log, bool) or (log and min(low) <= 0):
+        raise InputError(f"{where}: log = {log!r}: log space needs low > 0 for every element")
+    return [TunedParam(f"{name}_{i}", float(init[i]), float(low[i]), float(high[i]), log, name, i)
+            for i in range(k)]
+
+
+def parse_param(study: Study, name: str, spec) -> list[TunedParam]:
+    """One entry of [tune.params]: { init = ., low = ., high = . [, log = true] } (a vector parameter:
+    `parse_vector`)."""
     where = f"{study.path} [tune.params] {name}"
     check_tunable(study, name, where)
+    if study.model.param(name).kind == "array":
+        return parse_vector(study, name, spec, where)
     if not isinstance(spec, dict) or not {"init", "low", "high"} <= set(spec) or not set(spec) <= PARAM_KEYS:
         raise InputError(f"{where} = {spec!r} must be {{ init = ., low = ., high = . [, log = true] }}")
     init, low, high = (number(spec[k], f"{where}.{k}") for k in ("init", "low", "high"))
@@ -94,14 +149,14 @@ def parse_param(study: Study, name: str, spec) -> TunedParam:
     log = spec.get("log", low > 0)
     if not isinstance(log, bool) or (log and low <= 0):
         raise InputError(f"{where}: log = {log!r}: log space needs low > 0")
-    return TunedParam(name, init, low, high, log)
+    return [TunedParam(name, init, low, high, log, name)]
 
 
 def parse_params(study: Study, params) -> list[TunedParam]:
     if not isinstance(params, dict) or not params:
         raise InputError(f"{study.path} [tune]: [tune.params] must name at least one parameter, e.g. "
                          f"damping = {{ init = 5.0, low = 0.5, high = 100.0 }}")
-    return [parse_param(study, name, spec) for name, spec in params.items()]
+    return [t for name, spec in params.items() for t in parse_param(study, name, spec)]
 
 
 def parse_channels(model, channels, src: str) -> tuple[str, ...]:
@@ -151,9 +206,9 @@ def parse_objective(model, raw: Mapping, src: str) -> str:
     objective = raw.get("objective", "fit_trace")
     if objective not in OBJECTIVES:
         raise InputError(f"{src}: objective = {objective!r} must be one of {list(OBJECTIVES)}")
-    if objective == "settle" and model.time_trace is None:
-        raise InputError(f"{src}: objective = 'settle' weights by time, and model {model.name!r} declares no "
-                         f"time channel")
+    if objective in ("settle", "steady") and model.time_trace is None:
+        raise InputError(f"{src}: objective = {objective!r} weights by time, and model {model.name!r} declares "
+                         f"no time channel")
     return objective
 
 
@@ -169,8 +224,18 @@ def parse_tune(study: Study) -> TuneSpec:
     target = parse_target(study, raw, channels, src)
     optimizer = parse_optimizer(raw.get("optimizer", "adam"), src)
     settle_to = raw.get("settle_to")
+    if objective == "steady":
+        extra = parse_steady(study, raw, src)
+        sampled = {k.param for k in extra.batch.ranges}
+        both = sorted(sampled & {p.param for p in params})
+        if both:
+            raise InputError(f"{src}: {both} are both tuned and sampled in [tune.batch.ranges]")
+    else:
+        check_no_steady_keys(raw, src)
+        extra = None
     return TuneSpec(
-        names=tuple(p.name for p in params), init=np.array([p.init for p in params], float),
+        names=tuple(p.name for p in params), elements=tuple((p.param, p.index) for p in params),
+        init=np.array([p.init for p in params], float),
         low=np.array([p.low for p in params], float), high=np.array([p.high for p in params], float),
         log=np.array([p.log for p in params]), optimizer=optimizer,
         learning_rate=float(number(raw.get("learning_rate", 0.05), f"{src}: learning_rate", positive=True)),
@@ -179,4 +244,4 @@ def parse_tune(study: Study) -> TuneSpec:
         seed=int(number(raw.get("seed", 0), f"{src}: seed", integer=True)), objective=objective,
         channels=channels, target=target,
         penalty_weight=float(number(raw.get("penalty_weight", 0.0), f"{src}: penalty_weight")),
-        settle_to=None if settle_to is None else float(number(settle_to, f"{src}: settle_to")))
+        settle_to=None if settle_to is None else float(number(settle_to, f"{src}: settle_to")), extra=extra)
