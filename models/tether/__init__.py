@@ -22,7 +22,7 @@ TRACES = (
     Metric("roll_deg", "deg", "antenna roll (ZYX, about x)"),
     Metric("yaw_deg", "deg", "antenna yaw (ZYX, about z)"),
     Metric("attach_speed_m_s", "m/s", "attachment-point (drone) velocity along x"),
-    Metric("flight_ref_m_s", "m/s", "reference flight speed of the PID loop (flight_speed + schedule)"),
+    Metric("flight_ref_m_s", "m/s", "reference flight speed of the PID loop (flight_speed + schedule + speed profile)"),
     Metric("wind_m_s", "m/s", "wind: air velocity along +x (wind_speed + schedule)"),
     Metric("offset_x_m", "m", "antenna centre x minus attachment x"),
     Metric("offset_y_m", "m", "antenna centre y minus attachment y"),
@@ -125,6 +125,11 @@ PARAMS = (
     P("flight_speed", "m/s", 0.0, "reference attachment velocity along +x", low=-100.0, high=100.0),
     P("schedule", "-", [[0.0, 0.0, 0.0]], "rows [t_s, flight_speed, wind_speed], sorted in t; piecewise-constant "
       "offsets ADDED to flight_speed and wind_speed from t_s on (zero before the first row)", kind="array"),
+    P("speed_profile", "m/s", [0.0] * 8, "knots of the speed profile: offsets ADDED to the reference flight speed "
+      "at t = i profile_duration_s / K (i = 0 .. K-1), a C1 cubic through them reaching 0 at profile_duration_s "
+      "(README, 'Speed profile'); zeros: the step at t = 0", kind="array", shape=(None,), low=-100.0, high=100.0),
+    P("profile_duration_s", "s", 5.0, "the speed profile's span: the reference reaches flight_speed (plus the "
+      "schedule) at this time", low=0.0, low_open=True, high=1e4),
     P("init_pitch_deg", "deg", 5.0, "initial tilt of the whole hang about +y at the top joint (untrimmed)",
       low=-60.0, high=60.0),
     P("init_roll_deg", "deg", 0.0, "initial roll of the whole hang (ZYX, at the top joint)", low=-60.0, high=60.0),
@@ -246,6 +251,15 @@ class Tether(ModelBase):
     @staticmethod
     def _force_problem(v) -> str:
         return "" if np.asarray(v, dtype=float).shape == (3,) else "ext_force_n must be [fx, fy, fz]"
+
+    tune_baseline_names = ("step", "ramp", "zv", "zvd")   # shaping.NAMES, without importing it
+
+    def tune_baselines(self, names, traced, simulate, channel: str):
+        """The baseline speed commands of the steady objective (shaping.py): ({label: traced values},
+        {measured free swing})."""
+        from . import shaping
+
+        return shaping.designs(names, traced, simulate, channel)
 
     def build(self, static) -> Program:
         import jax                 # imported here: importing the model (to plan or check a study) stays cheap

@@ -1,7 +1,8 @@
 """The rollout: one pure function of the traced parameters (nested lax.scan over mjx.step).
 
 Per MuJoCo step (dt_s):
-  inputs   piecewise-constant schedule -> reference flight speed v_ref(t) and wind w(t) (air velocity, +x)
+  inputs   piecewise-constant schedule and the speed profile (profile.py) -> reference flight speed v_ref(t)
+           and wind w(t) (air velocity, +x)
   aero     drag on every link, the ring and the fin from the state left by the previous step (d.xipos, d.xmat,
            d.cvel of the state at the start of that step, i.e. explicit forces lagged by one step), written to
            d.xfrc_applied (force at the body COM + torque)
@@ -28,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from . import aero
+from . import aero, profile
 from .build import G, Built
 from .metrics import RAD2DEG, final_mean, overshoot, settling_time, zyx_angles_deg
 from .options import AntennaDrag, DragModel, MatmulPrecision
@@ -119,12 +120,14 @@ def _quat_zyx(yaw, pitch, roll):
 
 
 def inputs(t, p):
-    """(reference flight speed, wind) at time t: flight_speed / wind_speed plus the schedule row in force."""
+    """(reference flight speed, wind) at time t: flight_speed / wind_speed plus the schedule row in force,
+    the reference plus the speed profile's offset (profile.py; 0 from profile_duration_s on)."""
     s = p["schedule"]
     k = jnp.sum(t >= s[:, 0]) - 1
     row = s[jnp.maximum(k, 0)]
     on = k >= 0
-    return p["flight_speed"] + jnp.where(on, row[1], 0.0), p["wind_speed"] + jnp.where(on, row[2], 0.0)
+    shaped = profile.offset(t, p["speed_profile"], p["profile_duration_s"], jnp)
+    return p["flight_speed"] + jnp.where(on, row[1], 0.0) + shaped, p["wind_speed"] + jnp.where(on, row[2], 0.0)
 
 
 def com_vel(tab: Tables, d):
@@ -344,8 +347,11 @@ def evaluate(cfg: RolloutConfig, tab: Tables, mx, p):
     with jax.default_matmul_precision(cfg.matmul_precision.jax_precision):
         p = {k: jnp.asarray(v, dtype=cfg.fdt) for k, v in p.items()}
         m = with_joint_params(cfg, tab, mx, p)
-        end, tr = jax.lax.scan(partial(record, cfg, tab, m, p), initial_state(cfg, tab, m, p), None,
-                               length=cfg.n_samples)
+        # jax.checkpoint of each recorded sample: reverse mode keeps one SampleState per sample and recomputes
+        # the decim steps inside it on the way back (memory ~ n_samples + decim states, not n_samples x decim);
+        # forward runs are unchanged by it
+        sample = jax.checkpoint(partial(record, cfg, tab, m, p), prevent_cse=False)
+        end, tr = jax.lax.scan(sample, initial_state(cfg, tab, m, p), None, length=cfg.n_samples)
         metrics = final_metrics(cfg, tab, p, end, tr)
         status = jnp.where((end.status == Status.OK) & ~jnp.all(jnp.isfinite(tr["pitch_deg"])),
                            Status.NONFINITE, end.status).astype(jnp.int32)
