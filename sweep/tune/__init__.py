@@ -8,7 +8,7 @@ The study's [fixed] table gives the one configuration; [tune] names what to tune
     steps = 60
     restarts = 4                # run in parallel (vmapped); restart 0 starts at init, the others spread
     seed = 0                    #   uniformly (in log space where log = true) inside the bounds
-    objective = "fit_trace"     # or "settle"
+    objective = "fit_trace"     # or "settle", or "steady" (robust over a sampled batch: see sweep/tune/steady.py)
     channels = ["pitch_deg"]    # trace channels compared (fit_trace) / settled (settle: the first);
                                 #   default: the first trace channel that is not the time channel
     target = "data/flight.csv"  # file with the time channel (the model's time_trace, e.g. t_s) and the
@@ -18,14 +18,17 @@ The study's [fixed] table gives the one configuration; [tune] names what to tune
     settle_to = 0.0             # settle: the value the channel should settle to (default: its final mean)
     [tune.params]
     damping = { init = 5.0, low = 0.5, high = 100.0, log = true }
+    # a vector parameter: { init = [...], low = . or [...], high = . or [...] }, tuned element by element
 
 Parameters are optimised in log space where log = true (the default for positive bounds) and projected
 back into [low, high] after every step (optax.projections.projection_box). A non-finite loss or gradient
 skips that restart's update (optax.apply_if_finite: its parameters and optimiser state are kept, the
 history row says `skipped`) instead of corrupting the state.
 
-Modules: spec (the [tune] table -> TuneSpec), target (a target file), objective (the loss),
-optimise (the optax loop), figure (loss.png, fit.png), run (the command: checks, outputs).
+Modules: spec (the [tune] table -> TuneSpec), target (a target file), objective (the loss), steady (the
+steady objective: its keys, the batch, the loss), designs (its outputs: the design table against the
+model's baselines, forward.toml), optimise (the optax loop), figure (loss.png, fit.png), run (the command:
+checks, outputs).
 """
 from .objective import Objective, make_objective, settle_loss, trace_loss
 from .optimise import optimise

@@ -56,6 +56,10 @@ def tune(study_path, out=None, *, device: str | None = None, progress: bool = Tr
         obj = make_objective(study, spec, table, target_df)
         hist, compile_s = optimise(spec, obj, progress)
         write_results(out, study, spec, obj, hist, compile_s, t0)
+        if spec.objective == "steady":
+            from .designs import steady_outputs
+
+            steady_outputs(out, study, spec, obj, best_row(hist)[list(spec.names)].to_numpy(float))
         return hist
     finally:
         store.unlock()

@@ -47,7 +47,7 @@ TAIL = 0.2             # y_ss: the mean over this last fraction of the samples
 ELEMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])+)?$")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, order=True)   # ordered: JAX sorts the keys of a dict it flattens
 class Key:
     """What a batch range sets: a traced parameter, or one element (`index`) of an array parameter."""
     param: str

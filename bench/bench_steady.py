@@ -1,0 +1,105 @@
+"""Cost of one gradient of the steady objective (sweep tune, objective = "steady"): compile seconds, the
+compiled program's memory (XLA's buffer assignment: arguments, outputs, temporaries) and, with --run, the
+seconds of one evaluation and the process's peak resident memory.
+
+    python bench/bench_steady.py                       # 4 links, 20 s at dt 2 ms, 16 winds: compile + memory
+    python bench/bench_steady.py --run                 # ... and one value_and_grad
+    python bench/bench_steady.py --duration 10 --winds 4 --run   # the steady_profile study's size
+
+The gradient is reverse mode through the whole rollout (lax.scan of recorded samples, each a
+jax.checkpoint of its decim MuJoCo steps: models/tether/rollout.py), vmapped over the winds.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+
+
+def study_text(a) -> str:
+    knots = [round(-5.0 * (1 - i / a.knots), 4) for i in range(a.knots)]
+    return f"""
+model = "tether"
+name = "bench_steady"
+[fixed]
+n_links = {a.links}
+branch_links = 1
+n_branches = 3
+dt_s = {a.dt}
+eq_timeconst_s = 0.005
+eq_dmax = 0.99
+duration_s = {a.duration}
+record_dt_s = {a.record_dt}
+final_window_s = 2.0
+init_pitch_deg = 0.0
+solver_iterations = 1
+ls_iterations = 1
+flight_speed = 5.0
+profile_duration_s = 4.7
+[tune]
+objective = "steady"
+channels = ["pitch_deg"]
+steady_after_s = 4.7
+overshoot_weight = 0.2
+[tune.batch]
+n = {a.winds}
+[tune.batch.ranges]
+wind_speed = [-7.0, -3.0]
+[tune.params]
+speed_profile = {{ init = {knots}, low = -10.0, high = 5.0 }}
+"""
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--links", type=int, default=4)
+    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
+    ap.add_argument("--dt", type=float, default=0.002)
+    ap.add_argument("--record-dt", type=float, default=0.02)
+    ap.add_argument("--winds", type=int, default=16)
+    ap.add_argument("--knots", type=int, default=8)
+    ap.add_argument("--run", action="store_true", help="also evaluate the gradient once (timed)")
+    a = ap.parse_args(argv)
+
+    import jax
+    import jax.numpy as jnp
+
+    from sweep import devices as dev
+    from sweep.space import expand
+    from sweep.study import parse_study
+    from sweep.tune.objective import make_objective
+    from sweep.tune.spec import parse_tune
+
+    study = parse_study(study_text(a))
+    spec = parse_tune(study)
+    obj = make_objective(study, spec, expand(study), None)
+    u = jnp.asarray(spec.init, jnp.float32)
+    t = time.perf_counter()
+    lowered = jax.jit(jax.value_and_grad(obj.loss)).lower(u)
+    lower_s = time.perf_counter() - t
+    t = time.perf_counter()
+    compiled = lowered.compile()
+    compile_s = time.perf_counter() - t
+    mem = compiled.memory_analysis()
+    out = {"links": a.links, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots,
+           "env_steps": int(round(a.duration / a.dt)) * a.winds, "trace_s": round(lower_s, 1),
+           "compile_s": round(compile_s, 1),
+           "temp_bytes": getattr(mem, "temp_size_in_bytes", None),
+           "argument_bytes": getattr(mem, "argument_size_in_bytes", None),
+           "output_bytes": getattr(mem, "output_size_in_bytes", None),
+           "versions": dev.versions(), "device": dev.describe(jax.devices())}
+    if a.run:
+        t = time.perf_counter()
+        loss, g = jax.block_until_ready(compiled(u))
+        out["step_s"] = round(time.perf_counter() - t, 1)
+        out["loss"] = float(loss)
+        out["grad_finite"] = bool(jnp.all(jnp.isfinite(g)))
+    out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps(out, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

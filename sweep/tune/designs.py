@@ -1,0 +1,155 @@
+"""The steady objective's outputs: the tuned design beside the model's baselines over the same batch of
+conditions (steady.csv, figures/steady.png, steady.json), the loss at batches of other seeds, and a study
+that runs the tuned design forward through `sweep run` (forward.toml).
+
+    steady.csv      one row per design: loss (the objective's reduction) and its mean and worst, residual
+                    swing, overshoot and settling time (mean and worst over the batch), unsettled conditions
+    steady.json     the table, the baselines' measurements (the tether's free swing), the tuned loss at the
+                    batch of the run's seed and of the next SEED_CHECKS seeds
+    forward.toml    [fixed] = the study's fixed values and the tuned ones, [[cases]] = the batch's conditions
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import pandas as pd
+
+from ..store import atomic_write_bytes
+from ..study import Study
+from .objective import Objective
+from .spec import TuneSpec
+from .steady import Key, batched_traced, condition_loss, design_metrics, design_row, reduce
+
+SEED_CHECKS = 3
+
+
+def nominal(traced: Mapping, ranges: Mapping[Key, tuple[float, float]]) -> dict:
+    """The configuration with every sampled value at the middle of its range."""
+    out = {k: np.array(v) for k, v in traced.items()}
+    for key, (lo, hi) in ranges.items():
+        if key.index:
+            out[key.param][key.index] = 0.5 * (lo + hi)
+        else:
+            out[key.param] = np.asarray(0.5 * (lo + hi), out[key.param].dtype)
+    return out
+
+
+def _toml(v) -> str:
+    """A TOML value of a number, bool, string or (nested) list of them (JSON's spelling is TOML's here)."""
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if isinstance(v, np.generic):
+        v = v.item()
+    return json.dumps(v)
+
+
+def forward_study(study: Study, spec: TuneSpec, best: Mapping[str, np.ndarray], batch: Mapping[Key, np.ndarray],
+                  base: Mapping[str, np.ndarray]) -> str:
+    """A study running the tuned values over the batch's conditions (one case each) with traces."""
+    lines = [f"# The tuned design of {study.name!r} over its batch of conditions: `sweep run` reproduces the",
+             "# tuned loss from these traces (sweep.tune.designs.forward_loss).",
+             f"model = {_toml(study.model.name)}", f"name = {_toml(study.name + '_forward')}",
+             f"precision = {_toml(study.precision)}", "", "[fixed]"]
+    in_cases = {key.param for key in batch}
+    lines += [f"{k} = {_toml(v)}" for k, v in study.fixed.items() if k not in in_cases]
+    lines += [f"{k} = {_toml(v)}" for k, v in best.items()]
+    n = len(next(iter(batch.values())))
+    for i in range(n):
+        lines += ["", "[[cases]]", f'case = "c{i:03d}"']
+        row = {}
+        for key, vals in batch.items():
+            if key.index:
+                arr = row.setdefault(key.param, np.array(base[key.param], dtype=float))
+                arr[key.index] = vals[i]
+            else:
+                row[key.param] = float(vals[i])
+        lines += [f"{k} = {_toml(v)}" for k, v in row.items()]
+    lines += ["", "[output]", "traces = true", ""]
+    return "\n".join(lines)
+
+
+def forward_loss(traces: pd.DataFrame, spec: TuneSpec, time: str) -> float:
+    """The steady loss from a `sweep run` traces table (one row per condition, long format)."""
+    import jax.numpy as jnp
+
+    wide = {c: np.stack([g.sort_values("step")[c].to_numpy() for _, g in traces.groupby("row")])
+            for c in (time, *spec.channels)}
+    losses = condition_loss({k: jnp.asarray(v) for k, v in wide.items()}, spec.channels, time,
+                            spec.extra.after_s, spec.extra.overshoot_weight)
+    return float(reduce(losses, spec.extra.robust))
+
+
+def design_figure(path: Path, nominal_traces: Mapping[str, dict], channel: str, time: str, after_s: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_v, ax_y) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for j, (label, tr) in enumerate(nominal_traces.items()):
+        style = dict(lw=2.0 if label == "tuned" else 1.1, color="k" if label == "tuned" else f"C{j}")
+        ax_v.plot(tr[time], tr["flight_ref_m_s"] if "flight_ref_m_s" in tr else np.nan * tr[time], label=label,
+                  **style)
+        ax_y.plot(tr[time], tr[channel], label=label, **style)
+    for ax in (ax_v, ax_y):
+        ax.axvline(after_s, color="0.6", lw=0.8, ls=":")
+    ax_v.set_ylabel("reference speed [m/s]")
+    ax_y.set_ylabel(channel)
+    ax_y.set_xlabel(f"{time}")
+    ax_v.legend(fontsize=8, ncol=3)
+    ax_v.set_title("designs at the batch's nominal condition (middle of every range)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best_p: np.ndarray) -> pd.DataFrame:
+    """Evaluate the tuned design and the baselines over the batch; write steady.csv, steady.json,
+    figures/steady.png and forward.toml. Returns the table."""
+    import jax
+    import jax.numpy as jnp
+
+    sim, steady, time = obj.sim, spec.extra, study.model.time_trace
+    one = jax.jit(lambda tr: sim.evaluate(tr).traces)
+    over_batch = jax.jit(lambda tr, vals: jax.vmap(lambda c: sim.evaluate(c).traces)(batched_traced(tr, vals)))
+
+    def host(traces):
+        return {k: np.asarray(v) for k, v in traces.items()}
+
+    tuned = {k: np.asarray(v) for k, v in sim.traced(jnp.asarray(best_p)).items()}
+    start = {k: np.asarray(v) for k, v in sim.traced(jnp.asarray(spec.init)).items()}
+    designs, info = {}, {}
+    if steady.baselines:
+        designs, info = study.model.tune_baselines(steady.baselines, nominal(start, steady.batch.ranges),
+                                                   lambda tr: host(one(tr)), spec.channels[0])
+    designs = {**{k: {**start, **v} for k, v in designs.items()}, "tuned": tuned}
+    unit = next((m.unit for m in study.model.traces if m.name == spec.channels[0]), "")
+    rows, at_nominal = [], {}
+    for label, traced in designs.items():
+        tr = host(over_batch(traced, steady.batch.draw()))
+        row = design_row(label, design_metrics(tr, spec.channels, time, steady.after_s, steady.overshoot_weight),
+                         steady.robust, unit.replace("/", "_") or "unit")
+        rows.append(row)
+        at_nominal[label] = host(one(nominal(traced, steady.batch.ranges)))
+    table = pd.DataFrame(rows)
+    seeds = {}
+    for s in range(steady.batch.seed, steady.batch.seed + 1 + SEED_CHECKS):
+        tr = host(over_batch(tuned, steady.batch.draw(s)))
+        losses = condition_loss({k: jnp.asarray(v) for k, v in tr.items()}, spec.channels, time, steady.after_s,
+                                steady.overshoot_weight)
+        seeds[str(s)] = float(reduce(losses, steady.robust))
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out / "steady.csv", table.to_csv(index=False).encode())
+    record = {"designs": json.loads(table.to_json(orient="records")), "baselines": info,
+              "loss_by_batch_seed": seeds, "robust": steady.robust, "steady_after_s": steady.after_s,
+              "batch": {str(k): list(v) for k, v in steady.batch.ranges.items()}, "n": steady.batch.n}
+    atomic_write_bytes(out / "steady.json", json.dumps(record, indent=1).encode())
+    (out / "figures").mkdir(exist_ok=True)
+    design_figure(out / "figures" / "steady.png", at_nominal, spec.channels[0], time, steady.after_s)
+    best_values = {name: tuned[name] for name, _ in (spec.element_of(i) for i in range(len(spec.names)))}
+    text = forward_study(study, spec, best_values, steady.batch.draw(), start)
+    atomic_write_bytes(out / "forward.toml", text.encode())
+    return table

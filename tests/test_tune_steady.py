@@ -1,0 +1,146 @@
+"""The steady objective (sweep/tune/steady.py) on a tiny tether: its gradient against central finite
+differences on the speed-profile knots, the design table's measures, its bad inputs; the whole design run
+forward through `sweep run` (slow)."""
+import json
+
+import numpy as np
+import pytest
+
+from sweep.errors import InputError
+from sweep.space import expand
+from sweep.study import parse_study
+from sweep.tune.spec import parse_tune
+
+TINY = """
+model = "tether"
+name = "tiny_steady"
+[fixed]
+n_links = 1
+branch_links = 1
+n_branches = 3
+dt_s = 0.002
+eq_timeconst_s = 0.005
+eq_dmax = 0.99
+duration_s = 1.2
+record_dt_s = 0.02
+final_window_s = 0.4
+solver_iterations = 1
+ls_iterations = 1
+flight_speed = 2.0
+profile_duration_s = 0.6
+[tune]
+objective = "steady"
+channels = ["pitch_deg"]
+steady_after_s = 0.6
+overshoot_weight = 0.5
+learning_rate = 0.2
+steps = 1
+[tune.batch]
+n = 2
+[tune.batch.ranges]
+wind_speed = [-3.0, -1.0]
+[tune.params]
+speed_profile = { init = [-2.0, -1.0, -0.5], low = -5.0, high = 5.0 }
+"""
+
+
+@pytest.fixture(scope="module")
+def objective():
+    from sweep.tune.objective import make_objective
+
+    study = parse_study(TINY)
+    spec = parse_tune(study)
+    return spec, make_objective(study, spec, expand(study), None)
+
+
+def test_gradient_matches_central_differences_on_the_knots(objective):
+    import jax
+    import jax.numpy as jnp
+
+    spec, obj = objective
+    u = jnp.asarray(spec.init, jnp.float32) + jnp.asarray([0.3, -0.2, 0.1], jnp.float32)
+    loss, g = jax.jit(jax.value_and_grad(obj.loss))(u)
+    f = jax.jit(obj.loss)
+    h = 0.02
+    fd = np.array([(float(f(u.at[i].add(h))) - float(f(u.at[i].add(-h)))) / (2 * h) for i in range(3)])
+    g = np.asarray(g)
+    assert np.isfinite(float(loss)) and np.all(np.isfinite(g))
+    assert np.abs(g).max() > 1e-3                      # the knots move the loss
+    np.testing.assert_allclose(g, fd, rtol=0.05, atol=0.02 * np.abs(fd).max())
+
+
+def test_design_metrics_of_a_known_trace():
+    from sweep.tune.steady import design_metrics
+
+    t = np.tile(np.arange(0, 10.0, 0.1), (2, 1))
+    y = np.where(t < 4.0, 5.0, 1.0 + 2.0 * np.exp(-(t - 4.0)) * np.cos(3.0 * (t - 4.0)))
+    y[1] = 1.0
+    m = design_metrics({"t_s": t, "y": y}, ["y"], "t_s", 4.0, 0.0)
+    y_ss = y[0, -20:].mean()                          # the steady value: the mean of the last 20 %
+    dev = np.abs(y[0] - y_ss)
+    assert m["overshoot"][0] == pytest.approx(dev[40:].max(), rel=1e-5) and m["overshoot"][1] == 0.0
+    assert m["residual"][0] == pytest.approx(np.sqrt(np.mean(dev[40:] ** 2)), rel=1e-5)
+    assert m["residual"][1] == 0.0 and m["settling_time_s"][1] == 0.0
+    last_out = t[0][np.flatnonzero(dev > 0.5)[-1]]
+    assert m["settling_time_s"][0] == pytest.approx(last_out + 0.1)
+    assert m["loss"][0] == pytest.approx(np.mean(dev[40:] ** 2), rel=1e-5)
+
+
+@pytest.mark.parametrize("change, message", [
+    (("[tune.batch]\nn = 2\n", "[tune.batch]\nn = 0\n"), "n = 0"),
+    (('robust = "mean"\n', 'robust = "median"\n'), "robust = 'median'"),
+    (("wind_speed = [-3.0, -1.0]", "n_links = [1.0, 2.0]"), "static"),
+    (("wind_speed = [-3.0, -1.0]", '"schedule[0][5]" = [0.0, 1.0]'), "shape"),
+    (("wind_speed = [-3.0, -1.0]", '"speed_profile[0]" = [0.0, 1.0]'), "both tuned and sampled"),
+    (("wind_speed = [-3.0, -1.0]", "wind_speed = [-300.0, -1.0]"), "wind_speed"),
+    (('channels = ["pitch_deg"]\n', 'channels = ["pitch_deg"]\nbaselines = ["zvdd"]\n'), "zvdd"),
+    (("[tune.batch]\nn = 2\n[tune.batch.ranges]\nwind_speed = [-3.0, -1.0]\n", ""), r"needs a \[tune.batch\]"),
+])
+def test_bad_steady_input(change, message):
+    text = TINY.replace('overshoot_weight = 0.5\n', 'overshoot_weight = 0.5\nrobust = "mean"\n')
+    assert change[0] in text
+    with pytest.raises(InputError, match=message):
+        parse_tune(parse_study(text.replace(*change)))
+
+
+def test_steady_keys_belong_to_the_steady_objective():
+    text = TINY.replace('objective = "steady"', 'objective = "settle"')
+    with pytest.raises(InputError, match="belong to objective = 'steady'"):
+        parse_tune(parse_study(text))
+
+
+def test_batch_elements_and_seeds():
+    text = TINY.replace("wind_speed = [-3.0, -1.0]", 'wind_speed = [-3.0, -1.0]\n"schedule[0][2]" = [-1.0, 0.0]')
+    spec = parse_tune(parse_study(text))
+    batch = spec.extra.batch
+    a, b = batch.draw(), batch.draw(1)
+    assert [str(k) for k in a] == ["wind_speed", "schedule[0][2]"]
+    for k in a:
+        lo, hi = batch.ranges[k]
+        assert np.all((a[k] >= lo) & (a[k] <= hi)) and not np.array_equal(a[k], b[k])
+    again = batch.draw()
+    for k in a:                                      # the same seed draws the same batch
+        np.testing.assert_array_equal(a[k], again[k])
+
+
+@pytest.mark.slow
+def test_the_tuned_design_runs_forward_through_sweep_run_to_the_tuned_loss(tmp_path):
+    """sweep tune writes forward.toml (the tuned values, the batch as cases); `sweep run` of it gives the
+    best loss of the history again (another compiled program: the batched forward path)."""
+    import sweep
+    from sweep.study import load_study
+    from sweep.tune import tune
+    from sweep.tune.designs import forward_loss
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY.replace('channels = ["pitch_deg"]\n', 'channels = ["pitch_deg"]\nbaselines = ["step", "ramp"]\n'))
+    out = tmp_path / "tuned"
+    tune(path, out, progress=False)
+    best = json.loads((out / "best.json").read_text())
+    table = (out / "steady.csv").read_text()
+    assert table.splitlines()[0].startswith("design,loss") and "ramp" in table and "tuned" in table
+    run_out = tmp_path / "forward"
+    sweep.run(out / "forward.toml", out=run_out, progress=False, figures=False, report=False)
+    spec = parse_tune(load_study(path))
+    got = forward_loss(sweep.load_traces(run_out), spec, "t_s")
+    assert got == pytest.approx(best["best_loss"], rel=1e-4)
