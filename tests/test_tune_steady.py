@@ -121,6 +121,16 @@ def test_batch_elements_and_seeds():
     again = batch.draw()
     for k in a:                                      # the same seed draws the same batch
         np.testing.assert_array_equal(a[k], again[k])
+    import jax
+    import jax.numpy as jnp
+
+    from sweep.tune.steady import batched_traced
+
+    assert len(jax.tree.leaves(a)) == 2              # a dict of two ranges flattens (its keys are ordered)
+    base = {"wind_speed": jnp.float32(0.0), "schedule": jnp.zeros((1, 3), jnp.float32)}
+    tr = batched_traced(base, a)
+    np.testing.assert_allclose(np.asarray(tr["schedule"][:, 0, 2]), a[next(k for k in a if k.index)], rtol=1e-6)
+    assert tr["schedule"].shape == (2, 1, 3) and np.all(np.asarray(tr["schedule"][:, 0, :2]) == 0)
 
 
 @pytest.mark.slow
