@@ -1,6 +1,7 @@
 """Cost of one gradient of the steady objective (sweep tune, objective = "steady"): compile seconds, the
-compiled program's memory (XLA's buffer assignment: arguments, outputs, temporaries) and, with --run, the
-seconds of one evaluation and the process's peak resident memory.
+compiled program's memory (XLA's buffer assignment: arguments, outputs, temporaries), the process's peak
+resident memory (the compiler's included) and, with --run, the seconds of one evaluation; wall and CPU
+seconds of each.
 
     python bench/bench_steady.py                       # 4 links, 20 s at dt 2 ms, 16 winds: compile + memory
     python bench/bench_steady.py --run                 # ... and one value_and_grad
@@ -16,6 +17,13 @@ import json
 import resource
 import sys
 import time
+
+
+def cpu_s() -> float:
+    """CPU seconds of this process so far (all threads: XLA compiles and runs on several): on a shared
+    machine the wall time depends on the others' load, the CPU time much less."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 def study_text(a) -> str:
@@ -76,24 +84,24 @@ def main(argv=None) -> int:
     spec = parse_tune(study)
     obj = make_objective(study, spec, expand(study), None)
     u = jnp.asarray(spec.init, jnp.float32)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), cpu_s()
     lowered = jax.jit(jax.value_and_grad(obj.loss)).lower(u)
-    lower_s = time.perf_counter() - t
-    t = time.perf_counter()
+    lower_s, lower_cpu = time.perf_counter() - t, cpu_s() - c
+    t, c = time.perf_counter(), cpu_s()
     compiled = lowered.compile()
-    compile_s = time.perf_counter() - t
+    compile_s, compile_cpu = time.perf_counter() - t, cpu_s() - c
     mem = compiled.memory_analysis()
     out = {"links": a.links, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots,
            "env_steps": int(round(a.duration / a.dt)) * a.winds, "trace_s": round(lower_s, 1),
-           "compile_s": round(compile_s, 1),
+           "trace_cpu_s": round(lower_cpu, 1), "compile_s": round(compile_s, 1), "compile_cpu_s": round(compile_cpu, 1),
            "temp_bytes": getattr(mem, "temp_size_in_bytes", None),
            "argument_bytes": getattr(mem, "argument_size_in_bytes", None),
            "output_bytes": getattr(mem, "output_size_in_bytes", None),
            "versions": dev.versions(), "device": dev.describe(jax.devices())}
     if a.run:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), cpu_s()
         loss, g = jax.block_until_ready(compiled(u))
-        out["step_s"] = round(time.perf_counter() - t, 1)
+        out["step_s"], out["step_cpu_s"] = round(time.perf_counter() - t, 1), round(cpu_s() - c, 1)
         out["loss"] = float(loss)
         out["grad_finite"] = bool(jnp.all(jnp.isfinite(g)))
     out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024

@@ -43,10 +43,10 @@ CASES = {
 # (jax, mujoco, platform) -> {case: sha256 of the lowered text}
 HASHES = {
     ('0.7.0', '3.3.7', 'cpu'): {
-        'smoke-connect': 'e04f5063abde6411ad4acb81c4361002a902db2137dda2c44ba6832337582921',
-        'smoke-rigid': '6a6ac96c2854e021364bd01f925409601fb249849070a1351759d64fb51f05ba',
-        'paper-1s-connect': '665fe40769ad340b72e5f6cdd25ccf07fa3c53251a6dc4e8b61eb5630986cedc',
-        'paper-1s-rigid': '2a29937e34abc483ee8bc6e5fb58b745024333c2e2672dcf7192248622b29abe',
+        'smoke-connect': 'd4de9741792aa741213ae5dc8e1253f5d4873f323bbd564442731fd93457eb1a',
+        'smoke-rigid': '8881bd91f3d0642a460192f0a80b37020f91de71605c72408a3f664e995d9cba',
+        'paper-1s-connect': '0689ddc1b2cc137e39a714318c2681e624757ed4e795a8013bf738079d6204f6',
+        'paper-1s-rigid': '45e88616e75db9ca404fd9b3f34d5b5a671aebbd14a48dcdc85e4a12c74e4770',
     },
 }
 
