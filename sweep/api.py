@@ -1,9 +1,8 @@
 """`sweep.run(study)`: plan, execute and store a study; returns the metrics table."""
 from __future__ import annotations
 
-import signal
+import os
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,15 +10,16 @@ from pathlib import Path
 import pandas as pd
 
 from . import devices as dev
+from . import signals
 from .errors import InputError, Interrupted, RunError
-from .model import DIVERGED
+from .model import DIVERGED, ParamError
 from .plan import TracedRows, chunk_name, choose_chunk_size, make_buckets
 from .progress import Progress
 from .provenance import code_fingerprint
 from .resume import Carried, carry_over, mode_of, reconcile, verify_carried
-from .space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS, expand
-from .store import (FORMAT, Store, check_out_path, git_commit, now, only_leftovers, read_manifest,
-                    suggest_output, table_hash)
+from .space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS, expand, table_size
+from .store import (FORMAT, MANIFEST, REPORT, Store, check_out_path, git_commit, now,
+                    only_leftovers, read_manifest, refuse_links, suggest_output, table_hash, write_failed)
 from .study import Study, as_study, quiet_import
 
 
@@ -35,11 +35,65 @@ def trace_rows(study: Study, n: int) -> TracedRows:
     return TracedRows(min(int(study.traces), n))
 
 
+def check_out_arg(out, name: str = "out") -> None:
+    if out is not None and not isinstance(out, (str, os.PathLike)):
+        raise InputError(f"{name} = {str(out)[:60]!r} ({type(out).__name__}) must be a path (str or "
+                         f"os.PathLike) of an output directory")
+
+
+def check_run_args(**args) -> None:
+    """The types `sweep.run` takes, checked as the CLI's parser checks its options (force="no" is a str,
+    not a yes)."""
+    for name in ("force", "progress", "figures", "report", "allow_changed_code"):
+        if name in args and not isinstance(args[name], bool):
+            raise InputError(f"{name} = {str(args[name])[:60]!r} ({type(args[name]).__name__}) must be True or "
+                             f"False")
+    if "resume" in args and not (args["resume"] is None or isinstance(args["resume"], bool)):
+        raise InputError(f"resume = {str(args['resume'])[:60]!r} must be None (whatever the folder holds), True "
+                         f"(only resume) or False (only a fresh start)")
+    if args.get("device") not in (None, "cpu", "gpu"):
+        raise InputError(f"device = {str(args['device'])[:60]!r} must be None, 'cpu' or 'gpu'")
+    check_out_arg(args.get("out"))
+
+
+# a table row in memory while it is built: 8 bytes per column, the config_id (a 16-character str object and
+# its 64-byte text form on the way), and a copy of every column when the frame is assembled
+TABLE_ROW_BYTES = 160
+
+
+def available_memory_bytes() -> int | None:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_table_memory(study: Study, n: int) -> None:
+    """Refuse, with the numbers, a table that cannot be built in this machine's memory."""
+    need = n * (2 * 8 * (len(study.model.params) + 2) + TABLE_ROW_BYTES)
+    avail = available_memory_bytes()
+    if avail is not None and need > avail:
+        raise InputError(f"{study.path}: the sweep has {n:,} rows; building its table needs about "
+                         f"{need / 1e9:,.1f} GB of memory and this machine has {avail / 1e9:,.1f} GB available; "
+                         f"shrink the sweep or split it into several studies")
+
+
 def prepare(study, out=None, *, max_rows=DEFAULT_MAX_ROWS, overrides=None):
     """Everything about the study that can fail on bad input, before any compute or write."""
+    check_out_arg(out)
     study = as_study(study, overrides)
     if max_rows is not None and (not isinstance(max_rows, int) or isinstance(max_rows, bool) or max_rows < 1):
         raise InputError(f"max_rows = {max_rows!r} must be a positive integer")
+    n = table_size(study)
+    if n <= (max_rows or DEFAULT_MAX_ROWS):
+        check_table_memory(study, n)
     table = expand(study, max_rows=max_rows or DEFAULT_MAX_ROWS)
     out = check_out_path(Path(out)) if out is not None else default_out(study)
     return study, table, out
@@ -63,6 +117,8 @@ class RunContext:
     repairs: list = field(default_factory=list)
     totals: dict = field(default_factory=lambda: {"rows_new": 0, "rows_resumed": 0, "compile_s": 0.0,
                                                    "run_s": 0.0})
+    phase: str = "compute"  # then "finish", "figures", "report", "done": what a stop message reports
+    steps: list = field(default_factory=list)  # the steps after the rows this run still has to do
 
     def pending(self) -> list[tuple]:
         """(bucket, chunk index) of every chunk not done yet."""
@@ -81,6 +137,7 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
     carry its rows over to a changed study), choose chunk sizes, write the manifest. Nothing is computed
     yet; the caller must end with finish() or abort()."""
     t_start = time.perf_counter()
+    check_run_args(out=out, resume=resume, force=force, device=device, allow_changed_code=allow_changed_code)
     if chunk is not None and (not isinstance(chunk, int) or isinstance(chunk, bool) or chunk < 1):
         raise InputError(f"chunk = {chunk!r} must be a positive integer (configurations per chunk)")
     study, table, out = prepare(study, out, max_rows=max_rows, overrides=overrides)
@@ -105,7 +162,7 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
         store.clean_leftovers()
         ctx = _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_start)
     except BaseException:
-        store.unlock()
+        store._remove_created()  # a folder this run created and wrote no manifest into is removed; unlocks
         raise
     return ctx
 
@@ -119,6 +176,7 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
         store.manifest = previous
         carried = carry_over(store, previous, table, traces, has_traces, gen=len(versions))
     elif mode == "resume":
+        store.manifest = previous
         carried = verify_carried(store, previous)
     else:
         carried = Carried()
@@ -133,8 +191,8 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
     for b, prog in zip(buckets, programs):
         b.chunk_size = prev_sizes.get(b.index) or choose_chunk_size(
             len(b.rows), prog.bytes_per_config, budget, len(devices), chunk)
-    chunks, repairs, delete = reconcile(store, buckets, table, traces, has_traces,
-                                        (previous or {}).get("chunks", {}) if mode == "resume" else {})
+    chunks, chunk_ids, repairs, delete = reconcile(store, buckets, table, traces, has_traces,
+                                                   (previous or {}).get("chunks", {}) if mode == "resume" else {})
     repairs = carried.repairs + repairs
     run_info = {"started_at": now(), "mode": mode, "git_commit": git_commit(Path(__file__).resolve().parent),
                 "fingerprint": fingerprint, "device": dev.describe(devices), "repairs": repairs}
@@ -157,6 +215,9 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
         "carried": {"rows": len(carried.ids), "dropped": carried.dropped, "chunks": sorted(carried.chunks)},
         "columns": column_docs(model),
         "figures": (previous or {}).get("figures", []),
+        "report": (previous or {}).get("report"),
+        "steps": dict((previous or {}).get("steps", {})) if mode == "resume" else {},
+        "chunk_ids": {**carried.ids_digests, **chunk_ids},
         "chunks": {**carried.chunks, **chunks},
     }
     store.begin(manifest)
@@ -183,47 +244,120 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
 def abort(ctx: RunContext, err: BaseException | None = None) -> str:
     """A run that stops early: say what is kept, release the lock."""
     saved = (f"{ctx.rows_saved():,} of {len(ctx.table):,} rows are saved in {str(ctx.store.out)!r}")
-    if isinstance(err, RunError):
-        err.saved = f"{saved}; fix the cause (free space, permissions) and rerun the same command to resume"
+    if isinstance(err, RunError) and not err.saved:
+        todo = "resume" if ctx.rows_saved() < len(ctx.table) else f"draw {_steps_text(ctx.steps)}"
+        err.saved = f"{saved}; fix the cause (free space, permissions) and rerun the same command to {todo}"
     ctx.store.unlock()
     return saved
 
 
+STEP_WORDS = {"figures": "the figures", "report": "the report"}
+
+
+def _steps_text(steps) -> str:
+    return " and ".join(STEP_WORDS[s] for s in steps) or "finish the run"
+
+
+def wanted_steps(ctx: RunContext, figures: bool, report: bool) -> list[str]:
+    return [s for s, want in (("figures", figures and bool(ctx.study.figures)), ("report", report)) if want]
+
+
+def _step_undone(ctx: RunContext, step: str) -> bool:
+    """Is a step after the rows still to do (never drawn, stopped or failed while drawing, files gone)?"""
+    m, store = ctx.store.manifest, ctx.store
+    if step == "figures":
+        files_there = all((store.figures_dir / f).is_file() for f in m.get("figures", []))
+        return m.get("steps", {}).get("figures", "done" if m.get("figures") else "pending") != "done" \
+            or not files_there
+    return m.get("steps", {}).get("report", "done" if m.get("report") else "pending") != "done" \
+        or not (store.out / REPORT).is_file()
+
+
 def finish(ctx: RunContext, figures: bool = True, report: bool = False) -> pd.DataFrame:
+    """The steps after the last chunk, each recorded in the manifest before and after it, so that a run
+    stopped (or failing: a full disk) while drawing its figures or report draws them on the next run."""
     try:
         m = ctx.store.manifest
+        ctx.phase = "finish"
+        wanted = wanted_steps(ctx, figures, report)
         complete_before = ctx.was_complete and not ctx.totals["rows_new"] and not ctx.repairs
+        steps = m.setdefault("steps", {})
+        if not complete_before:
+            steps.update({s: "pending" for s in wanted})
+        ctx.steps = [s for s in wanted if not complete_before or _step_undone(ctx, s)]
         if not complete_before:
             m["finished_at"] = now()
             m["timing"] = {**ctx.totals, "wall_s": round(time.perf_counter() - ctx.t_start, 3)}
             ctx.store.save_manifest(indent=1)
+        signals.check()
         df = ctx.store.load_metrics()
-        have_figs = all((ctx.store.figures_dir / f).is_file() for f in m.get("figures", []))
-        redraw = not complete_before or not have_figs
-        if figures and ctx.study.figures and redraw:
-            make_figures(ctx.study, ctx.store, df)
-        if report and (redraw or not (ctx.store.out / "report.html").is_file()):
-            from .report import write_report
+        redrawn = list(ctx.steps)
+        for step in list(ctx.steps):
+            ctx.phase = step
+            if steps.get(step) != "pending":
+                steps[step] = "pending"
+                ctx.store.save_manifest(indent=1)
+            if step == "figures":
+                failed = make_figures(ctx.study, ctx.store, df)
+                steps["figures"] = "failed" if failed else "done"
+            else:
+                from .report import write_report
 
-            write_report(ctx.store, df)
+                write_report(ctx.store, df)
+                m["report"] = REPORT
+                steps["report"] = "done"
+            ctx.store.save_manifest(indent=1)
+            ctx.steps.remove(step)
+            signals.check()
+        ctx.phase = "done"
         if complete_before:
-            print(f"sweep: {str(ctx.store.out)!r} is already complete ({len(df):,} rows of this study version); "
-                  f"nothing to compute (--force recomputes every row)", file=sys.stderr)
+            drew = f"; drew {_steps_text(redrawn)}, which an earlier run left undone" if redrawn else \
+                "; nothing to compute (--force recomputes every row)"
+            print(f"sweep: {str(ctx.store.out)!r} is already complete ({len(df):,} rows of this study version)"
+                  f"{drew}", file=sys.stderr)
         else:
             summary(df, ctx.totals, time.perf_counter() - ctx.t_start, ctx.devices, ctx.store.out)
     except BaseException as e:
-        abort(ctx, e)
+        if not isinstance(e, KeyboardInterrupt):
+            abort(ctx, e)
         raise
     ctx.store.unlock()
     return df
 
 
-class _Terminated(BaseException):
-    pass
+def stop_message(stop: signals.Stopped, ctx: RunContext | None, out: Path | None) -> str:
+    """The one line of a stopped run: what is saved, truthfully for the moment it stopped, and how to go on."""
+    head = f"sweep: stopped by {stop.name}"
+    if ctx is None:
+        on_disk = _rows_on_disk(out) if out is not None else None
+        if on_disk is None:
+            return f"{head} before the run started: no row was computed or written"
+        done, n = on_disk
+        return (f"{head} while planning; {done:,} of {n:,} rows are saved in {str(out)!r} (from earlier runs); "
+                f"rerun the same command to resume")
+    saved, n = ctx.rows_saved(), len(ctx.table)
+    where = str(ctx.store.out)
+    if saved < n:
+        return f"{head}; {saved:,} of {n:,} rows are saved in {where!r}; rerun the same command to resume"
+    left = ctx.steps
+    when = {"compute": "after the last chunk", "finish": "after the last chunk", "figures": "while drawing the "
+            "figures", "report": "while writing the report", "done": "at the end"}[ctx.phase]
+    if not left:
+        return f"{head} {when}; all {n:,} rows are saved in {where!r}; nothing is missing"
+    verb = "is" if len(left) == 1 else "are"
+    return (f"{head} {when}; all {n:,} rows are saved in {where!r}; {_steps_text(left)} {verb} not drawn yet: "
+            f"rerun the same command to draw {'it' if len(left) == 1 else 'them'}")
 
 
-def _on_sigterm(signum, frame):
-    raise _Terminated()
+def _rows_on_disk(out: Path) -> tuple[int, int] | None:
+    """(rows saved, rows of the table) by the manifest in out, None where there is none to read."""
+    try:
+        if not (Path(out) / MANIFEST).is_file():
+            return None
+        m = read_manifest(out)
+    except (InputError, OSError):
+        return None
+    return sum(c.get("rows", 0) for c in m["chunks"].values() if c["state"] == "done"), m["n_rows"]
 
 
 def run(study, out=None, *, overrides=None, resume: bool | None = None, force: bool = False,
@@ -238,13 +372,54 @@ def run(study, out=None, *, overrides=None, resume: bool | None = None, force: b
     An earlier run of the same study in <out> is resumed after verifying its parts; of a changed version
     of the study (same name), every row whose config_id is unchanged is kept and only the new rows are
     computed. resume=True accepts only the first case (an InputError otherwise: nothing to resume there),
-    resume=False only an empty out. force=True deletes the files the engine wrote there (nothing else)
-    and recomputes all.
-    Ctrl-C / SIGTERM raise sweep.Interrupted after saving every finished chunk."""
-    ctx = start(study, out, resume=resume, force=force, chunk=chunk, device=device, max_rows=max_rows,
-                allow_changed_code=allow_changed_code, overrides=overrides)
-    main_thread = threading.current_thread() is threading.main_thread()
-    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
+    resume=False only an empty out. force=True deletes the files the engine's manifest there lists (nothing
+    else) and recomputes all. A study without a name (a dict or text) is named by its content.
+    Ctrl-C / SIGTERM at any moment raise sweep.Interrupted (exit code 130 / 143, a message that says what is
+    saved): finished chunks are kept; figures or a report it stopped are drawn by the next run."""
+    check_run_args(out=out, resume=resume, force=force, device=device, progress=progress, figures=figures,
+                   report=report, allow_changed_code=allow_changed_code)
+    installed = signals.install()
+    ctx = None
+    try:
+        ctx = start(study, out, resume=resume, force=force, chunk=chunk, device=device, max_rows=max_rows,
+                    allow_changed_code=allow_changed_code, overrides=overrides)
+        ctx.steps = wanted_steps(ctx, figures, report)
+        signals.check()
+        _compute(ctx, progress)
+        signals.check()
+        df = finish(ctx, figures, report)
+        signals.check()
+        return df
+    except Interrupted:
+        raise
+    except KeyboardInterrupt as e:
+        signals.handling()
+        stop = e if isinstance(e, signals.Stopped) else (signals.received() or signals.Stopped(2))
+        if ctx is not None and ctx.store.locked:
+            try:  # the signal may have landed between a chunk's parts and its manifest entry: record it now
+                ctx.store.save_manifest()
+            except (RunError, OSError):
+                pass
+            abort(ctx, e)
+        raise Interrupted(stop.exit_code, stop_message(stop, ctx, _out_of(ctx, study, out))) from None
+    finally:
+        if installed:
+            signals.uninstall()
+
+
+def _out_of(ctx, study, out) -> Path | None:
+    if ctx is not None:
+        return ctx.store.out
+    if out is not None:
+        return Path(out)
+    try:
+        return default_out(as_study(study))
+    except (InputError, ParamError, OSError, TypeError, ValueError):
+        return None
+
+
+def _compute(ctx: RunContext, progress: bool) -> None:
+    """Every pending chunk, bucket by bucket; a stop or failure leaves every finished chunk saved."""
     try:
         from .runner import BucketRunner  # imports jax: after configure()
 
@@ -259,22 +434,10 @@ def run(study, out=None, *, overrides=None, resume: bool | None = None, force: b
                     _run_bucket(ctx, b, runner, todo, prog)
         finally:
             prog.close()
-    except (KeyboardInterrupt, _Terminated) as e:
-        try:  # the signal may have landed between a chunk's parts and its manifest entry: record it now
-            ctx.store.save_manifest()
-        except (RunError, OSError):
-            pass
-        saved = abort(ctx, e)
-        term = isinstance(e, _Terminated)
-        raise Interrupted(143 if term else 130, f"sweep: stopped by {'SIGTERM' if term else 'Ctrl-C'}; {saved}; "
-                          f"rerun the same command to resume") from None
     except BaseException as e:
-        abort(ctx, e)
+        if not isinstance(e, KeyboardInterrupt):
+            abort(ctx, e)
         raise
-    finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, old_term)
-    return finish(ctx, figures, report)
 
 
 def _run_bucket(ctx: RunContext, b, runner, todo: list[int], prog: Progress) -> None:
@@ -290,9 +453,11 @@ def _run_bucket(ctx: RunContext, b, runner, todo: list[int], prog: Progress) -> 
         launched = runner.launch_chunk(ctx.table, b.chunk_rows(c), b.chunk_size)
         if pending is not None:
             device_free_at = _store_chunk(ctx, b, runner, *pending, prog, device_free_at)
+            signals.check()
         pending = (c, launched)
     if pending is not None:
         _store_chunk(ctx, b, runner, *pending, prog, device_free_at)
+        signals.check()
     prog.end_bucket()
     dev.mark_compiled([key])
 
@@ -332,26 +497,42 @@ def column_docs(model) -> dict:
             "status": {str(k): v for k, v in model.status_codes.items()} | {DIVERGED: "non-finite metric"}}
 
 
-def make_figures(study: Study, store: Store, metrics: pd.DataFrame) -> list[Path]:
+def make_figures(study: Study, store: Store, metrics: pd.DataFrame) -> list[str]:
     """The study's figures, from its model's registry; the manifest lists every file they wrote (the only
-    figures --force may delete)."""
+    figures --force may delete). Returns the names of the figures that failed with a bug of their own (the
+    run goes on, the next run tries them again); a figure that cannot be written (a full disk, a read-only
+    folder) is a RunError."""
     registry = study.model.figure_functions()
     fig_dir = store.figures_dir
-    fig_dir.mkdir(exist_ok=True)
+    refuse_links(store.out)
+    try:
+        fig_dir.mkdir(exist_ok=True)
+    except OSError as e:
+        raise write_failed(fig_dir, e) from None
     before = {f.name: f.stat().st_mtime_ns for f in fig_dir.iterdir() if f.is_file()}
     traces = store.load_traces()
     made: list[Path] = []
-    for name in study.figures:
-        try:
-            made += [Path(p) for p in (registry[name](store.out, metrics, traces) or [])]
-        except Exception as e:  # a figure bug must not cost the run: the data is saved and verified
-            print(f"sweep: figure {name!r} of model {study.model.name!r} failed "
-                  f"({e.__class__.__name__}: {str(e)[:200]}); the results are saved", file=sys.stderr)
-    written = {f.name for f in fig_dir.iterdir() if f.is_file() and before.get(f.name) != f.stat().st_mtime_ns}
-    written |= {p.name for p in made if p.parent.resolve() == fig_dir.resolve()}
-    store.manifest["figures"] = sorted(set(store.manifest.get("figures", [])) | written)
-    store.save_manifest(indent=1)
-    return made
+    failed: list[str] = []
+
+    def record() -> None:
+        written = {f.name for f in fig_dir.iterdir() if f.is_file() and before.get(f.name) != f.stat().st_mtime_ns}
+        written |= {p.name for p in made if p.parent.resolve() == fig_dir.resolve()}
+        store.manifest["figures"] = sorted(set(store.manifest.get("figures", [])) | written)
+
+    try:
+        for name in study.figures:
+            try:
+                made += [Path(p) for p in (registry[name](store.out, metrics, traces) or [])]
+            except OSError as e:
+                raise write_failed(Path(e.filename) if e.filename else fig_dir / name, e) from None
+            except Exception as e:  # a figure bug must not cost the run: the data is saved and verified
+                failed.append(name)
+                print(f"sweep: figure {name!r} of model {study.model.name!r} failed "
+                      f"({e.__class__.__name__}: {str(e)[:200]}); the results are saved", file=sys.stderr)
+            signals.check()
+    finally:
+        record()  # also for a figure cut short: a half-written file is the engine's to redraw or delete
+    return failed
 
 
 def summary(df: pd.DataFrame, totals: dict, wall_s: float, devices, out: Path) -> None:
@@ -365,6 +546,9 @@ def summary(df: pd.DataFrame, totals: dict, wall_s: float, devices, out: Path) -
 
 def open_run(out) -> Store:
     """The store of a finished or partial run, its manifest checked; a clear error for anything else."""
+    if out is None:
+        raise InputError("out = None: give the output directory of a run (str or os.PathLike)")
+    check_out_arg(out)
     out = check_out_path(Path(out))
     if not out.is_dir():
         raise InputError(f"{str(out)!r} does not exist{suggest_output(out)}" if not out.exists()
@@ -387,7 +571,8 @@ def _warn_damaged(out, damaged: dict) -> None:
 
 
 def load(out) -> pd.DataFrame:
-    """The metrics table of a finished or partial run (verified parts only)."""
+    """The metrics table of a finished or partial run (verified parts only); a run with no finished chunk
+    gives no rows and the declared columns."""
     damaged: dict = {}
     df = open_run(out).load_metrics(damaged)
     _warn_damaged(out, damaged)

@@ -7,7 +7,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .errors import USER_ERRORS, Interrupted, describe
+from . import signals  # the standard library only: installed before anything heavy is imported
 
 EPILOG_RUN = """overrides (Hydra-like, validated like the file; the manifest stores the effective study):
   grid.damping=1,5,20        a grid (comma list or TOML [1, 5, 20]); moves the parameter out of [fixed]
@@ -78,6 +78,32 @@ def _study_args(p) -> None:
 
 
 def main(argv=None) -> int:
+    """The command line; Ctrl-C and SIGTERM at any moment end with one line and exit 130 / 143."""
+    installed = signals.install()
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as e:  # before the command's own handling began (imports, parsing)
+        return _stopped(e, argv)
+    finally:
+        if installed:
+            signals.uninstall()
+
+
+def _stopped(e: KeyboardInterrupt, argv) -> int:
+    signals.handling()
+    stop = e if isinstance(e, signals.Stopped) else (signals.received() or signals.Stopped(2))
+    cmd = next((a for a in (sys.argv[1:] if argv is None else argv) if not str(a).startswith("-")), "")
+    what = {"run": "before the run started: no row was computed or written", "tune": "",
+            "report": "; report.html is not rewritten (the one before, if any, is unchanged)"}.get(
+        str(cmd), "; nothing was written")
+    sep = " " if what.startswith("before") else ""
+    print(f"sweep: stopped by {stop.name}{sep}{what}", file=sys.stderr)
+    return stop.exit_code
+
+
+def _main(argv) -> int:
+    from .errors import USER_ERRORS, Interrupted, describe
+
     ap = _parser()
     args, extra = ap.parse_known_args(argv)
     if extra:  # overrides after an option (`run x.toml --out o grid.a=1`) are left over by argparse
@@ -87,16 +113,17 @@ def main(argv=None) -> int:
         args.overrides = [*args.overrides, *extra]
     warnings.filterwarnings("ignore", message="Failed to import warp")
     try:
-        return _dispatch(args)
+        rc = _dispatch(args)
+        signals.check()  # a signal a callback swallowed still ends the command as stopped
+        return rc
     except USER_ERRORS as e:
         print(describe(e), file=sys.stderr)
         return 2
     except Interrupted as e:
         print(e.message, file=sys.stderr)
         return e.exit_code
-    except KeyboardInterrupt:
-        print("sweep: stopped by Ctrl-C before any row was computed; rerun the same command to start", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        return _stopped(e, [args.cmd])
     except BrokenPipeError:  # `sweep show ... | head`: the reader left; not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

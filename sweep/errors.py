@@ -30,6 +30,21 @@ class Interrupted(KeyboardInterrupt):
         self.message = message
 
 
+SHOWN_CHARS = 60
+
+
+def shown_value(value) -> str:
+    """repr(value), cut to a readable length: a 10 KB override is echoed as its start and its length."""
+    r = repr(value)
+    return r if len(r) <= 2 * SHOWN_CHARS else f"{r[:SHOWN_CHARS]}...{r[-1]} ({len(r) - 2:,} characters)"
+
+
+def shorten_value(message: str, value) -> str:
+    """message with every echo of repr(value) cut by shown_value."""
+    r = repr(value)
+    return message.replace(r, shown_value(value)) if len(r) > 2 * SHOWN_CHARS else message
+
+
 def describe(err: Exception, source: str = "") -> str:
     """One paragraph for the user."""
     where = f"{source}: " if source else ""

@@ -18,16 +18,30 @@ import tomllib
 from .errors import InputError
 
 PARAM_SECTIONS = ("fixed", "grid", "sample.ranges")
+SHOWN_CHARS = 120  # an override echoed in an error is cut to this length
 SECTIONS = ("fixed", "grid", "sample", "sample.ranges", "output")
 
 
-def _value(text: str, as_list: bool):
+def shown(text: str) -> str:
+    """An override as an error echoes it: repr, cut to a readable length."""
+    r = repr(text)
+    return r if len(r) <= SHOWN_CHARS else f"{r[:SHOWN_CHARS]}... ({len(text):,} characters)"
+
+
+def _value(text: str, as_list: bool, o: str):
     def one(t: str):
         t = t.strip()
         try:
-            return tomllib.loads(f"v = {t}")["v"]
+            parsed = tomllib.loads(f"v = {t}")
         except (tomllib.TOMLDecodeError, RecursionError):
             return t
+        if list(parsed) != ["v"]:  # `0.3\n[evil]\nx=1`: more than one value
+            raise InputError(f"override {shown(o)}: its value holds more than one TOML value "
+                             f"({sorted(parsed)[:5]}); give one value per override")
+        return parsed["v"]
+    if "\n" in text or "\r" in text:
+        raise InputError(f"override {shown(o)}: its value spans several lines; an override is one line "
+                         f"(write a newline inside a string as \\n)")
     if as_list and not text.strip().startswith("["):
         return [one(t) for t in _split(text)]
     return one(text)
@@ -58,26 +72,27 @@ def apply_overrides(raw: dict, overrides) -> dict:
     if overrides is None:
         return raw
     if isinstance(overrides, str) or not all(isinstance(o, str) for o in overrides):
-        raise InputError(f"overrides = {overrides!r} must be a list of strings such as 'grid.zeta=0.1,0.2'")
+        raise InputError(f"overrides = {shown(str(overrides))} must be a list of strings such as "
+                         f"'grid.zeta=0.1,0.2'")
     out = copy.deepcopy(raw)
     for o in overrides:
         remove = o.startswith("~")
         path, eq, value = (o[1:] if remove else o).partition("=")
         if not remove and not eq:
-            raise InputError(f"override {o!r} must be section.key=value (e.g. grid.zeta=0.1,0.2 or "
+            raise InputError(f"override {shown(o)} must be section.key=value (e.g. grid.zeta=0.1,0.2 or "
                              f"fixed.duration_s=10) or ~section.key")
         section, _, key = path.strip().rpartition(".")
         if not key or (section and section not in SECTIONS):
-            raise InputError(f"override {o!r}: {path.strip()!r} must be a top-level key or one of "
+            raise InputError(f"override {shown(o)}: {shown(path.strip())} must be a top-level key or one of "
                              f"{[s + '.<key>' for s in SECTIONS]}")
         table = out
         for part in section.split(".") if section else []:
             table = table.setdefault(part, {})
             if not isinstance(table, dict):
-                raise InputError(f"override {o!r}: [{section}] is not a table in the study")
+                raise InputError(f"override {shown(o)}: [{section}] is not a table in the study")
         if remove:
             if key not in table:
-                raise InputError(f"override {o!r}: the study has no {path.strip()!r} to remove")
+                raise InputError(f"override {shown(o)}: the study has no {shown(path.strip())} to remove")
             del table[key]
             continue
         if section in PARAM_SECTIONS:
@@ -88,5 +103,5 @@ def apply_overrides(raw: dict, overrides) -> dict:
                         t = t.get(part, {}) if isinstance(t, dict) else {}
                     if isinstance(t, dict):
                         t.pop(key, None)
-        table[key] = _value(value, as_list=section == "grid")
+        table[key] = _value(value, section == "grid", o)
     return out

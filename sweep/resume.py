@@ -19,7 +19,7 @@ from .errors import InputError
 from .plan import TracedRows, chunk_name
 from .provenance import differences
 from .space import CONFIG_ID_SCHEME
-from .store import Store, table_hash
+from .store import Store, ids_digest, table_hash
 
 CARRY_CHUNK = 65536
 
@@ -28,6 +28,7 @@ CARRY_CHUNK = 65536
 class Carried:
     chunks: dict = field(default_factory=dict)  # manifest entries of the carried parts
     ids: set = field(default_factory=set)
+    ids_digests: dict = field(default_factory=dict)  # chunk name -> digest of its config_ids (chunk_ids)
     dropped: int = 0  # rows of the earlier version no longer in the study
     repairs: list = field(default_factory=list)
 
@@ -87,8 +88,10 @@ def verify_carried(store: Store, previous: dict) -> Carried:
         if problem:
             out.repairs.append(f"{name}: carried {problem}, its rows recomputed")
             continue
+        ids = store.part_ids(name)
         out.chunks[name] = entry
-        out.ids |= set(store.part_ids(name))
+        out.ids |= set(ids)
+        out.ids_digests[name] = ids_digest(ids)
     return out
 
 
@@ -126,20 +129,22 @@ def carry_over(store: Store, previous: dict, table: pd.DataFrame, trace_rows: Tr
         out.chunks[name] = {"bucket": None, "carried": True, "from_version": gen - 1, "rows": len(part),
                             "state": "done", "parts": parts}
         out.ids |= set(part["config_id"])
+        out.ids_digests[name] = ids_digest(part["config_id"])
     return out
 
 
 def reconcile(store: Store, buckets: list, table: pd.DataFrame, trace_rows: TracedRows, has_traces: bool,
-              prev_chunks: dict) -> tuple[dict, list[str], list[Path]]:
-    """Per planned chunk: done (its parts verified) or pending. Returns the manifest's chunks, one line per
-    repair, and the files to delete once the new manifest is written (never before: until then the earlier
-    manifest may still need them)."""
-    chunks, repairs, delete = {}, [], []
+              prev_chunks: dict) -> tuple[dict, dict, list[str], list[Path]]:
+    """Per planned chunk: done (its parts verified) or pending. Returns the manifest's chunks, the digest of
+    each chunk's config_ids (the manifest's chunk_ids), one line per repair, and the files to delete once the
+    new manifest is written (never before: until then the earlier manifest may still need them)."""
+    chunks, chunk_ids, repairs, delete = {}, {}, [], []
     ids = table["config_id"].to_numpy(dtype=object)
     for b in buckets:
         for c in range(b.n_chunks):
             name, rows = chunk_name(b.index, c), b.chunk_rows(c)
             cids = ids[rows].tolist()
+            chunk_ids[name] = ids_digest(cids)
             tids = ids[rows[trace_rows.mask(rows)]].tolist() if has_traces else []
             entry = prev_chunks.get(name) if isinstance(prev_chunks.get(name), dict) else None
             check = store.verify_chunk(name, entry, cids, tids)
@@ -153,4 +158,4 @@ def reconcile(store: Store, buckets: list, table: pd.DataFrame, trace_rows: Trac
                 delete += [store.part(k, name) for k in ("metrics", "traces")]
                 new["state"] = "pending"
             chunks[name] = new
-    return chunks, repairs, delete
+    return chunks, chunk_ids, repairs, delete

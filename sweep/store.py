@@ -16,8 +16,12 @@ Guarantees (what SQLite and parquet writers promise, applied to a folder):
   recomputed, and the run says what it repaired.
 - locked: one run at a time per folder (an exclusive flock, released by the kernel when the process dies,
   so a dead run's lock is simply taken over).
-- owned: the engine deletes only files it wrote (names it knows, figures the manifest lists), never a
-  folder it did not create.
+- owned: `--force` deletes only the files a manifest of this engine lists (parts by name and sha256, the
+  figures, the report); a folder whose manifest the engine cannot read as its own is refused, never
+  cleaned. Temporary files carry the engine's own suffix (`.<name>.sweep-tmp-<pid>`): only those count
+  as leftovers.
+- inside the folder: the engine never writes, truncates or deletes through a symbolic link (a folder
+  with links where it writes is refused) and never follows a link at its lock or temporary files.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ import hashlib
 import json
 import os
 import re
+import stat
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,14 +42,18 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import InputError, RunError
+from .manifest_schema import manifest_problem
 
 MANIFEST = "manifest.json"
 REPORT = "report.html"
 LOCK = ".lock"
 FORMAT = 2
-PART_RE = re.compile(r"^part-[bk]\d{3}-c\d{5}\.parquet$")  # b: bucket chunks, k: rows carried over
-TMP_RE = re.compile(r"^\..+\.tmp-\d+$")
+PART_RE = re.compile(r"part-[bk]\d{3}-c\d{5}\.parquet")  # b: bucket chunks, k: rows carried over
+TMP_SUFFIX = ".sweep-tmp-"
+TMP_RE = re.compile(r"\..+\.sweep-tmp-\d+")  # always fullmatch: `$` would match before a final newline
 ENGINE_DIRS = ("metrics", "traces", "figures")
+ENGINE_FILES = (LOCK, MANIFEST, REPORT, "run.log")
+IDS_DIGITS = 32  # hex digits of a chunk's config_id digest in the manifest's chunk_ids
 MAX_COMPONENT_BYTES = 255
 
 def now() -> str:
@@ -57,12 +66,26 @@ def table_hash(config_ids) -> str:
 
 
 def _tmp_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    return path.with_name(f".{path.name}{TMP_SUFFIX}{os.getpid()}")
+
+
+def is_tmp(name: str) -> bool:
+    return TMP_RE.fullmatch(name) is not None
+
+
+def is_part(name: str) -> bool:
+    return PART_RE.fullmatch(name) is not None
+
+
+def ids_digest(config_ids) -> str:
+    """What the manifest records of a chunk's rows: a digest of its config_ids in order."""
+    return table_hash(config_ids)[:IDS_DIGITS]
 
 
 def write_failed(path: Path, err: OSError) -> RunError:
     what = {errno.ENOSPC: "the disk is full", errno.EROFS: "the file system is read-only",
-            errno.EACCES: "permission denied", errno.EDQUOT: "the disk quota is exceeded"}.get(
+            errno.EACCES: "permission denied", errno.EDQUOT: "the disk quota is exceeded",
+            errno.ELOOP: "it is a symbolic link (the engine never writes through a link)"}.get(
         err.errno, err.strerror or err.__class__.__name__)
     return RunError(f"cannot write {str(path)!r}: {what}", path=path)
 
@@ -71,7 +94,9 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write data to path so that path holds either its old content or all of data, never a mix."""
     tmp = _tmp_path(path)
     try:
-        with open(tmp, "wb") as f:
+        tmp.unlink(missing_ok=True)  # a leftover of a dead process with this PID (or a link: removed, not followed)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        with open(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
@@ -183,9 +208,10 @@ class Store:
 
     # ---- opening: every check happens before anything is written ----
     @classmethod
-    def check(cls, out: Path, force: bool) -> dict | None:
+    def check(cls, out: Path, force: bool = False) -> dict | None:
         """Validate the output path; return the previous manifest (None: nothing there, a fresh start).
-        With force a damaged manifest also means a fresh start (its parts are then discarded)."""
+        A manifest the engine cannot read as its own is an error with or without force: the engine deletes
+        only what a manifest of its own lists."""
         out = check_out_path(out)
         if out.exists() and not out.is_dir():
             raise InputError(f"output path {str(out)!r} is a file, not a directory; choose another --out")
@@ -198,39 +224,43 @@ class Store:
         if not os.access(writable_probe, os.W_OK | os.X_OK):
             raise InputError(f"output path {str(out)!r}: {str(writable_probe)!r} is not writable "
                              f"(read-only file system or no permission); choose another --out")
-        if not out.exists() or only_leftovers(out):
+        if not out.exists():
+            return None
+        refuse_links(out)
+        if only_leftovers(out):
             return None
         mpath = out / MANIFEST
         if not mpath.exists():
             raise InputError(f"output directory {str(out)!r} exists, is not empty and holds no {MANIFEST}: "
                              f"it is not a sweep output, and the engine never deletes what it did not write; "
                              f"choose another --out")
-        try:
-            return read_manifest(out)
-        except InputError:
-            if force:
-                return None
-            raise
+        return read_manifest(out)
 
     def lock(self) -> None:
         """Take the folder's exclusive lock (creating the folder); a held lock is an error naming its holder."""
-        try:
-            missing = [p for p in (*reversed(self.out.parents), self.out) if not p.exists()]
-            for p in missing:
-                p.mkdir()
-                self._created.append(p)
-            fd = os.open(self.out / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as e:
-            self._remove_created()
-            raise write_failed(self.out / LOCK, e) from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 200, 0).decode(errors="replace").split()
+        for _ in range(5):
+            fd = self._open_lock()
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 200, 0).decode(errors="replace").split()
+                os.close(fd)
+                pid, since = (holder + ["?", "?"])[:2]
+                raise InputError(f"output directory {str(self.out)!r} is in use by another sweep run (PID {pid}, "
+                                 f"started {since}); wait for it to finish or choose another --out") from None
+            # the file locked must still be the one at .lock: a run that gave up removes its own lock file
+            # (under the lock), and a run that opened it before that must not hold a lock no one else sees
+            try:
+                here = os.lstat(self.out / LOCK)
+            except FileNotFoundError:
+                here = None
+            st = os.fstat(fd)
+            if here is not None and (here.st_ino, here.st_dev) == (st.st_ino, st.st_dev):
+                break
             os.close(fd)
-            pid, since = (holder + ["?", "?"])[:2]
-            raise InputError(f"output directory {str(self.out)!r} is in use by another sweep run (PID {pid}, "
-                             f"started {since}); wait for it to finish or choose another --out") from None
+        else:
+            raise RunError(f"cannot take the lock {str(self.out / LOCK)!r}: it is removed and created again "
+                           f"by other runs", path=self.out / LOCK)
         try:
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()} {now()}\n".encode(), 0)
@@ -240,16 +270,46 @@ class Store:
             raise write_failed(self.out / LOCK, e) from None
         self._lock_fd = fd
 
+    def _open_lock(self) -> int:
+        """Create the missing folders up to out (a folder another run creates meanwhile is simply there) and
+        open .lock without following a link; a .lock that is not a plain file of its own is refused."""
+        try:
+            for p in (*reversed(self.out.parents), self.out):
+                if not p.exists():
+                    try:
+                        p.mkdir()
+                        self._created.append(p)
+                    except FileExistsError:
+                        pass
+            refuse_links(self.out)
+            fd = os.open(self.out / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK,
+                         0o644)
+        except OSError as e:
+            self._remove_created()
+            raise write_failed(self.out / LOCK, e) from None
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
+            os.close(fd)
+            what = "not a plain file" if not stat.S_ISREG(st.st_mode) else f"a hard link ({st.st_nlink} names)"
+            raise InputError(f"output directory {str(self.out)!r}: its {LOCK} is {what}; the engine writes its "
+                             f"lock only into a file of its own: remove it or choose another --out")
+        return fd
+
+    @property
+    def locked(self) -> bool:
+        return self._lock_fd is not None
+
     def unlock(self) -> None:
         if self._lock_fd is not None:
             os.close(self._lock_fd)
             self._lock_fd = None
 
     def _remove_created(self) -> None:
-        """Undo lock()/begin() of a fresh folder whose first manifest could not be written."""
-        self.unlock()
-        if self._created:
+        """Undo lock()/begin() of a fresh folder whose first manifest could not be written. The lock file
+        is removed only by the run that holds it and created the folder (lock() checks for that)."""
+        if self._lock_fd is not None and self.out in self._created:
             (self.out / LOCK).unlink(missing_ok=True)
+        self.unlock()
         for sub in (self.metrics_dir, self.traces_dir):
             if sub in self._created:
                 _rmdir_if_empty(sub)
@@ -263,30 +323,32 @@ class Store:
         for d in (self.out, self.metrics_dir, self.traces_dir):
             if d.is_dir():
                 for f in d.iterdir():
-                    if TMP_RE.match(f.name) and f.is_file():
+                    if is_tmp(f.name) and (f.is_file() or f.is_symlink()):
                         f.unlink()
                         removed.append(str(f.relative_to(self.out)))
         return removed
 
     def reset(self, previous: dict | None) -> list[str]:
-        """--force: delete what the engine wrote here (parts, listed figures, the manifest); keep the rest."""
+        """--force: delete what the manifest of this engine lists (its parts, by name and sha256, its figures,
+        its report) and the manifest; keep everything else."""
         removed = []
-        for d in (self.metrics_dir, self.traces_dir):
-            if d.is_dir():
-                for f in d.iterdir():
-                    if PART_RE.match(f.name) or TMP_RE.match(f.name):
-                        f.unlink()
-                        removed.append(str(f.relative_to(self.out)))
-        for rel in (previous or {}).get("figures", []) or []:
-            f = self.out / "figures" / Path(str(rel)).name
-            if f.is_file():
+        if previous is None:
+            return removed
+        for name, c in previous["chunks"].items():
+            for kind, rec in (c.get("parts") or {}).items():
+                f = self.part(kind, name) if is_part(f"part-{name}.parquet") else None
+                if rec and f is not None and f.name == rec["file"] and f.is_file() and not f.is_symlink() \
+                        and _hash_problem(f, rec) is None:
+                    f.unlink()
+                    removed.append(str(f.relative_to(self.out)))
+        listed = [self.figures_dir / Path(str(rel)).name for rel in previous.get("figures", [])]
+        listed += [self.out / REPORT] if previous.get("report") == REPORT else []
+        for f in listed:
+            if f.is_file() and not f.is_symlink():
                 f.unlink()
                 removed.append(str(f.relative_to(self.out)))
         for d in (self.metrics_dir, self.traces_dir, self.figures_dir):
             _rmdir_if_empty(d)
-        if (self.out / REPORT).is_file():
-            (self.out / REPORT).unlink()
-            removed.append(REPORT)
         if (self.out / MANIFEST).exists():
             (self.out / MANIFEST).unlink()
             removed.append(MANIFEST)
@@ -371,17 +433,36 @@ class Store:
         for d in (self.metrics_dir, self.traces_dir):
             if d.is_dir():
                 out += [f for f in sorted(d.iterdir()) if f.name.endswith(".parquet")
-                        and PART_RE.match(f.name) and f.name[5:-8] not in names]
+                        and is_part(f.name) and f.name[5:-8] not in names]
         return out
 
     # ---- reading ----
     def part_problem(self, name: str, entry: dict) -> str | None:
-        """What is wrong with the recorded parts of a done chunk (None: they verify by size and sha256)."""
+        """What is wrong with the recorded parts of a done chunk (None: they verify by size and sha256, and
+        its rows are the configurations the plan gave this chunk)."""
         for kind, rec in (entry.get("parts") or {}).items():
             if rec is not None:
                 problem = _hash_problem(self.part(kind, name), rec)
                 if problem:
                     return f"{kind} part {problem}"
+        if (entry.get("parts") or {}).get("metrics"):
+            try:
+                return self.ids_problem(name, self.part_ids(name))
+            except (pa.ArrowException, OSError, KeyError) as e:
+                return f"metrics part unreadable as parquet ({e.__class__.__name__})"
+        return None
+
+    def ids_problem(self, name: str, config_ids) -> str | None:
+        """None if config_ids are the rows the manifest's plan gave chunk `name` (`chunk_ids`: a digest per
+        chunk, written with the plan), else what is wrong: a part copied in from another run, even with its
+        manifest entry, holds other configurations."""
+        expected = self.manifest.get("chunk_ids")
+        if expected is None:  # a manifest of an engine that did not record them: the sha256 checks only
+            return None
+        if name not in expected:
+            return "metrics part belongs to no chunk of this run's plan (foreign rows)"
+        if ids_digest(config_ids) != expected[name]:
+            return "metrics part holds other configurations than this chunk's (foreign rows)"
         return None
 
     def part_ids(self, name: str) -> list[str]:
@@ -404,17 +485,42 @@ class Store:
             if rec is None:
                 continue
             table, problem = _read_verified(self.part(kind, name), rec)
+            if problem is None:
+                problem = self._rows_problem(name, kind, table)
             if problem:
                 damaged[name] = f"{kind} part {problem}"
                 continue
             frames.append(table)
         if not frames:
-            return pd.DataFrame(), damaged
+            return (self.empty_metrics() if kind == "metrics" else pd.DataFrame()), damaged
         df = pa.concat_tables(frames, promote_options="default").to_pandas()
         keys = [c for c in ("row", "step") if c in df]
         if kind == "metrics" and df["row"].is_monotonic_increasing:
             return df, damaged
         return df.sort_values(keys).reset_index(drop=True), damaged
+
+    def _rows_problem(self, name: str, kind: str, table: pa.Table) -> str | None:
+        """A verified part's rows against the plan's chunk_ids: the metrics part's ids must be the chunk's,
+        a traces part's ids among them."""
+        ids = table.column("config_id").to_pylist() if "config_id" in table.column_names else []
+        if kind == "metrics":
+            problem = self.ids_problem(name, ids)
+        else:
+            try:
+                chunk_ids = self.part_ids(name)
+            except (pa.ArrowException, OSError, KeyError):
+                return "of a chunk whose metrics part is unreadable"
+            problem = self.ids_problem(name, chunk_ids)
+            if problem is None and not set(ids) <= set(chunk_ids):
+                problem = "holds other configurations than this chunk's (foreign rows)"
+        return problem and problem.removeprefix("metrics part ")
+
+    def empty_metrics(self) -> pd.DataFrame:
+        """The metrics table of a run with no finished chunk: no rows, the declared columns."""
+        cols = self.manifest.get("columns", {})
+        names = ["config_id", "row"] + [c["name"] for c in cols.get("params", [])] + \
+            [c["name"] for c in cols.get("metrics", [])] + ["status"]
+        return pd.DataFrame({n: pd.Series(dtype="int64" if n == "row" else object) for n in dict.fromkeys(names)})
 
     def load_metrics(self, damaged: dict | None = None) -> pd.DataFrame:
         df, bad = self._load("metrics")
@@ -438,45 +544,78 @@ def _rmdir_if_empty(d: Path) -> None:
 
 def only_leftovers(out: Path) -> bool:
     """True if out holds nothing but what a run leaves before its first manifest (lock, empty engine
-    folders, dot-files of interrupted writes): such a folder is a fresh start."""
+    folders, the engine's own temporary files of interrupted writes): such a folder is a fresh start."""
     for f in out.iterdir():
-        if f.name == LOCK or (TMP_RE.match(f.name) and f.is_file()):
+        if f.name == LOCK or (is_tmp(f.name) and f.is_file()):
             continue
-        if f.name in ENGINE_DIRS and f.is_dir() and all(TMP_RE.match(g.name) for g in f.iterdir()):
+        if f.name in ENGINE_DIRS and f.is_dir() and all(is_tmp(g.name) for g in f.iterdir()):
             continue
         return False
     return True
 
 
+def links_inside(out: Path) -> list[str]:
+    """The symbolic links where the engine writes in out: its own files, its folders and what they hold."""
+    found = [f.name for f in out.iterdir() if f.is_symlink() and (f.name in ENGINE_FILES + ENGINE_DIRS
+                                                                   or is_tmp(f.name))]
+    for d in ENGINE_DIRS:
+        sub = out / d
+        if sub.is_dir() and not sub.is_symlink():
+            found += [f"{d}/{f.name}" for f in sub.iterdir() if f.is_symlink()]
+    return sorted(found)
+
+
+def refuse_links(out: Path) -> None:
+    """An InputError for an output folder with symbolic links where the engine writes (followed, they
+    would make it write, truncate or delete files outside the folder)."""
+    links = links_inside(out) if out.is_dir() else []
+    if links:
+        shown = ", ".join(f"{rel!r} -> {os.readlink(out / rel)!r}"[:120] for rel in links[:3])
+        more = f" and {len(links) - 3} more" if len(links) > 3 else ""
+        raise InputError(f"output directory {str(out)!r} holds symbolic links where the engine writes ({shown}"
+                         f"{more}); it writes only plain files inside its folder, never through a link: remove "
+                         f"the links or choose another --out")
+
+
+MAX_MANIFEST_BYTES = 1 << 30
+NOT_OURS = ("the engine deletes and overwrites only what a manifest of its own lists, so it leaves this folder "
+            "as it is: choose another --out, or move the folder away yourself")
+
+
 def read_manifest(out: Path) -> dict:
-    """The manifest of out, checked for the shape this engine writes; a clear InputError otherwise."""
+    """The manifest of out, checked against the schema this engine writes (sweep/manifest_schema.py); a clear
+    InputError otherwise (never a suggestion to --force: a folder whose manifest is not the engine's own is
+    not the engine's to clean)."""
     mpath = Path(out) / MANIFEST
-    how = "rerun with --force to discard the results in it and start afresh, or choose another --out"
+
+    def damaged(what: str) -> InputError:
+        return InputError(f"{str(mpath)!r} is not a manifest this engine can read ({what}); {NOT_OURS}")
+
     try:
-        text = mpath.read_text()
+        st = os.lstat(mpath)
+        if stat.S_ISLNK(st.st_mode) or not stat.S_ISREG(st.st_mode):
+            raise damaged("it is a symbolic link or not a plain file")
+        with open(mpath, "rb") as f:
+            data = f.read(MAX_MANIFEST_BYTES + 1)
+        if len(data) > MAX_MANIFEST_BYTES:
+            raise damaged(f"it is larger than {MAX_MANIFEST_BYTES:,} bytes")
+        text = data.decode()
     except FileNotFoundError:
         raise InputError(f"{str(out)!r} holds no {MANIFEST}: not a sweep output directory") from None
     except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{str(mpath)!r} cannot be read ({e.__class__.__name__}); {how}") from None
+        raise damaged(f"it cannot be read: {e.__class__.__name__}") from None
     try:
         m = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as e:
-        raise InputError(f"{str(mpath)!r} is damaged (not valid JSON: {str(e)[:80]}); {how}") from None
+        raise damaged(f"not valid JSON: {str(e)[:80]}") from None
     if not isinstance(m, dict) or m.get("kind") != "sweep":
-        raise InputError(f"{str(mpath)!r} is damaged (not a sweep manifest: a JSON "
-                         f"{type(m).__name__} without kind = 'sweep'); {how}")
+        raise damaged(f"not a sweep manifest: a JSON {type(m).__name__} without kind = 'sweep'")
     if m.get("format") != FORMAT:
-        raise InputError(f"{str(mpath)!r} was written in manifest format {m.get('format')!r}, this engine "
-                         f"writes format {FORMAT} (verified parts); {how}")
-    shape = {"study": dict, "chunks": dict, "buckets": list, "n_rows": int, "table_hash": str, "versions": dict,
-             "fingerprint": dict}
-    for key, typ in shape.items():
-        if not isinstance(m.get(key), typ):
-            raise InputError(f"{str(mpath)!r} is damaged (its {key!r} entry is missing or not a "
-                             f"{typ.__name__}); {how}")
-    for name, c in m["chunks"].items():
-        if not isinstance(c, dict) or (c.get("state") == "done" and not isinstance(c.get("parts"), dict)):
-            raise InputError(f"{str(mpath)!r} is damaged (chunk {str(name)[:40]!r} has no parts record); {how}")
+        raise damaged(f"manifest format {str(m.get('format'))[:20]!r}; this engine reads and writes format "
+                      f"{FORMAT} (verified parts)")
+    problem = manifest_problem(m)
+    if problem:
+        raise damaged(f"damaged: {problem}")
     return m
 
 

@@ -15,7 +15,7 @@ from typing import Any
 from . import registry
 from .model import Model, ParamError
 
-from .errors import InputError
+from .errors import InputError, shorten_value, shown_value
 from .overrides import apply_overrides
 
 TOP_KEYS = {"model", "name", "description", "fixed", "grid", "cases", "sample", "output", "figures",
@@ -26,7 +26,7 @@ OUTPUT_KEYS = {"traces"}
 CASE_LABEL = "case"
 MAX_STUDY_BYTES = 1 << 20
 MAX_DEPTH = 16  # tables and arrays inside each other; a 3-D array parameter needs 4 with its table
-NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$")
+NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")  # fullmatch: `$` matches before a final newline
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,7 @@ def check_keys(table: dict, allowed: set, where: str) -> None:
 def _param(model, name: str, where: str):
     names = [p.name for p in model.params]
     if name not in names:
-        raise InputError(f"{where}: {name!r} is not a parameter of model {model.name!r}"
+        raise InputError(f"{where}: {shown_value(name)} is not a parameter of model {model.name!r}"
                          f"{did_you_mean(name, names)}; its parameters are {names}")
     return model.param(name)
 
@@ -112,7 +112,7 @@ def coerce_value(model, name: str, value: Any, where: str) -> Any:
     try:
         return p.coerce(value)
     except ParamError as e:
-        raise InputError(f"{where}: {e}") from None
+        raise InputError(shorten_value(f"{where}: {e}", value)) from None
 
 
 def as_study(source, overrides=None) -> Study:
@@ -122,9 +122,11 @@ def as_study(source, overrides=None) -> Study:
             return source
         study = build_study(apply_overrides(source.raw, overrides), source.text, source.path)
     elif isinstance(source, dict):
+        if _depth(source) > MAX_DEPTH:  # also ends a circular dict (it is infinitely deep)
+            raise InputError(f"<dict>: tables or arrays are nested more than {MAX_DEPTH} deep (or the dict "
+                             f"contains itself)")
+        _check_keys_are_strings(source)
         text = json.dumps(source, sort_keys=True, default=str)
-        if _depth(source) > MAX_DEPTH:
-            raise InputError(f"<dict>: tables or arrays are nested more than {MAX_DEPTH} deep")
         study = build_study(apply_overrides(source, overrides), text, Path("<dict>"))
     elif isinstance(source, (str, Path)):
         study = load_study(source, overrides)
@@ -134,15 +136,40 @@ def as_study(source, overrides=None) -> Study:
     return study
 
 
+def _check_keys_are_strings(obj) -> None:
+    """A study dict is the TOML structure: every key of every table is a string."""
+    stack = [(obj, "")]
+    while stack:
+        o, where = stack.pop()
+        if isinstance(o, dict):
+            for k, v in o.items():
+                if not isinstance(k, str):
+                    raise InputError(f"<dict>: the key {str(k)[:40]!r} ({type(k).__name__}) "
+                                     f"{'of [' + where + '] ' if where else ''}is not a string; a study's keys "
+                                     f"are strings, as in a TOML file")
+                stack.append((v, f"{where}.{k}" if where else k))
+        elif isinstance(o, list):
+            stack += [(v, where) for v in o]
+
+
+def read_limited(path: Path, limit: int) -> bytes:
+    """At most limit + 1 bytes of path: a regular file, a device (/dev/zero) or a pipe alike."""
+    with open(path, "rb") as f:
+        return f.read(limit + 1)
+
+
 def load_study(path: str | Path, overrides=None) -> Study:
     if "\x00" in str(path):
         raise InputError(f"study file {str(path)!r}: the path contains a NUL character")
     path = Path(path)
     try:
-        if path.is_file() and path.stat().st_size > MAX_STUDY_BYTES:
-            raise InputError(f"study file {str(path)!r} is {path.stat().st_size:,} bytes; a study is at most "
-                             f"{MAX_STUDY_BYTES:,} bytes (sample large spaces with [sample] instead of listing them)")
-        text = path.read_text()
+        data = read_limited(path, MAX_STUDY_BYTES)
+        if len(data) > MAX_STUDY_BYTES:
+            size = path.stat().st_size if path.is_file() else None
+            raise InputError(f"study file {str(path)!r} is {f'{size:,} bytes' if size else 'longer than that'}; "
+                             f"a study is at most {MAX_STUDY_BYTES:,} bytes (sample large spaces with [sample] "
+                             f"instead of listing them)")
+        text = data.decode()
     except FileNotFoundError:
         raise InputError(f"study file {str(path)!r} does not exist") from None
     except (OSError, UnicodeDecodeError) as e:
@@ -184,7 +211,7 @@ def parse_toml(text: str, src: str) -> dict:
 
 def check_name(name, src: str, from_file: bool) -> str:
     """A study name is a plain file name: it becomes the folder results/<name>."""
-    if isinstance(name, str) and NAME_RE.match(name) and name not in (".", ".."):
+    if isinstance(name, str) and NAME_RE.fullmatch(name) and name not in (".", ".."):
         return name
     shown = repr(name)[:60] + ("..." if len(repr(name)) > 60 else "")
     hint = (f"the file name {shown} cannot be used as the study name; set name = \"...\" in the file"
@@ -236,8 +263,11 @@ def _model_of(raw: dict, src: str):
 def _name_of(raw: dict, path: Path, src: str) -> str:
     if "name" in raw:
         return check_name(raw["name"], src, False)
-    # a study given as text or a dict has no file name to default to
-    return "study" if src.startswith("<") else check_name(path.stem, src, True)
+    if src.startswith("<"):  # a study given as text or a dict has no file name: named by its content, so two
+        # different unnamed studies never share (and grow into each other's) results/<name>
+        digest = hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()
+        return f"study-{digest[:12]}"
+    return check_name(path.stem, src, True)
 
 
 def _description_of(raw: dict, src: str) -> str:

@@ -50,7 +50,7 @@ def same_as_reference(out: Path, reference) -> None:
     pd.testing.assert_frame_equal(sweep.load_traces(out), ref_tr)
     m = json.loads((out / "manifest.json").read_text())
     assert all(c["state"] == "done" for c in m["chunks"].values()) and len(m["chunks"]) == N_CHUNKS
-    leftovers = [p for p in out.rglob("*") if ".tmp-" in p.name]
+    leftovers = [p for p in out.rglob("*") if "sweep-tmp-" in p.name]
     assert not leftovers, leftovers
     assert sorted(p.name for p in (out / "metrics").iterdir()) == sorted(
         f"part-{n}.parquet" for n in m["chunks"])
@@ -202,19 +202,23 @@ def test_a_foreign_part_renamed_into_place_before_the_manifest_update_is_recompu
 
 
 @pytest.mark.parametrize("text", ["[]", '{"format": 2, "kind": "sweep"', '{"format": 2, "kind": "sweep"}', ""])
-def test_damaged_manifest_is_a_clear_error_and_force_recomputes(reference, tmp_path, capsys, text):
+def test_damaged_manifest_is_a_clear_error_even_with_force(reference, tmp_path, capsys, text):
+    """A manifest the engine cannot read as its own is no proof that the files beside it are the engine's:
+    run (with or without --force), show and load refuse, name the folder, suggest no --force and delete
+    nothing."""
     path, out = finished_run(reference, tmp_path)
     (out / "manifest.json").write_text(text)
-    before = sorted(p.name for p in (out / "metrics").iterdir())
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
     capsys.readouterr()
-    for args in (("run", path, "--out", out, "--no-progress"), ("show", out)):
+    for args in (("run", path, "--out", out, "--no-progress"), ("run", path, "--out", out, "--force"),
+                 ("show", out)):
         rc, _, err = run_cli(capsys, *args)
         assert rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
-        assert "manifest.json" in err and "damaged" in err and "--force" in err, err
-    assert sorted(p.name for p in (out / "metrics").iterdir()) == before, "nothing deleted without --force"
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--force", "--chunk", "2", "--no-progress")
-    assert rc == 0, err
-    same_as_reference(out, reference)
+        assert f"{str(out / 'manifest.json')!r} is not a manifest this engine can read" in err, err
+        assert "--force" not in err and "choose another --out" in err, err
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before, "nothing deleted"
+    with pytest.raises(sweep.InputError, match="not a manifest this engine can read"):
+        sweep.load(out)
 
 
 # ---- full disk, read-only folders (small tmpfs mounts; needs root and mount permission) ----
@@ -272,7 +276,7 @@ def test_disk_full_mid_run_keeps_the_saved_rows_and_resumes_once_space_is_back(r
     store_faults.install(monkeypatch.setattr, None)
     assert filled and rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
     assert "the disk is full" in err and "4 of 12 rows are saved" in err and "rerun the same command" in err
-    assert not [p for p in out.rglob("*") if ".tmp-" in p.name]
+    assert not [p for p in out.rglob("*") if "sweep-tmp-" in p.name]
     assert len(sweep.load(out)) == 4
     filled[0].unlink()
     rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
@@ -330,6 +334,6 @@ def test_sigkill_of_a_real_process_mid_write_resumes(reference, tmp_path):
     assert p.stdout.readline().strip() == "paused"
     p.send_signal(signal.SIGKILL)
     p.wait()
-    assert list((out / "metrics").glob(".part-b001-c00001.parquet.tmp-*")), "killed between write and rename"
+    assert list((out / "metrics").glob(".part-b001-c00001.parquet.sweep-tmp-*")), "killed between write and rename"
     sweep.run(path, out=out, progress=False)
     same_as_reference(out, reference)

@@ -198,7 +198,7 @@ def test_the_fingerprint_follows_the_models_source(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     model = importlib.import_module("fpmodels.toy").MODEL
     before = code_fingerprint(model)
-    assert before["model_files"] == 3  # __init__, util, sweep/model.py
+    assert before["model_files"] == 2  # __init__, util (sweep/model.py is in the engine's hash)
     (pkg / "util.py").write_text("K = 2.0\n")
     after = code_fingerprint(model)
     assert differences(before, after) and "the code of model 'toy'" in differences(before, after)[0]

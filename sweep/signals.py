@@ -1,0 +1,95 @@
+"""Ctrl-C (SIGINT) and SIGTERM as one exception, at any moment of a command, never lost.
+
+Python runs a signal handler between two bytecodes of the main thread, wherever they are. When that is
+inside a garbage-collector callback (JAX registers one, `_xla_gc_callback`), the exception the handler
+raises is "ignored" by the collector: printed as an unraisable exception and gone, and the run would go on.
+So the handler here both raises `Stopped` and records the signal; `check()` at the engine's safe points
+(after a chunk, between the run's steps, before a command returns) raises it again if it was swallowed, and
+the unraisable hook stays quiet about a swallowed `Stopped`. A signal that arrives while the first one is
+being handled (the cleanup that saves the manifest) is recorded, not raised into the cleanup.
+
+Only the standard library is imported here: the CLI installs the handlers before it imports anything heavy.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+
+
+class Stopped(KeyboardInterrupt):
+    """A SIGINT or SIGTERM; exit code 128 + the signal number (130, 143)."""
+
+    def __init__(self, signum: int):
+        super().__init__(NAMES.get(signum, f"signal {signum}"))
+        self.signum = signum
+        self.name = NAMES.get(signum, f"signal {signum}")
+        self.exit_code = 128 + signum
+
+
+_received: list[int] = []
+_state = {"handling": False, "installed": 0}
+_saved: dict = {}
+
+
+def _handler(signum, frame):
+    _received.append(signum)
+    if not _state["handling"]:
+        _state["handling"] = True
+        raise Stopped(signum)
+
+
+def _unraisable(hook):
+    def quiet(info):
+        if isinstance(info.exc_value, Stopped):  # swallowed by a callback: check() raises it again
+            return
+        hook(info)
+    quiet.sweep_quiet = True
+    return quiet
+
+
+def install() -> bool:
+    """Take over SIGINT and SIGTERM (main thread only; nested calls count). True if installed now."""
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    if _state["installed"] == 0:
+        _received.clear()
+        _state["handling"] = False
+        _saved["int"] = signal.signal(signal.SIGINT, _handler)
+        _saved["term"] = signal.signal(signal.SIGTERM, _handler)
+        _saved["unraisable"] = sys.unraisablehook
+        if not getattr(sys.unraisablehook, "sweep_quiet", False):
+            sys.unraisablehook = _unraisable(sys.unraisablehook)
+    _state["installed"] += 1
+    return True
+
+
+def uninstall() -> None:
+    """Undo one install(); the last one gives the handlers back (a signal received meanwhile and not yet
+    raised is raised now, as Stopped)."""
+    if _state["installed"] == 0:
+        return
+    _state["installed"] -= 1
+    if _state["installed"] == 0:
+        signal.signal(signal.SIGINT, _saved.pop("int"))
+        signal.signal(signal.SIGTERM, _saved.pop("term"))
+        sys.unraisablehook = _saved.pop("unraisable")
+
+
+def received() -> Stopped | None:
+    """The first signal received since install(), as a Stopped (None: none)."""
+    return Stopped(_received[0]) if _received else None
+
+
+def check() -> None:
+    """A safe point: raise the signal received (and perhaps swallowed by a callback) as Stopped."""
+    if _received:
+        _state["handling"] = True
+        raise Stopped(_received[0])
+
+
+def handling() -> None:
+    """From here on a further signal is only recorded (the cleanup after the first one must finish)."""
+    _state["handling"] = True
