@@ -245,7 +245,7 @@ def abort(ctx: RunContext, err: BaseException | None = None) -> str:
     """A run that stops early: say what is kept, release the lock."""
     saved = (f"{ctx.rows_saved():,} of {len(ctx.table):,} rows are saved in {str(ctx.store.out)!r}")
     if isinstance(err, RunError) and not err.saved:
-        todo = "resume" if ctx.rows_saved() < len(ctx.table) else f"draw {_steps_text(ctx.steps)}"
+        todo = "resume" if ctx.rows_saved() < len(ctx.table) else f"make {_steps_text(ctx.steps)}"
         err.saved = f"{saved}; fix the cause (free space, permissions) and rerun the same command to {todo}"
     ctx.store.unlock()
     return saved
@@ -311,7 +311,7 @@ def finish(ctx: RunContext, figures: bool = True, report: bool = False) -> pd.Da
             signals.check()
         ctx.phase = "done"
         if complete_before:
-            drew = f"; drew {_steps_text(redrawn)}, which an earlier run left undone" if redrawn else \
+            drew = f"; made {_steps_text(redrawn)}, which an earlier run left undone" if redrawn else \
                 "; nothing to compute (--force recomputes every row)"
             print(f"sweep: {str(ctx.store.out)!r} is already complete ({len(df):,} rows of this study version)"
                   f"{drew}", file=sys.stderr)
@@ -331,7 +331,7 @@ def stop_message(stop: signals.Stopped, ctx: RunContext | None, out: Path | None
     if ctx is None:
         on_disk = _rows_on_disk(out) if out is not None else None
         if on_disk is None:
-            return f"{head} before the run started: no row was computed or written"
+            return f"{head} before the run started: no row was computed or written; rerun the same command to start"
         done, n = on_disk
         return (f"{head} while planning; {done:,} of {n:,} rows are saved in {str(out)!r} (from earlier runs); "
                 f"rerun the same command to resume")
@@ -345,8 +345,8 @@ def stop_message(stop: signals.Stopped, ctx: RunContext | None, out: Path | None
     if not left:
         return f"{head} {when}; all {n:,} rows are saved in {where!r}; nothing is missing"
     verb = "is" if len(left) == 1 else "are"
-    return (f"{head} {when}; all {n:,} rows are saved in {where!r}; {_steps_text(left)} {verb} not drawn yet: "
-            f"rerun the same command to draw {'it' if len(left) == 1 else 'them'}")
+    return (f"{head} {when}; all {n:,} rows are saved in {where!r}; {_steps_text(left)} {verb} not made yet: "
+            f"rerun the same command to make {'it' if len(left) == 1 else 'them'}")
 
 
 def _rows_on_disk(out: Path) -> tuple[int, int] | None:

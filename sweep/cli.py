@@ -93,7 +93,8 @@ def _stopped(e: KeyboardInterrupt, argv) -> int:
     signals.handling()
     stop = e if isinstance(e, signals.Stopped) else (signals.received() or signals.Stopped(2))
     cmd = next((a for a in (sys.argv[1:] if argv is None else argv) if not str(a).startswith("-")), "")
-    what = {"run": "before the run started: no row was computed or written", "tune": "",
+    what = {"run": "before the run started: no row was computed or written; rerun the same command to start",
+            "tune": "",
             "report": "; report.html is not rewritten (the one before, if any, is unchanged)"}.get(
         str(cmd), "; nothing was written")
     sep = " " if what.startswith("before") else ""

@@ -35,6 +35,8 @@ def _value(text: str, as_list: bool, o: str):
             parsed = tomllib.loads(f"v = {t}")
         except (tomllib.TOMLDecodeError, RecursionError):
             return t
+        except ValueError as e:  # an integer of more digits than Python converts (4,300)
+            raise InputError(f"override {shown(o)}: its value cannot be read ({str(e)[:80]})") from None
         if list(parsed) != ["v"]:  # `0.3\n[evil]\nx=1`: more than one value
             raise InputError(f"override {shown(o)}: its value holds more than one TOML value "
                              f"({sorted(parsed)[:5]}); give one value per override")

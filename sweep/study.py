@@ -204,6 +204,8 @@ def parse_toml(text: str, src: str) -> dict:
         raise InputError(f"{src} is not valid TOML: {e}") from None
     except RecursionError:
         raise InputError(f"{src}: tables or arrays are nested too deeply (the limit is {MAX_DEPTH})") from None
+    except ValueError as e:  # an integer of more digits than Python converts (4,300)
+        raise InputError(f"{src}: a value cannot be read ({str(e)[:80]})") from None
     if _depth(raw) > MAX_DEPTH:
         raise InputError(f"{src}: tables or arrays are nested more than {MAX_DEPTH} deep")
     return raw

@@ -337,3 +337,262 @@ def test_sigkill_of_a_real_process_mid_write_resumes(reference, tmp_path):
     assert list((out / "metrics").glob(".part-b001-c00001.parquet.sweep-tmp-*")), "killed between write and rename"
     sweep.run(path, out=out, progress=False)
     same_as_reference(out, reference)
+
+
+# ---- the engine's own code, parts copied from another study (issue 23, item 3) ----
+def test_a_change_to_the_engines_compute_code_refuses_the_resume(reference, tmp_path, monkeypatch, capsys):
+    """A partial run, then an edit of the runner's arithmetic: the resume is refused (exit 2, naming the
+    engine's compute code), so no table mixes rows of two computations."""
+    import sweep.provenance as prov
+
+    path, out = copy_study(reference, tmp_path), tmp_path / "out"
+    kill_at(monkeypatch, lambda p, n, k: p == "manifest" and n == "b000-c00001")
+    with pytest.raises(Killed):
+        sweep.run(path, out=out, chunk=2, progress=False)
+    store_faults.install(monkeypatch.setattr, None)
+    edited = tmp_path / "engine" / "sweep"
+    edited.mkdir(parents=True)
+    files = []
+    for f in prov.ENGINE_FILES:
+        text = f.read_text()
+        if f.name == "runner.py":
+            text = text.replace("arr = arr.astype(np.float64)", "arr = arr.astype(np.float64) * 1.0001")
+        (edited / f.name).write_text(text)
+        files.append(edited / f.name)
+    monkeypatch.setattr(prov, "ENGINE_FILES", tuple(files))
+    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    assert rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
+    assert "rows computed under other code" in err and "the engine's compute code (sweep/model.py, " \
+        "sweep/batch.py, sweep/runner.py, sweep/plan.py, sweep/devices.py" in err, err
+    assert len(sweep.load(out)) == 2
+
+
+def test_show_and_load_refuse_a_part_copied_in_with_its_manifest_entry_from_another_study(reference, tmp_path,
+                                                                                         capsys):
+    """The part verifies by its sha256 (its entry came along), but its rows are another study's: show says
+    damaged, load leaves it out, run recomputes it."""
+    path, out = finished_run(reference, tmp_path)
+    other_path = tmp_path / "other.toml"
+    other_path.write_text(STUDY.replace("0.5]", "0.6]"))
+    other = tmp_path / "other"
+    sweep.run(other_path, out=other, chunk=2, progress=False, figures=False)
+    name = "b000-c00002"
+    for kind in ("metrics", "traces"):
+        if (other / kind / f"part-{name}.parquet").exists():
+            shutil.copy(other / kind / f"part-{name}.parquet", out / kind / f"part-{name}.parquet")
+    m, theirs = (json.loads((d / "manifest.json").read_text()) for d in (out, other))
+    m["chunks"][name] = theirs["chunks"][name]
+    (out / "manifest.json").write_text(json.dumps(m))
+    capsys.readouterr()
+    rc, shown, err = run_cli(capsys, "show", out)
+    assert rc == 0 and "damaged   1 chunks fail verification" in shown and name in shown, shown
+    assert "foreign rows" in shown and "rows 10 of 12" in shown, shown
+    with pytest.warns(UserWarning, match=f"{name}: metrics part holds other configurations"):
+        assert 0.6 not in sweep.load(out)["zeta"].tolist()
+    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    assert rc == 0 and f"repaired {name}" in err, err
+    same_as_reference(out, reference)
+
+
+# ---- figures and the report are steps of the run (issue 23, item 5; issue 22, item 3) ----
+FIG_STUDY = STUDY.replace('name = "faults"', 'name = "faults"\nfigures = "response"')
+
+
+def test_figures_and_report_a_stopped_or_failed_run_left_undone_are_drawn_by_the_next_run(reference, tmp_path,
+                                                                                         monkeypatch, capsys):
+    import errno
+
+    import sweep.figstyle as figstyle
+
+    path, out = tmp_path / "s.toml", tmp_path / "out"
+    path.write_text(FIG_STUDY)
+    real_save = figstyle.save
+
+    def full_disk(fig, p, **kw):
+        raise OSError(errno.ENOSPC, "No space left on device", str(p))
+    monkeypatch.setattr(figstyle, "save", full_disk)
+    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
+    assert rc == 2 and "the disk is full" in err and "12 of 12 rows are saved" in err, err
+    assert "rerun the same command to make the figures and the report" in err and err.count("\n") == 1, err
+    monkeypatch.setattr(figstyle, "save", real_save)
+    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    assert rc == 0 and "made the figures and the report, which an earlier run left undone" in err, err
+    assert (out / "figures" / "response.png").stat().st_size > 5000 and (out / "report.html").is_file()
+    same_as_reference(out, reference)
+    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    assert rc == 0 and "nothing to compute" in err, err
+
+
+# ---- Ctrl-C and SIGTERM in every phase (issue 22, item 3) ----
+def _signal_at(monkeypatch, phase: str, sig: int) -> None:
+    """Send sig to this process at the first moment of `phase`; Python runs the CLI's handler right after."""
+    import sweep.api as api
+    import sweep.batch as batch
+    import sweep.figstyle as figstyle
+    import sweep.report as report
+
+    sent = []
+
+    def send():
+        if not sent:
+            sent.append(sig)
+            os.kill(os.getpid(), sig)
+
+    def before(obj, name):
+        real = getattr(obj, name)
+
+        def wrapper(*a, **kw):
+            send()
+            return real(*a, **kw)
+        monkeypatch.setattr(obj, name, wrapper)
+
+    if phase == "compute":
+        store_faults.install(monkeypatch.setattr, lambda p, n: send() if (p, n) == ("manifest", "b000-c00001")
+                             else None)
+    else:
+        before(*{"planning": (api, "make_buckets"), "compile": (batch.BatchedProgram, "_compile"),
+                 "after the last chunk": (api, "finish"), "figures": (figstyle, "save"),
+                 "report": (report, "build_html")}[phase])
+
+
+SAVED = {"planning": "before the run started: no row was computed or written",
+         "compile": "; 0 of 12 rows are saved in",
+         "compute": "; 2 of 12 rows are saved in",
+         "after the last chunk": "after the last chunk; all 12 rows are saved in",
+         "figures": "while drawing the figures; all 12 rows are saved in",
+         "report": "while writing the report; all 12 rows are saved in"}
+LEFT = {"after the last chunk": "the figures and the report are not made yet: rerun the same command to make them",
+        "figures": "the figures and the report are not made yet: rerun the same command to make them",
+        "report": "the report is not made yet: rerun the same command to make it"}
+SIGNALS = {signal.SIGINT: (130, "Ctrl-C"), signal.SIGTERM: (143, "SIGTERM")}
+
+
+def _phase_cases():
+    """Each phase once with one signal (alternating); every phase with both signals, 10 times, under slow."""
+    for i, phase in enumerate(SAVED):
+        for sig in SIGNALS:
+            if sig == (signal.SIGINT, signal.SIGTERM)[i % 2]:
+                yield pytest.param(phase, sig, 1, id=f"{phase}-{sig.name}")
+            yield pytest.param(phase, sig, 10, id=f"{phase}-{sig.name}-x10", marks=pytest.mark.slow)
+
+
+@pytest.mark.parametrize("phase, sig, reps", list(_phase_cases()))
+def test_a_signal_in_every_phase_ends_with_one_truthful_line_and_the_next_run_completes(
+        reference, tmp_path, monkeypatch, capsys, phase, sig, reps):
+    """Ctrl-C / SIGTERM at planning, compile, compute, after the last chunk, while drawing the figures and
+    while writing the report: exit 130 / 143, one line saying what is saved and what is left, no traceback;
+    the next run completes the table (identical to an uninterrupted run's) and makes what was left undone.
+    By default each phase runs once with one of the two signals; the slow marker runs both, 10 times each."""
+    path = tmp_path / "s.toml"
+    path.write_text(FIG_STUDY)
+    code, word = SIGNALS[sig]
+    drawn = phase in LEFT
+    opts = [] if drawn else ["--no-figures", "--no-report"]
+    for rep in range(reps):
+        out = tmp_path / f"out{rep}"
+        with monkeypatch.context() as mp:
+            _signal_at(mp, phase, sig)
+            rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", *opts)
+        store_faults.install(monkeypatch.setattr, None)
+        assert rc == code and err.count("\n") == 1 and "Traceback" not in err, err
+        assert err.startswith(f"sweep: stopped by {word}") and SAVED[phase] in err, err
+        assert LEFT.get(phase, "rerun the same command to") in err, err
+        rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", *opts)
+        assert rc == 0, err
+        same_as_reference(out, reference)
+        if drawn:
+            assert (out / "figures" / "response.png").is_file() and (out / "report.html").is_file()
+        if phase in ("figures", "report"):
+            assert "which an earlier run left undone" in err, err
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "the handlers are given back"
+
+
+def test_a_signal_swallowed_by_a_garbage_collector_callback_still_stops_the_run(reference, tmp_path,
+                                                                               monkeypatch, capsys):
+    """The race of JAX's `_xla_gc_callback`: Ctrl-C handled while a gc callback runs is ignored by the
+    collector; the run must stop anyway (at its next safe point), quietly, with exit 130."""
+    import gc
+
+    path, out = copy_study(reference, tmp_path), tmp_path / "out"
+
+    def callback(phase, info):
+        if phase == "start" and fired == [True]:
+            fired.append(True)
+            os.kill(os.getpid(), signal.SIGINT)
+            sum(range(1000))  # bytecode inside the callback: the handler runs (and raises) here
+    fired = []
+
+    def hook(point, name):
+        if (point, name) == ("manifest", "b000-c00000") and not fired:
+            fired.append(True)
+            gc.callbacks.append(callback)
+            gc.collect()
+            gc.callbacks.remove(callback)
+    store_faults.install(monkeypatch.setattr, hook)
+    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", "--no-report")
+    store_faults.install(monkeypatch.setattr, None)
+    assert len(fired) == 2, "the signal was handled inside the callback"
+    assert rc == 130 and err.count("\n") == 1 and "Exception ignored" not in err, err
+    assert "sweep: stopped by Ctrl-C; 2 of 12 rows are saved in" in err, err
+
+
+PAUSE_AT_IMPORT = """
+import os, signal, sys
+class Pause:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numpy":
+            sys.meta_path.remove(self)
+            print("importing", flush=True)
+            os.kill(os.getpid(), signal.SIGSTOP)
+        return None
+sys.meta_path.insert(0, Pause())
+from sweep.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("sig", list(SIGNALS))
+def test_a_signal_during_the_imports_ends_with_one_line(reference, tmp_path, sig):
+    """The CLI takes over the signals before its heavy imports: a process held at its first `import numpy`
+    and signalled there says it stopped before the run started (exit 130 / 143), without a traceback."""
+    path, out = copy_study(reference, tmp_path), tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-c", PAUSE_AT_IMPORT, "run", str(path), "--out", str(out),
+                          "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "importing"
+    p.send_signal(sig)
+    p.send_signal(signal.SIGCONT)
+    _, err = p.communicate(timeout=120)
+    code, word = SIGNALS[sig]
+    assert p.returncode == code and err == f"sweep: stopped by {word} before the run started: no row was " \
+        f"computed or written; rerun the same command to start\n", err
+    assert not out.exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", list(SIGNALS))
+def test_signals_at_random_moments_of_a_real_run(reference, tmp_path, sig):
+    """10 real processes per signal, each signalled at a random moment from its start to its end (imports,
+    planning, compile, compute, figures, report): every one ends with exit 0 (signalled too late) or 130 /
+    143 and one line, and a rerun completes the identical table."""
+    rng = np.random.default_rng(sig)
+    path = tmp_path / "s.toml"
+    path.write_text(FIG_STUDY)
+    code, _ = SIGNALS[sig]
+    cmd = [sys.executable, "-m", "sweep.cli", "run", str(path), "--chunk", "2", "--no-progress"]
+    import time
+
+    t0 = time.perf_counter()
+    subprocess.run(cmd + ["--out", str(tmp_path / "timing")], cwd=ROOT, capture_output=True, check=True)
+    whole = time.perf_counter() - t0
+    for rep in range(10):
+        out = tmp_path / f"out{rep}"
+        p = subprocess.Popen(cmd + ["--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+        time.sleep(float(rng.uniform(0, whole)))
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=300)
+        assert p.returncode in (0, code) and "Traceback" not in err and "Exception ignored" not in err, err
+        if p.returncode == code:
+            assert err.count("\n") == 1, err
+        assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 0
+        same_as_reference(out, reference)

@@ -3,6 +3,8 @@ repair), no traceback, nothing written outside the output folder, nothing import
 study, and nothing lost."""
 import json
 import os
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -252,3 +254,175 @@ def test_a_finished_table_is_unchanged_by_every_refused_probe(capsys, write_stud
         rc, _, err = cli(capsys, "run", write_study(text, "probe"), "--out", out, "--no-progress")
         assert rc == 2, err
     pd.testing.assert_frame_equal(sweep.load(out), first)
+
+
+# ---- round 2 (issue 23): --force, unnamed studies, API types, links, the lock, manifests, messages ----
+def test_force_refuses_a_folder_whose_manifest_is_not_the_engines(capsys, write_study, tmp_path):
+    """Another program's folder with a manifest.json, a report.html and a file named like a traces part:
+    with or without --force a refusal naming the folder (no --force suggested), every file unchanged."""
+    other = tmp_path / "other"
+    (other / "traces").mkdir(parents=True)
+    files = {"manifest.json": '{"name": "another program", "parts": 3}', "report.html": "<p>mine</p>",
+             "traces/part-b000-c00000.parquet": "not a part"}
+    for rel, text in files.items():
+        (other / rel).write_text(text)
+    for extra in ([], ["--force"]):
+        rc, _, err = cli(capsys, "run", write_study(BASE), "--out", other, "--no-progress", *extra)
+        assert_one_paragraph(rc, err, f"{str(other / 'manifest.json')!r} is not a manifest this engine can read",
+                             "leaves this folder as it is")
+        assert "--force" not in err, err
+    assert {str(p.relative_to(other)): p.read_text() for p in other.rglob("*") if p.is_file()} == files
+
+
+def test_unnamed_dict_studies_are_named_by_content_and_the_api_checks_its_arguments(tmp_path, monkeypatch):
+    """Two different dict studies without a name go to two folders (results/study-<sha256 of the content>);
+    force="no", out=5, a circular dict, non-string keys and load(None) are InputErrors, as in the CLI."""
+    monkeypatch.chdir(tmp_path)
+    a = {"model": "oscillator", "fixed": {"duration_s": 1.0, "n_steps": 20}, "grid": {"zeta": [0.1, 0.2]}}
+    b = {"model": "oscillator", "fixed": {"duration_s": 1.0, "n_steps": 20}, "grid": {"zeta": [0.3]}}
+    first = sweep.run(a, progress=False, figures=False)
+    second = sweep.run(b, progress=False, figures=False)
+    runs = sorted(p.name for p in (tmp_path / "results").iterdir())
+    assert len(runs) == 2 and all(n.startswith("study-") for n in runs), runs
+    by_name = {n: sweep.load(tmp_path / "results" / n) for n in runs}
+    assert sorted(len(df) for df in by_name.values()) == [1, 2]
+    assert sorted(df["zeta"].tolist() for df in by_name.values()) == sorted(
+        [first["zeta"].tolist(), second["zeta"].tolist()])
+    circular = dict(a)
+    circular["fixed"] = {"again": circular}
+    for call, must in ((lambda: sweep.run(a, force="no", progress=False), "force = 'no' (str) must be True or False"),
+                       (lambda: sweep.run(a, out=5, progress=False), "out = '5' (int) must be a path"),
+                       (lambda: sweep.run(a, progress="yes"), "progress = 'yes'"),
+                       (lambda: sweep.run(circular, progress=False), "contains itself"),
+                       (lambda: sweep.run({**a, "grid": {1: [0.1]}}, progress=False), "the key '1' (int)"),
+                       (lambda: sweep.load(None), "out = None"),
+                       (lambda: sweep.load(3.5), "must be a path")):
+        with pytest.raises(sweep.InputError, match=re.escape(must)):
+            call()
+    assert sorted(p.name for p in (tmp_path / "results").iterdir()) == runs, "nothing else written"
+
+
+def test_no_write_through_links_inside_the_output_folder(capsys, write_study, tmp_path):
+    """A .lock, figures/ or metrics/ that is a symbolic link (to a user's file or folder) is refused before
+    anything is written: the user's file keeps its bytes, the folder outside stays empty."""
+    study = write_study('figures = "response"\n' + BASE)
+    precious, outside = tmp_path / "precious.txt", tmp_path / "outside"
+    precious.write_text("the user's data")
+    outside.mkdir()
+    for name, target in ((".lock", precious), ("figures", outside), ("metrics", outside)):
+        out = tmp_path / f"out-{name.strip('.')}"
+        out.mkdir()
+        (out / name).symlink_to(target)
+        rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress")
+        assert_one_paragraph(rc, err, "holds symbolic links where the engine writes", f"'{name}' ->",
+                             "never through a link")
+        assert sorted(p.name for p in out.iterdir()) == [name]
+    assert precious.read_text() == "the user's data" and not any(outside.iterdir())
+    out = tmp_path / "o"  # a link planted among the figures of a finished run
+    assert cli(capsys, "run", study, "--out", out, "--no-progress", "--no-report")[0] == 0
+    (out / "figures" / "response.png").unlink()
+    (out / "figures" / "response.png").symlink_to(precious)
+    rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--no-report")
+    assert_one_paragraph(rc, err, "'figures/response.png' ->")
+    assert precious.read_text() == "the user's data"
+
+
+def test_a_run_losing_the_race_for_the_parent_folders_never_removes_a_held_lock(tmp_path, monkeypatch):
+    """Run A creates the first missing parent and pauses; run B creates the rest and takes the lock; A must
+    then be refused by B's lock (not remove it: a third run would then hold the folder beside B)."""
+    from sweep.store import Store
+
+    out = tmp_path / "a" / "b" / "out"
+    real_mkdir, held = Path.mkdir, []
+
+    def mkdir(self, *args, **kwargs):
+        real_mkdir(self, *args, **kwargs)
+        if self == tmp_path / "a" and not held:  # A's pause after its first mkdir: B runs meanwhile
+            held.append(Store(out))
+            held[0].lock()
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    with pytest.raises(sweep.InputError, match=f"in use by another sweep run \\(PID {os.getpid()}"):
+        Store(out).lock()
+    monkeypatch.setattr(Path, "mkdir", real_mkdir)
+    assert (out / ".lock").exists() and os.fstat(held[0]._lock_fd).st_ino == os.stat(out / ".lock").st_ino
+    with pytest.raises(sweep.InputError, match="in use by another sweep run"):
+        Store(out).lock()
+    held[0].unlock()
+
+
+CORRUPTIONS = {
+    "parts is a string": lambda m: m["chunks"]["b000-c00000"]["parts"].update(metrics="x"),
+    "study_versions = 5": lambda m: m.update(study_versions=5),
+    "chunk_sizes {'0': 'x'}": lambda m: m.update(chunk_sizes={"0": "x"}),
+    "chunk state 7": lambda m: m["chunks"]["b000-c00000"].update(state=7),
+    "buckets [1]": lambda m: m.update(buckets=[1]),
+    "figures {}": lambda m: m.update(figures={"a": 1}),
+    "rows of a part '2'": lambda m: m["chunks"]["b000-c00000"]["parts"]["metrics"].update(rows="2"),
+}
+
+
+def test_a_manifest_with_wrong_inner_types_is_one_paragraph_in_run_show_and_load(capsys, write_study, tmp_path):
+    study = write_study(BASE)
+    good = tmp_path / "good"
+    assert cli(capsys, "run", study, "--out", good, "--no-progress", "--no-report")[0] == 0
+    for what, corrupt in CORRUPTIONS.items():
+        out = tmp_path / what.replace(" ", "_").replace("'", "").replace(":", "")
+        shutil.copytree(good, out)
+        m = json.loads((out / "manifest.json").read_text())
+        corrupt(m)
+        (out / "manifest.json").write_text(json.dumps(m))
+        for args in (("run", study, "--out", out, "--no-progress"), ("show", out), ("report", out)):
+            rc, _, err = cli(capsys, *args)
+            assert_one_paragraph(rc, err, "is not a manifest this engine can read (damaged: ")
+        with pytest.raises(sweep.InputError, match="is not a manifest this engine can read"):
+            sweep.load(out)
+
+
+def test_study_files_devices_and_huge_tables_are_refused_before_memory_runs_out(capsys, write_study, tmp_path):
+    """/dev/zero as a study reads at most the size limit; a 1e10-row grid with --max-rows 2e10 and 1e12
+    samples are refused with the memory they would need, before the table is built (1e10 rows, not the 1e9
+    of the probe: 1e9 rows need ~290 GB, which a large host may have)."""
+    rc, _, err = cli(capsys, "run", "/dev/zero", "--no-progress")
+    assert_one_paragraph(rc, err, "a study is at most 1,048,576 bytes")
+    grid = "\n".join(f"{k} = [{', '.join(str(v) for v in vals)}]" for k, vals in (
+        ("zeta", [round(0.001 * i, 3) for i in range(1000)]), ("omega_rad_s", [1.0 + 0.01 * i for i in range(1000)]),
+        ("n_steps", list(range(10, 1010))), ("x0_m", [0.1 * i for i in range(1, 11)])))
+    big = write_study('model = "oscillator"\n[grid]\n' + grid + "\n", "big")
+    rc, _, err = cli(capsys, "run", big, "--max-rows", "20000000000", "--no-progress")
+    assert_one_paragraph(rc, err, "the sweep has 10,000,000,000 rows", "GB of memory", "GB available")
+    sampled = write_study('model = "oscillator"\n[sample]\nn = 1000000000000\n[sample.ranges]\n'
+                          'zeta = [0.0, 1.0]\n', "sampled")
+    rc, _, err = cli(capsys, "run", sampled, "--max-rows", str(10 ** 13), "--no-progress")
+    assert_one_paragraph(rc, err, "the sweep has 1,000,000,000,000 rows", "GB of memory")
+
+
+def test_messages_names_temp_files_overrides_and_a_run_with_no_rows(capsys, write_study, tmp_path):
+    """name = "abc\\n" is refused; a user's .draft.tmp-2024 is no leftover of the engine (the folder is not
+    empty, and the file stays); an override with extra lines is refused, a 10 KB one echoed short; load on a
+    run with no finished chunk gives its declared columns."""
+    rc, _, err = cli(capsys, "run", write_study('name = "abc\\n"\n' + BASE), "--out", tmp_path / "n",
+                     "--no-progress")
+    assert_one_paragraph(rc, err, "is not a plain file name")
+    user = tmp_path / "drafts"
+    user.mkdir()
+    (user / ".draft.tmp-2024").write_text("my draft")
+    rc, _, err = cli(capsys, "run", write_study(BASE), "--out", user, "--no-progress")
+    assert_one_paragraph(rc, err, "is not empty and holds no manifest.json")
+    assert (user / ".draft.tmp-2024").read_text() == "my draft"
+    rc, _, err = cli(capsys, "run", write_study(BASE), "fixed.duration_s=0.3\n[evil]\nx=1", "--no-progress")
+    assert_one_paragraph(rc, err, "spans several lines")
+    rc, _, err = cli(capsys, "run", write_study(BASE), "fixed.duration_s=0.3 x=1", "--no-progress")
+    assert_one_paragraph(rc, err, "duration_s")
+    for value, must in (("x" * 10_000, "zeta = 'xxxx"), ("9" * 10_000, "cannot be read")):
+        rc, _, err = cli(capsys, "run", write_study(BASE), "fixed.zeta=" + value, "--no-progress")
+        assert_one_paragraph(rc, err, must, "characters)")
+        assert len(err) < 400, err
+    out = tmp_path / "o"
+    assert cli(capsys, "run", write_study(BASE), "--out", out, "--no-progress", "--no-report")[0] == 0
+    m = json.loads((out / "manifest.json").read_text())
+    for c in m["chunks"].values():
+        c.update(state="pending")
+        c.pop("parts")
+    (out / "manifest.json").write_text(json.dumps(m))
+    empty = sweep.load(out)
+    assert len(empty) == 0 and {"config_id", "row", "zeta", "x_final_m", "status"} <= set(empty.columns)
