@@ -162,7 +162,7 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
         store.clean_leftovers()
         ctx = _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_start)
     except BaseException:
-        store._remove_created()  # a folder this run created and wrote no manifest into is removed; unlocks
+        store.abandon()  # a folder this run created and wrote no manifest into is removed; unlocks
         raise
     return ctx
 
@@ -333,7 +333,7 @@ def stop_message(stop: signals.Stopped, ctx: RunContext | None, out: Path | None
         if on_disk is None:
             return f"{head} before the run started: no row was computed or written; rerun the same command to start"
         done, n = on_disk
-        return (f"{head} while planning; {done:,} of {n:,} rows are saved in {str(out)!r} (from earlier runs); "
+        return (f"{head} while planning; {done:,} of {n:,} rows are saved in {str(out)!r}; "
                 f"rerun the same command to resume")
     saved, n = ctx.rows_saved(), len(ctx.table)
     where = str(ctx.store.out)
@@ -389,6 +389,7 @@ def run(study, out=None, *, overrides=None, resume: bool | None = None, force: b
         signals.check()
         df = finish(ctx, figures, report)
         signals.check()
+        signals.done()
         return df
     except Interrupted:
         raise
@@ -401,19 +402,19 @@ def run(study, out=None, *, overrides=None, resume: bool | None = None, force: b
             except (RunError, OSError):
                 pass
             abort(ctx, e)
-        raise Interrupted(stop.exit_code, stop_message(stop, ctx, _out_of(ctx, study, out))) from None
+        raise Interrupted(stop.exit_code, stop_message(stop, ctx, _out_of(ctx, study, out, overrides))) from None
     finally:
         if installed:
             signals.uninstall()
 
 
-def _out_of(ctx, study, out) -> Path | None:
+def _out_of(ctx, study, out, overrides) -> Path | None:
     if ctx is not None:
         return ctx.store.out
     if out is not None:
         return Path(out)
     try:
-        return default_out(as_study(study))
+        return default_out(as_study(study, overrides))
     except (InputError, ParamError, OSError, TypeError, ValueError):
         return None
 

@@ -87,6 +87,8 @@ def main(argv=None) -> int:
     finally:
         if installed:
             signals.uninstall()
+        if argv is None:  # the program itself: its command is done (the line is printed), and a signal
+            signals.ignore_until_exit()  # while Python shuts down would only end it with -2 / -15
 
 
 def _stopped(e: KeyboardInterrupt, argv) -> int:

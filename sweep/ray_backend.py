@@ -8,8 +8,9 @@ import json
 import os
 import sys
 
-from .api import RunContext, abort, chunk_info, finish, record_chunk, start
-from .errors import InputError
+from . import signals
+from .api import RunContext, abort, chunk_info, finish, record_chunk, start, stop_message
+from .errors import InputError, Interrupted
 from .plan import chunk_name
 
 _RUNNERS: dict = {}  # per worker process: (model, static, precision) -> BucketRunner
@@ -56,10 +57,22 @@ def run_ray(study, out=None, *, overrides=None, address: str | None = None, resu
                             overrides=overrides, allow_changed_code=allow_changed_code, **kwargs)
     try:
         _run_tasks(ray, ctx, address, progress, num_cpus, max_retries)
+        signals.check()
+        df = finish(ctx, figures, report)
+        signals.check()
+        signals.done()
+        return df
+    except KeyboardInterrupt as e:  # Ctrl-C / SIGTERM: the same one line as the local runner's
+        signals.handling()
+        stop = e if isinstance(e, signals.Stopped) else (signals.received() or signals.Stopped(2))
+        if ctx.store.locked:
+            ctx.store.save_manifest()
+            abort(ctx, e)
+        raise Interrupted(stop.exit_code, stop_message(stop, ctx, ctx.store.out)) from None
     except BaseException as e:
-        abort(ctx, e)
+        if ctx.store.locked:
+            abort(ctx, e)
         raise
-    return finish(ctx, figures, report)
 
 
 def _run_tasks(ray, ctx: RunContext, address, progress: bool, num_cpus, max_retries: int) -> None:

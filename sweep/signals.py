@@ -30,13 +30,13 @@ class Stopped(KeyboardInterrupt):
 
 
 _received: list[int] = []
-_state = {"handling": False, "installed": 0}
+_state = {"handling": False, "installed": 0, "done": False}
 _saved: dict = {}
 
 
 def _handler(signum, frame):
     _received.append(signum)
-    if not _state["handling"]:
+    if not _state["handling"] and not _state["done"]:
         _state["handling"] = True
         raise Stopped(signum)
 
@@ -56,7 +56,7 @@ def install() -> bool:
         return False
     if _state["installed"] == 0:
         _received.clear()
-        _state["handling"] = False
+        _state["handling"] = _state["done"] = False
         _saved["int"] = signal.signal(signal.SIGINT, _handler)
         _saved["term"] = signal.signal(signal.SIGTERM, _handler)
         _saved["unraisable"] = sys.unraisablehook
@@ -85,11 +85,23 @@ def received() -> Stopped | None:
 
 def check() -> None:
     """A safe point: raise the signal received (and perhaps swallowed by a callback) as Stopped."""
-    if _received:
+    if _received and not _state["done"]:
         _state["handling"] = True
         raise Stopped(_received[0])
+
+
+def done() -> None:
+    """The command's work is complete and its line printed: a signal from here on changes nothing."""
+    _state["done"] = True
 
 
 def handling() -> None:
     """From here on a further signal is only recorded (the cleanup after the first one must finish)."""
     _state["handling"] = True
+
+
+def ignore_until_exit() -> None:
+    """For the moments between a finished command and the process's exit (main thread only)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)

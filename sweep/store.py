@@ -266,7 +266,7 @@ class Store:
             os.pwrite(fd, f"{os.getpid()} {now()}\n".encode(), 0)
         except OSError as e:
             os.close(fd)
-            self._remove_created()
+            self.abandon()
             raise write_failed(self.out / LOCK, e) from None
         self._lock_fd = fd
 
@@ -285,7 +285,7 @@ class Store:
             fd = os.open(self.out / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK,
                          0o644)
         except OSError as e:
-            self._remove_created()
+            self.abandon()
             raise write_failed(self.out / LOCK, e) from None
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
@@ -304,7 +304,7 @@ class Store:
             os.close(self._lock_fd)
             self._lock_fd = None
 
-    def _remove_created(self) -> None:
+    def abandon(self) -> None:
         """Undo lock()/begin() of a fresh folder whose first manifest could not be written. The lock file
         is removed only by the run that holds it and created the folder (lock() checks for that)."""
         if self._lock_fd is not None and self.out in self._created:
@@ -361,14 +361,14 @@ class Store:
                     d.mkdir()
                     self._created.append(d)
         except OSError as e:
-            self._remove_created()
+            self.abandon()
             raise write_failed(d, e) from None
         self.manifest = manifest
         try:
             self.save_manifest()
         except RunError:
             if self.out in self._created:
-                self._remove_created()
+                self.abandon()
             raise
         self._created = []
 

@@ -594,5 +594,5 @@ def test_signals_at_random_moments_of_a_real_run(reference, tmp_path, sig):
         assert p.returncode in (0, code) and "Traceback" not in err and "Exception ignored" not in err, err
         if p.returncode == code:
             assert err.count("\n") == 1, err
-        assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 0
+        assert main(["run", str(path), "--out", str(out), "--chunk", "2", "--no-progress"]) == 0
         same_as_reference(out, reference)

@@ -303,8 +303,9 @@ def test_unnamed_dict_studies_are_named_by_content_and_the_api_checks_its_argume
 
 
 def test_no_write_through_links_inside_the_output_folder(capsys, write_study, tmp_path):
-    """A .lock, figures/ or metrics/ that is a symbolic link (to a user's file or folder) is refused before
-    anything is written: the user's file keeps its bytes, the folder outside stays empty."""
+    """A .lock, figures/ or metrics/ that is a symbolic link (to a user's file or folder), or a .lock that is
+    a hard link of a user's file, is refused before anything is written: the user's file keeps its bytes,
+    the folder outside stays empty."""
     study = write_study('figures = "response"\n' + BASE)
     precious, outside = tmp_path / "precious.txt", tmp_path / "outside"
     precious.write_text("the user's data")
@@ -317,6 +318,11 @@ def test_no_write_through_links_inside_the_output_folder(capsys, write_study, tm
         assert_one_paragraph(rc, err, "holds symbolic links where the engine writes", f"'{name}' ->",
                              "never through a link")
         assert sorted(p.name for p in out.iterdir()) == [name]
+    hard = tmp_path / "out-hard"  # a .lock that is a second name of the user's file
+    hard.mkdir()
+    os.link(precious, hard / ".lock")
+    rc, _, err = cli(capsys, "run", study, "--out", hard, "--no-progress")
+    assert_one_paragraph(rc, err, "its .lock is a hard link (2 names)")
     assert precious.read_text() == "the user's data" and not any(outside.iterdir())
     out = tmp_path / "o"  # a link planted among the figures of a finished run
     assert cli(capsys, "run", study, "--out", out, "--no-progress", "--no-report")[0] == 0
