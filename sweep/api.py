@@ -11,7 +11,10 @@ from pathlib import Path
 import pandas as pd
 
 from . import devices as dev
+from . import runlog
+from .dryrun import study_warnings
 from .errors import InputError, Interrupted, RunError
+from .growth import grow_line
 from .model import DIVERGED
 from .plan import TracedRows, chunk_name, choose_chunk_size, make_buckets
 from .progress import Progress
@@ -106,6 +109,7 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
         ctx = _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_start)
     except BaseException:
         store.unlock()
+        runlog.release()
         raise
     return ctx
 
@@ -115,8 +119,11 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
     traces = trace_rows(study, len(table))
     has_traces = bool(model.traces)
     versions = list((previous or {}).get("study_versions", [(previous or {}).get("study")] if previous else []))
+    earlier_damage = []
     if mode == "grow":
         store.manifest = previous
+        earlier_damage = [f"{name}: {problem} (a chunk of the earlier version), its rows recomputed"
+                          for name, problem in store.damaged_chunks().items()]
         carried = carry_over(store, previous, table, traces, has_traces, gen=len(versions))
     elif mode == "resume":
         carried = verify_carried(store, previous)
@@ -135,7 +142,9 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
             len(b.rows), prog.bytes_per_config, budget, len(devices), chunk)
     chunks, repairs, delete = reconcile(store, buckets, table, traces, has_traces,
                                         (previous or {}).get("chunks", {}) if mode == "resume" else {})
-    repairs = carried.repairs + repairs
+    # A grow replaces the earlier version's parts by carried ones: those files are expected, not damage.
+    earlier = set((previous or {}).get("chunks", {})) if mode == "grow" else set()
+    repairs = earlier_damage + carried.repairs + [r for r in repairs if r.split(":", 1)[0] not in earlier]
     run_info = {"started_at": now(), "mode": mode, "git_commit": git_commit(Path(__file__).resolve().parent),
                 "fingerprint": fingerprint, "device": dev.describe(devices), "repairs": repairs}
     this_version = {"path": str(study.path), "name": study.name, "sha256": study.sha256, "text": study.text,
@@ -157,22 +166,28 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
         "carried": {"rows": len(carried.ids), "dropped": carried.dropped, "chunks": sorted(carried.chunks)},
         "columns": column_docs(model),
         "figures": (previous or {}).get("figures", []),
+        "timing": (previous or {}).get("timing"),  # the last finished run's, until this one finishes
         "chunks": {**carried.chunks, **chunks},
     }
     store.begin(manifest)
+    runlog.attach(store.out, f"sweep run {study.path or study.name}" + "".join(f" {o}" for o in study.overrides)
+                  + f" --out {store.out} ({mode})")
     n_repairs = len(repairs)
     for f in delete + store.stray_parts(set(manifest["chunks"])):  # only now: the new manifest is in place
         if f.exists():
-            if f not in delete:
+            if f not in delete and f.name[5:-8] not in earlier:
                 repairs.append(f"{f.parent.name}/{f.name}: belongs to no chunk of this plan, removed")
             f.unlink()
     ctx = RunContext(study, table, store, buckets, devices, traces, programs, t_start, mode,
                      was_complete=mode == "resume" and bool((previous or {}).get("finished_at")), repairs=repairs)
     ctx.totals["rows_resumed"] = ctx.rows_saved()
     if mode == "grow":
-        print(f"sweep: the study changed since the run in {str(store.out)!r}: {len(carried.ids):,} rows kept "
-              f"(same config_id), {carried.dropped:,} rows no longer in the study dropped, "
-              f"{len(table) - len(carried.ids):,} to compute (--force recomputes all)", file=sys.stderr)
+        print(f"sweep: the study changed since the run in {str(store.out)!r}: "
+              f"{grow_line(len(carried.ids), carried.dropped, len(table) - len(carried.ids))}"
+              + (" (`sweep plan` names the dropped rows; " if carried.dropped else " (")
+              + "--force recomputes all)", file=sys.stderr)
+    for w in study_warnings(study, table, make_buckets(model, table) if len(compute) < len(table) else buckets):
+        print(f"sweep: warning: {w}", file=sys.stderr)
     for line in repairs:
         print(f"sweep: repaired {line}", file=sys.stderr)
     if len(repairs) > n_repairs:
@@ -186,6 +201,7 @@ def abort(ctx: RunContext, err: BaseException | None = None) -> str:
     if isinstance(err, RunError):
         err.saved = f"{saved}; fix the cause (free space, permissions) and rerun the same command to resume"
     ctx.store.unlock()
+    runlog.release()
     return saved
 
 
@@ -195,7 +211,8 @@ def finish(ctx: RunContext, figures: bool = True, report: bool = False) -> pd.Da
         complete_before = ctx.was_complete and not ctx.totals["rows_new"] and not ctx.repairs
         if not complete_before:
             m["finished_at"] = now()
-            m["timing"] = {**ctx.totals, "wall_s": round(time.perf_counter() - ctx.t_start, 3)}
+            m["timing"] = {**ctx.totals, "wall_s": round(time.perf_counter() - ctx.t_start, 3),
+                           "earlier": earlier_timing(m)}
             ctx.store.save_manifest(indent=1)
         df = ctx.store.load_metrics()
         have_figs = all((ctx.store.figures_dir / f).is_file() for f in m.get("figures", []))
@@ -215,6 +232,7 @@ def finish(ctx: RunContext, figures: bool = True, report: bool = False) -> pd.Da
         abort(ctx, e)
         raise
     ctx.store.unlock()
+    runlog.release()
     return df
 
 
@@ -315,6 +333,20 @@ def record_chunk(ctx: RunContext, name: str, info: dict, compile_s: float, run_s
     ctx.totals["compile_s"] += compile_s
     ctx.totals["run_s"] += run_s
     ctx.totals["rows_new"] += n_rows
+
+
+def earlier_timing(m: dict) -> dict:
+    """What the rows this run did not compute cost in the runs that did (their chunks' own compile and run
+    seconds), and how many rows came from an earlier study version (carried; timed in that version's runs)."""
+    this = len(m["runs"]) - 1
+    done = [c for c in m["chunks"].values() if c.get("state") == "done"]
+    # a chunk without a run number was adopted from parts an interrupted run renamed into place
+    mine = [c for c in done if not c.get("carried") and c.get("run", -1) < this]
+    return {"rows": sum(c["rows"] for c in mine), "runs": this,
+            "rows_untimed": sum(c["rows"] for c in mine if "run" not in c),
+            "compile_s": round(sum(c.get("compile_s", 0.0) for c in mine), 3),
+            "run_s": round(sum(c.get("run_s", 0.0) for c in mine), 4),
+            "rows_carried": sum(c["rows"] for c in done if c.get("carried"))}
 
 
 def chunk_info(res) -> dict:

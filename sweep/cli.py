@@ -1,4 +1,4 @@
-"""`sweep run | plan | show | ls | compare | report | info | tune` (tune: see sweep/tune/)."""
+"""`sweep run | plan | show | ls | compare | report | export | info | tune` (tune: see sweep/tune/)."""
 from __future__ import annotations
 
 import argparse
@@ -11,8 +11,8 @@ from .errors import USER_ERRORS, Interrupted, describe
 
 EPILOG_RUN = """overrides (Hydra-like, validated like the file; the manifest stores the effective study):
   grid.damping=1,5,20        a grid (comma list or TOML [1, 5, 20]); moves the parameter out of [fixed]
-  fixed.duration_s=10        a fixed value; fixed.drag_model=quadratic takes a bare string
-  sample.n=512  sample.ranges.zeta=[0.0,1.0]  output.traces=8  name=other  ~grid.wind_speed (remove)
+  fixed.duration_s=10        a fixed value; fixed.drag_model=crossflow takes a bare string
+  sample.n=512  sample.ranges.damping=[1.0,40.0]  output.traces=8  name=other  ~grid.wind_speed (remove)
 
 an earlier run in --out: the same study is resumed (parts verified, damaged ones recomputed); a changed
 study keeps every row whose config_id is unchanged and computes only the new ones; --force recomputes all.
@@ -59,7 +59,14 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("out")
     rp.add_argument("--sort", help="metric of the best-rows table (prefix '-' for largest first)")
     rp.add_argument("--top", type=int, default=10)
-    sub.add_parser("info", help="devices, versions, compile cache location")
+    e = sub.add_parser("export", help="a run's table as CSV for a spreadsheet (verified rows only)")
+    e.add_argument("out", help="results/<name>")
+    e.add_argument("--csv", nargs="?", const="-", default="-", metavar="FILE",
+                   help="write the CSV to FILE (without FILE, or with '-': to standard output)")
+    e.add_argument("--traces", action="store_true", help="the time series (long format) instead of the metrics")
+    i = sub.add_parser("info", help="devices, versions, compile cache location and the models; with MODEL: its "
+                       "parameters (unit, default, allowed values, static or traced), metrics and statuses")
+    i.add_argument("model", nargs="?", help="a registered model (see `sweep info`)")
     t = sub.add_parser("tune", help="tune parameters by gradient search (optax)")
     t.add_argument("study", help="studies/<name>.toml with a [tune] table")
     t.add_argument("--out", help="output directory (default results/<study name>)")
@@ -77,8 +84,27 @@ def _study_args(p) -> None:
     p.add_argument("--max-rows", type=int, default=None, help="confirm a sweep larger than 1,000,000 rows")
 
 
+VALUE_OPTIONS = ("--sort",)
+
+
+def join_dash_values(argv: list[str]) -> list[str]:
+    """`--sort -METRIC` as `--sort=-METRIC`: argparse takes a value that starts with '-' for an option."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a in VALUE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and not argv[i + 1].startswith("--") and len(argv[i + 1]) > 1:
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv=None) -> int:
     ap = _parser()
+    argv = join_dash_values([str(a) for a in (sys.argv[1:] if argv is None else argv)])
     args, extra = ap.parse_known_args(argv)
     if extra:  # overrides after an option (`run x.toml --out o grid.a=1`) are left over by argparse
         unknown = [a for a in extra if a.startswith("-") and not a.startswith("~")]
@@ -120,14 +146,17 @@ def _dispatch(args) -> int:
                           chunk=args.chunk, max_rows=args.max_rows, progress=not args.no_progress,
                           figures=not args.no_figures, report=not args.no_report,
                           allow_changed_code=args.allow_changed_code)
-            if args.backend == "ray":
-                from .ray_backend import run_ray
+            from . import runlog
 
-                run_ray(args.study, args.out, address=args.address, **common)
-            else:
-                from .api import run
+            with runlog.capture():  # <out>/run.log: what this command shows, once the run's manifest is written
+                if args.backend == "ray":
+                    from .ray_backend import run_ray
 
-                run(args.study, args.out, device=args.device, **common)
+                    run_ray(args.study, args.out, address=args.address, **common)
+                else:
+                    from .api import run
+
+                    run(args.study, args.out, device=args.device, **common)
     elif args.cmd == "show":
         from .summary import show
 
@@ -145,8 +174,20 @@ def _dispatch(args) -> int:
         from .report import write_report
 
         print(write_report(open_run(Path(args.out)), sort=args.sort, top=args.top), flush=True)
+    elif args.cmd == "export":
+        from .export import export_csv
+
+        said = export_csv(Path(args.out), args.csv, traces=args.traces)
+        if said:
+            print(said, flush=True)
     elif args.cmd == "info":
-        print(info(), flush=True)
+        if args.model:
+            from .modelinfo import model_info
+            from .registry import get_model
+
+            print(model_info(get_model(args.model)), flush=True)
+        else:
+            print(info(), flush=True)
     elif args.cmd == "tune":
         from .tune import tune
 
@@ -165,7 +206,7 @@ def info() -> str:
     lines = ["devices   " + ", ".join(f"{d.platform}:{d.id} ({getattr(d, 'device_kind', '')})" for d in devs),
              "versions  " + ", ".join(f"{k} {v}" for k, v in dev.versions().items()),
              f"cache     {dev.cache_dir()}  (set SWEEP_CACHE_DIR to move it)",
-             f"models    {', '.join(registry.available())}"]
+             f"models    {', '.join(registry.available())}  (`sweep info MODEL`: its parameters, metrics, statuses)"]
     return "\n".join(lines)
 
 

@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from . import devices as dev
+from .growth import dropped_text, grow_line, kept_ids
 from .plan import choose_chunk_size, make_buckets
 from .progress import differing_static, shared_static
 from .provenance import code_fingerprint
@@ -27,12 +28,19 @@ def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, dev
     fingerprint = code_fingerprint(model)
     previous = Store.check(out, force)
     mode = "fresh" if force else mode_of(previous, out, study, table, fingerprint, resume, False)
-    kept = 0
+    kept, dropped, dropped_rows = 0, 0, ""
     if mode in ("resume", "grow"):
         store = Store(out)
         store.manifest = previous
         old = store.load_metrics()
-        kept = int(old["config_id"].isin(set(table["config_id"])).sum()) if len(old) else 0
+        if mode == "grow":
+            old_tr = store.load_traces() if model.traces else None
+            tr_ids = (set(old_tr["config_id"]) if old_tr is not None else set()) if model.traces else None
+            kept = len(kept_ids(old, tr_ids, table, trace_rows(study, len(table))))
+            dropped = int((~old["config_id"].isin(set(table["config_id"]))).sum()) if len(old) else 0
+            dropped_rows = dropped_text(old, table, [q.name for q in model.params]) if len(old) else ""
+        else:
+            kept = int(old["config_id"].isin(set(table["config_id"])).sum()) if len(old) else 0
     dev.configure(device, study.precision)
     devices = dev.select_devices(device)
     budget = dev.memory_budget_bytes(devices)
@@ -45,12 +53,17 @@ def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, dev
         rows.append({"index": b.index, "static": b.static, "rows": len(b.rows), "chunk_size": b.chunk_size,
                      "chunks": b.n_chunks, "bytes_per_chunk": prog.bytes_per_config * b.chunk_size // len(devices),
                      "compiled_before": dev.compiled_before([key])[0]})
-    warnings = trap_warnings(study, table, buckets)
-    warnings += [str(w) for w in (model.plan_warnings(table) or [])]
+    warnings = study_warnings(study, table, buckets)
     return {"study": study.name, "model": model.name, "out": str(out), "mode": mode, "rows": len(table),
-            "kept_rows": kept, "overrides": list(study.overrides), "traced_rows": len(trace_rows(study, len(table))),
+            "kept_rows": kept, "dropped_rows": dropped, "dropped_text": dropped_rows,
+            "overrides": list(study.overrides), "traced_rows": len(trace_rows(study, len(table))),
             "device": dev.describe(devices), "budget_bytes": budget, "buckets": rows,
             "differing": differing_static(buckets), "shared": shared_static(buckets), "warnings": warnings}
+
+
+def study_warnings(study, table, buckets) -> list[str]:
+    """The plan's warnings (the engine's traps, then the model's own): `sweep plan` and `sweep run` print them."""
+    return trap_warnings(study, table, buckets) + [str(w) for w in (study.model.plan_warnings(table) or [])]
 
 
 def trap_warnings(study, table, buckets) -> list[str]:
@@ -80,12 +93,15 @@ def format_plan(p: dict) -> str:
     done = "already complete, nothing to compute" if p["kept_rows"] == p["rows"] else \
         f"resume: {p['kept_rows']:,} rows already done"
     mode = {"fresh": "a fresh run", "resume": done,
-            "grow": f"the study changed: {p['kept_rows']:,} rows kept (same config_id), the rest computed"}[p["mode"]]
+            "grow": "the study changed: " + grow_line(p["kept_rows"], p.get("dropped_rows", 0),
+                                                      p["rows"] - p["kept_rows"])}[p["mode"]]
     lines = [f"study     {p['study']} (model {p['model']}) -> {p['out']}: {mode}",
              f"rows      {p['rows']:,} ({p['traced_rows']:,} with traces) in {len(p['buckets'])} bucket{'s' if len(p['buckets']) != 1 else ''}"
              + (f"; overrides: {' '.join(p['overrides'])}" if p["overrides"] else ""),
              f"device    {d['count']}x {d['platform']} ({d['kind']}), memory budget {_mib(p['budget_bytes'])} "
              f"per device per chunk"]
+    if p.get("dropped_text"):
+        lines.append(f"dropped   {p['dropped_text']}")
     if p["shared"]:
         lines.append(f"structure {p['shared']}")
     hits = sum(b["compiled_before"] for b in p["buckets"])

@@ -1,5 +1,8 @@
 """Progress of a run on stderr: the shared structure once, an overall bar (rows, cfg/s over run time only,
-ETA), one bar per bucket labelled with the static values that differ between buckets, compile as a phase."""
+ETA), one bar per bucket labelled with the static values that differ between buckets, compile as a phase.
+Where stderr is not a terminal (a log file, a pipe, CI) there are no bars, whose redraws are cursor escape
+codes there: plain lines instead, one per bucket start and at most one every PLAIN_EVERY_S seconds. Where the
+bars are drawn, the same plain lines go to the run's log (sweep/runlog.py) and the bars to the terminal only."""
 from __future__ import annotations
 
 import datetime as _dt
@@ -7,7 +10,17 @@ import json
 import sys
 import time
 
+from . import runlog
+
 LABEL_CHARS = 60
+PLAIN_EVERY_S = 10.0
+
+
+def is_terminal(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
 
 
 def differing_static(buckets) -> list[str]:
@@ -52,15 +65,20 @@ class Progress:
         self.started: set = set()
         if not enabled:
             return
-        from tqdm import tqdm
-
-        self._tqdm = tqdm
+        self.plain = not is_terminal(sys.stderr)
+        self._said_at = time.perf_counter()
         n_todo = sum(1 for v in todo_rows.values() if v)
         shared = shared_static(buckets)
         print(f"sweep: {total_rows:,} rows in {len(buckets)} bucket{'s' if len(buckets) != 1 else ''} ({n_todo} to run, one compiled program "
               f"each)" + (f"; shared structure: {shared}" if shared else "") +
               (f"; buckets differ in {', '.join(self.keys)}" if self.keys else ""), file=sys.stderr)
-        self.bar = tqdm(total=total_rows, initial=done_rows, desc="sweep", unit="row", file=sys.stderr,
+        if self.plain:
+            return
+        from tqdm import tqdm
+
+        self._tqdm = tqdm
+        self._term = runlog.terminal(sys.stderr)
+        self.bar = tqdm(total=total_rows, initial=done_rows, desc="sweep", unit="row", file=self._term,
                         dynamic_ncols=True, position=0,
                         bar_format="{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} rows{postfix}")
 
@@ -70,13 +88,27 @@ class Progress:
             return
         label = bucket_label(b, self.keys)
         desc = f"bucket {b.index + 1}/{len(self.buckets)}" + (f" {label}" if label else "")
-        self.bucket_bar = self._tqdm(total=len(b.rows), initial=n_done, desc=desc, file=sys.stderr,
+        self._t_bucket = time.perf_counter()
+        self._say(f"{desc}: {len(b.rows) - n_done:,} of {len(b.rows):,} rows to compute")
+        if self.plain:
+            return
+        self.bucket_bar = self._tqdm(total=len(b.rows), initial=n_done, desc=desc, file=self._term,
                                      dynamic_ncols=True, position=1, leave=False,
                                      bar_format="{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt}")
-        self._t_bucket = time.perf_counter()
+
+    def _say(self, text: str) -> None:
+        """A plain progress line: on stderr without bars, in the run's log only with them."""
+        if self.plain:
+            print(f"sweep: {text}", file=sys.stderr, flush=True)
+        else:
+            runlog.note(f"sweep: {text}")
+        self._said_at = time.perf_counter()
 
     def compiling(self, b) -> None:
-        if self.enabled:
+        if not self.enabled:
+            return
+        self._say(f"compiling bucket {b.index + 1}/{len(self.buckets)}")
+        if not self.plain:
             self.bar.set_postfix_str(f"compiling bucket {b.index + 1}/{len(self.buckets)}")
 
     def chunk_done(self, b, n_rows: int, compile_s: float, run_s: float) -> None:
@@ -87,6 +119,11 @@ class Progress:
             self.n_compiled += 1
         self.todo_rows[b.index] = max(0, self.todo_rows.get(b.index, 0) - n_rows)
         if not self.enabled:
+            return
+        done = self.done0 + self.rows_run
+        if not self.todo_rows.get(b.index) or time.perf_counter() - self._said_at >= PLAIN_EVERY_S:
+            self._say(f"{done:,}/{self.total:,} rows ({100 * done / max(self.total, 1):.0f}%), {self.rate_text()}")
+        if self.plain:
             return
         self.bucket_bar.update(n_rows)
         self.bar.update(n_rows)

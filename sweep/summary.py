@@ -43,10 +43,7 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
                      "; ".join(f"{k} ({v})" for k, v in list(damaged.items())[:5]) +
                      f"; rerun `sweep run {study.get('path')} --out {out}` to recompute them")
     if m.get("timing"):
-        t = m["timing"]
-        rate = t["rows_new"] / t["run_s"] if t.get("run_s") else 0
-        lines.append(f"timing    wall {t['wall_s']:.1f} s, compile {t['compile_s']:.1f} s, run {t['run_s']:.1f} s"
-                     f" ({rate:,.0f} cfg/s)")
+        lines += timing_lines(m["timing"])
     if not len(df):
         return "\n".join(lines)
     swept = swept_params(df, m)
@@ -85,6 +82,26 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
                 lines.append("metrics (finite values; `--sort METRIC` lists the best rows):")
                 lines.append(_table_text(pd.DataFrame(rows)))
     return "\n".join(lines)
+
+
+def timing_lines(t: dict) -> list[str]:
+    """The last run's wall time and its parts, and what the rows of earlier runs took in those runs."""
+    rate = t["rows_new"] / t["run_s"] if t.get("run_s") else 0
+    rest = t["wall_s"] - t["compile_s"] - t["run_s"]
+    parts = (f"the rest {rest:.1f} s: planning, writing, figures, report" if rest >= 0 else
+             f"compile and run overlap by {-rest:.1f} s: the host compiled a chunk's program while the device "
+             f"computed the chunk before")
+    lines = [f"timing    last run: {t['rows_new']:,} rows computed in wall {t['wall_s']:.1f} s = compile "
+             f"{t['compile_s']:.1f} s + run {t['run_s']:.1f} s ({rate:,.0f} cfg/s), {parts}"]
+    e = t.get("earlier") or {}
+    if e.get("rows"):
+        lines.append(f"          earlier runs ({e['runs']}): {e['rows']:,} rows, compile {e['compile_s']:.1f} s, run "
+                     f"{e['run_s']:.1f} s (their chunks' times; not in the wall time above"
+                     + (f"; {e['rows_untimed']:,} rows of a stopped run, untimed)" if e.get("rows_untimed") else ")"))
+    if e.get("rows_carried"):
+        lines.append(f"          {e['rows_carried']:,} rows carried from an earlier version of the study (timed in "
+                     f"its runs)")
+    return lines
 
 
 def _columns(columns: str | None, df: pd.DataFrame) -> list[str]:

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 import store_faults
+from browser import browser_flags, chromium, render_dom
 import sweep
 from sweep.cli import main
 
@@ -344,22 +345,6 @@ def test_colour_scales_fit_the_data():
     assert lum == sorted(lum), "colours ordered like the values"
     labels = group_colours(["a", "b", "c"], False)
     assert len(set(labels.values())) == 3
-
-
-def chromium() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
-
-
-def browser_flags(profile: Path) -> list[str]:
-    """Headless Chromium on a closed network: any load from elsewhere fails instead of being fetched."""
-    return [chromium(), "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            "--host-resolver-rules=MAP * ~NOTFOUND", f"--user-data-dir={profile}"]
-
-
-def render_dom(page: Path, profile: Path) -> str:
-    return subprocess.run(browser_flags(profile) + ["--virtual-time-budget=10000", "--dump-dom", page.as_uri()],
-                          capture_output=True, text=True, timeout=120).stdout
 
 
 def test_report_renders_in_a_headless_browser(finished, tmp_path):
