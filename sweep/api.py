@@ -226,9 +226,10 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
         "report": (previous or {}).get("report"),
         "steps": dict((previous or {}).get("steps", {})) if mode == "resume" else {},
         "chunk_ids": {**carried.ids_digests, **chunk_ids},
-        "timing": (previous or {}).get("timing"),  # the last finished run's, until this one finishes
         "chunks": {**carried.chunks, **chunks},
     }
+    if (previous or {}).get("timing"):
+        manifest["timing"] = previous["timing"]   # the last finished run's, until this one finishes
     store.begin(manifest)
     runlog.attach(store.out, f"sweep run {study.path or study.name}" + "".join(f" {o}" for o in study.overrides)
                   + f" --out {store.out} ({mode})")
