@@ -161,16 +161,30 @@ def metric_figure(plan: FigurePlan | None, df: pd.DataFrame, metric: str, munit:
     """The plotly figure of one metric, or None if it is constant, all NaN or non-numeric, or nothing is
     swept."""
     y = df[metric].to_numpy(float) if df[metric].dtype.kind in "biuf" else None
-    if plan is None or y is None or not np.isfinite(y).any() or np.nanmax(y) == np.nanmin(y):
+    if plan is None or y is None:
         return None
+    finite = np.isfinite(y)
+    if not finite.any() or np.min(y[finite]) == np.max(y[finite]):
+        return None
+    # inf, -inf and NaN are data (an infinite critical depth: stable up to the search limit), but not
+    # drawable: the finite points are drawn, the rest counted in the title, and scales see finite values only
+    skipped = non_finite_note(y)
+    y = np.where(finite, y, np.nan)
     ylab = axis_label(metric, {metric: munit})
     draw = {"line": _lines if plan.groups is not None else _line, "scatter": _scatter, "heatmap": _heatmap,
             "parallel": _parallel}[plan.kind]
     data, layout = draw(plan, df, y, ylab)
-    note = layout.pop("note", "")
+    note = layout.pop("note", "") + skipped
     layout = {"title": {"text": metric + note, "font": {"size": 13}}, "width": WIDTH, "height": HEIGHT,
               "margin": {"l": 60, "r": 20, "t": 40, "b": 55}, "template": "simple_white", **layout}
     return {"data": data, "layout": layout}
+
+
+def non_finite_note(y: np.ndarray) -> str:
+    """' (2 inf, 1 NaN not drawn)' for the non-finite values of y, '' where all are finite."""
+    counts = [(int(np.isposinf(y).sum()), "inf"), (int(np.isneginf(y).sum()), "-inf"), (int(np.isnan(y).sum()), "NaN")]
+    said = [f"{n:,} {what}" for n, what in counts if n]
+    return f" ({', '.join(said)} not drawn)" if said else ""
 
 
 def _line(plan: FigurePlan, df, y, ylab):
