@@ -326,7 +326,12 @@ def column_docs(model) -> dict:
     """Unit and meaning of every output column, by role."""
     doc = lambda x: {"name": x.name, "unit": x.unit, "doc": x.doc}  # noqa: E731
     return {"params": [{**doc(p), "static": p.static, "kind": p.kind} for p in model.params],
-            "metrics": [{**doc(m), "nan_ok": m.nan_ok} for m in model.metrics],
+            "metrics": [{**doc(m), "nan_ok": m.nan_ok, "dtype": getattr(m, "dtype", "float"),
+                         "auxiliary": getattr(m, "auxiliary", False),
+                         "non_finite": {k: v for k, v in (("inf", getattr(m, "inf_means", "")),
+                                                          ("-inf", getattr(m, "neg_inf_means", "")),
+                                                          ("NaN", getattr(m, "nan_means", ""))) if v}}
+                        for m in model.metrics],
             "traces": [doc(m) for m in model.traces],
             "time_trace": model.time_trace,
             "status": {str(k): v for k, v in model.status_codes.items()} | {DIVERGED: "non-finite metric"}}

@@ -55,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("a")
     c.add_argument("b")
     c.add_argument("--metrics", help="comma-separated metrics (default: all numeric)")
+    c.add_argument("--report", nargs="?", const="", metavar="PAGE",
+                   help="also write one HTML page: both runs on shared axes and the per-row differences "
+                   "(default PAGE: compare_A_B.html in the current folder)")
     rp = sub.add_parser("report", help="write <out>/report.html (self-contained: figures embedded)")
     rp.add_argument("out")
     rp.add_argument("--sort", help="metric of the best-rows table (prefix '-' for largest first)")
@@ -140,6 +143,11 @@ def _dispatch(args) -> int:
         from .summary import compare
 
         print(compare(Path(args.a), Path(args.b), metrics=args.metrics), flush=True)
+        if args.report is not None:
+            from .compare_report import write_compare_report
+
+            page = Path(args.report or f"compare_{Path(args.a).name}_{Path(args.b).name}.html")
+            print(write_compare_report(Path(args.a), Path(args.b), page, metrics=args.metrics), flush=True)
     elif args.cmd == "report":
         from .api import open_run
         from .report import write_report

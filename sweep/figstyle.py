@@ -67,6 +67,32 @@ def fmt_value(v) -> str:
     return str(v)
 
 
+def fmt_sig(x: float, digits: int = 4) -> str:
+    """x to `digits` significant figures, trailing zeros dropped: positional between 1e-4 and 1e6
+    (12500, 0.00125), else 1.25e-7; 'inf', '-inf', 'NaN' as such."""
+    x = float(x) + 0.0
+    if not math.isfinite(x):
+        return "NaN" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    if x == 0 or 1e-4 <= abs(x) < 1e6:
+        r = float(f"{x:.{digits}g}")
+        return np.format_float_positional(r, trim="-")
+    m, e = f"{x:.{digits - 1}e}".split("e")
+    m = m.rstrip("0").rstrip(".")
+    return f"{m}e{int(e)}"
+
+
+def distinct_labels(values, max_digits: int = 8) -> list[str]:
+    """Labels for sorted numbers: 4 significant figures, trailing zeros dropped, more where needed to tell
+    them apart: [0.1, 0.2, 0.25] -> ['0.1', '0.2', '0.25'], [135, 1/3] -> ['135', '0.3333'],
+    [1.0001, 1.0002] -> ['1.0001', '1.0002']; never an SI prefix (a degree stays a degree)."""
+    v = [float(x) + 0.0 for x in values]
+    for p in range(4, max_digits + 1):
+        out = [fmt_sig(x, p) for x in v]
+        if len(set(out)) == len(set(v)):
+            return out
+    return [repr(x) for x in v]
+
+
 def with_unit(name: str, value, units: Mapping[str, str]) -> str:
     """`name = value unit` (no unit for a dimensionless one)."""
     unit = units.get(name, "")

@@ -145,13 +145,21 @@ class Param:
 @dataclass(frozen=True)
 class Metric:
     """One output column (scalar metric or trace channel). nan_ok: NaN is a legitimate value
-    (e.g. a settling time that never happens) and does not by itself mark the row diverged."""
+    (e.g. a settling time that never happens) and does not by itself mark the row diverged.
+
+    For the report: auxiliary metrics (e.g. coordinates of a shape) are listed and drawn on demand, the
+    others are the headline; inf_means / neg_inf_means / nan_means say what a non-finite value of this
+    metric means (e.g. inf_means="stable up to the search limit"), shown wherever such values are counted."""
 
     name: str
     unit: str
     doc: str = ""
     nan_ok: bool = False
     dtype: str = "float"  # "float" | "int" | "bool"
+    auxiliary: bool = False
+    inf_means: str = ""
+    neg_inf_means: str = ""
+    nan_means: str = ""
 
 
 class Output(NamedTuple):

@@ -1,11 +1,13 @@
 """`sweep report results/x`: one self-contained HTML page (no network needed: plotly.js and the model's PNG
 figures are embedded).
 
-What was swept (with units), status and NaN counts, for every metric a default figure against the swept
-parameters (sweep/report_figures.py: a line for one parameter, lines per value of the second for two, a
-heat map for a full 2-D grid, a parallel-coordinates view for more; interactive, drawn by plotly.js in the
-browser), the compile and run time of each bucket (from the manifest), the model's own figures, the best
-rows for a chosen metric, and the provenance (versions, device, commit, code fingerprint, the study as run).
+The first screen answers the study's question: what was swept (with units), how many rows are ok and why
+the others are not, the headline metrics (the model's non-auxiliary ones: range of the finite values,
+non-finite values counted with what they mean), the best rows; beside it one interactive figure with a
+selector for the figure kind, the metric and the parameter on each axis (sweep/report_view.py; the view
+it opens on: sweep/report_figures.py). Below: every metric (auxiliary ones too), the compile and run time
+of each bucket, the model's own figures, the provenance (a table: versions, device, commit, code
+fingerprint, timing, JAX flags) and the study as run.
 """
 from __future__ import annotations
 
@@ -19,11 +21,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .figstyle import axis_label
-from .report_figures import Swept, metric_figure, plan_figures
+from .figstyle import axis_label, distinct_labels, fmt_sig
+from .report_data import Column, best_rows, columns_of, dataset, headline, metric_facts, status_lines
+from .report_figures import Swept, default_view
+from .report_view import VIEW_JS
 from .store import REPORT, Store, atomic_write_bytes
 
 MAX_VALUES_SHOWN = 12
+TOP_FIRST_SCREEN = 5
 
 
 def units(manifest: dict) -> dict[str, str]:
@@ -36,24 +41,24 @@ def swept_params(df: pd.DataFrame, manifest: dict) -> list[Swept]:
     u = units(manifest)
     names = (["case"] if "case" in df else []) + [c["name"] for c in manifest.get("columns", {}).get("params", [])]
     out = []
-    for n in names:
+    for n in dict.fromkeys(names):
         if n not in df:
             continue
         col = df[n]
         vals = pd.unique(col)
         if len(vals) < 2:
             continue
-        numeric = col.dtype.kind in "if"
+        numeric = col.dtype.kind in "iuf"
         out.append(Swept(n, u.get(n, ""), sorted(vals.tolist()) if numeric else list(vals), numeric))
     return out
 
 
 def values_text(s: Swept) -> str:
     v = s.values
-    fmt = (lambda x: f"{x:g}") if s.numeric else str  # noqa: E731
+    labels = distinct_labels(v) if s.numeric else [str(x) for x in v]
     if len(v) <= MAX_VALUES_SHOWN:
-        return ", ".join(fmt(x) for x in v)
-    return f"{len(v)} values in [{fmt(v[0])}, {fmt(v[-1])}]" if s.numeric else f"{len(v)} values"
+        return ", ".join(labels)
+    return f"{len(v)} values in [{labels[0]}, {labels[-1]}]" if s.numeric else f"{len(v)} values"
 
 
 def metric_names(df: pd.DataFrame, manifest: dict) -> list[str]:
@@ -62,13 +67,6 @@ def metric_names(df: pd.DataFrame, manifest: dict) -> list[str]:
 
 def nan_counts(df: pd.DataFrame, metrics: list[str]) -> dict[str, int]:
     return {m: int(df[m].isna().sum()) for m in metrics if df[m].dtype.kind == "f" and df[m].isna().any()}
-
-
-def best_rows(df: pd.DataFrame, sort: str, k: int, columns: list[str]) -> pd.DataFrame:
-    desc = sort.startswith("-")
-    key = sort.lstrip("-")
-    ok = df[df["status"] == "ok"] if "status" in df else df
-    return ok.sort_values(key, ascending=not desc, na_position="last").head(k)[columns]
 
 
 def bucket_times(manifest: dict) -> pd.DataFrame:
@@ -100,23 +98,36 @@ def bucket_times(manifest: dict) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def provenance_rows(m: dict) -> list[tuple[str, str]]:
+    """The provenance table: one line per fact; times in s to 3 significant figures, flags one a line."""
+    dev = m.get("device", {})
+    fp = m.get("fingerprint", {})
+    study = m.get("study", {})
+    rows = [("device", f"{dev.get('count')}x {dev.get('platform')} ({dev.get('kind')})"),
+            ("git commit", str(m.get("git_commit"))), ("model code sha256", str(fp.get("model_code_sha256"))),
+            ("study file", str(study.get("path"))), ("overrides", " ".join(study.get("overrides") or []) or "none"),
+            ("study versions", str(len(m.get("study_versions", [])) or 1))]
+    for k, v in (m.get("timing") or {}).items():
+        rows.append((f"timing: {k}", f"{fmt_sig(v, 3)} s" if k.endswith("_s") and isinstance(v, (int, float))
+                     else (f"{v:,}" if isinstance(v, int) else str(v))))
+    for k, v in (m.get("jax_flags") or {}).items():
+        rows.append((f"JAX flag: {k}", json.dumps(v) if not isinstance(v, str) else v))
+    rows += [(f"version: {k}", str(v)) for k, v in (m.get("versions") or {}).items()]
+    return rows
+
+
 # ---- the page ----
-CSS = """body{font-family:system-ui,sans-serif;margin:1.5em;max-width:1200px;color:#222}
-h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;margin-top:1.6em}
-table{border-collapse:collapse;font-size:.85em}td,th{border:1px solid #ddd;padding:2px 6px;text-align:right}
-th{background:#f4f4f4}.figs{display:flex;flex-wrap:wrap;gap:8px}.fig{border:1px solid #eee;padding:4px}
-.fig img{max-width:560px}.muted{color:#777}pre{background:#f7f7f7;padding:8px;overflow:auto;font-size:.8em}"""
-# Draws the figures, then records on <body> how many figures (plots and images) rendered: a plot counts
-# when plotly.js drew its traces, an image when it decoded.
-DRAW_JS = """window.addEventListener('load',function(){
-var specs=JSON.parse(document.getElementById('figure-data').textContent);var cfg={displaylogo:false};
-var jobs=Object.keys(specs).map(function(id){var f=specs[id];
-return Plotly.newPlot(id,f.data,f.layout,cfg).then(function(div){
-return div.querySelector('.main-svg')&&div.querySelector('.scatterlayer .trace path, .heatmaplayer image')?1:0;},
-function(){return 0;});});
-Promise.all(jobs).then(function(drawn){var ok=drawn.reduce(function(a,b){return a+b;},0);
-var im=document.querySelectorAll('img');for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)ok++;}
-document.body.setAttribute('data-figures-rendered',ok+'/'+(drawn.length+im.length));});});"""
+CSS = """body{font-family:system-ui,sans-serif;margin:12px 16px;color:#222;font-size:14px}
+h1{font-size:1.35em;margin:0 0 2px}h2{font-size:1.1em;border-bottom:1px solid #ccc;margin:1.4em 0 .4em}
+h3{font-size:.95em;margin:.7em 0 .2em}p{margin:.25em 0}
+table{border-collapse:collapse;font-size:.82em}td,th{border:1px solid #ddd;padding:1px 5px;text-align:right}
+th{background:#f4f4f4}td.l,th.l{text-align:left}td{white-space:nowrap}td.l{white-space:normal}
+.top{display:grid;grid-template-columns:minmax(360px,520px) minmax(0,1fr);
+gap:14px;align-items:start}#summary{overflow:hidden}.figs{display:flex;flex-wrap:wrap;gap:8px}
+.fig{border:1px solid #eee;padding:4px}.fig img{max-width:560px}.muted{color:#777}.bad{color:#a40}
+.controls{display:flex;flex-wrap:wrap;gap:4px 12px;font-size:.85em;margin-bottom:2px}.controls select{max-width:220px}
+.figtitle{font-weight:600;font-size:.95em;margin:4px 0 0}.note{font-size:.8em;color:#555}
+pre{background:#f7f7f7;padding:8px;overflow:auto;font-size:.8em}"""
 
 
 @functools.cache
@@ -137,93 +148,126 @@ def _e(x) -> str:
 
 
 def _script_json(obj) -> str:
-    """JSON safe inside a <script> element."""
+    """JSON safe inside a <script> element (no inf or NaN: those travel inside the typed arrays)."""
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+
+
+def table_html(df: pd.DataFrame, table_id: str, left: tuple[str, ...] = ()) -> str:
+    """A table with text cells as given and numbers to 4 significant figures (inf / NaN said as such)."""
+    def cell(v):
+        if isinstance(v, (float, np.floating)):
+            return fmt_sig(v, 4)
+        if isinstance(v, (bool, np.bool_)):
+            return str(bool(v)).lower()
+        return str(v)
+    head = "".join(f"<th class='{'l' if c in left else ''}'>{_e(c)}</th>" for c in df.columns)
+    body = "".join("<tr>" + "".join(f"<td class='{'l' if c in left else ''}'>{_e(cell(v))}</td>"
+                                    for c, v in zip(df.columns, row)) + "</tr>"
+                   for row in df.itertuples(index=False))
+    return f"<table id='{table_id}'><tr>{head}</tr>{body}</table>"
+
+
+def status_html(df: pd.DataFrame, m: dict) -> str:
+    ok, others = status_lines(df, m)
+    bad = sum(n for _, n, _ in others)
+    why = "; ".join(f"{_e(k)} {n:,}" + (f" ({_e(d)})" if d else "") for k, n, d in others)
+    rows = f"<tr><td class='l'>ok</td><td>{ok:,}</td></tr>" + "".join(
+        f"<tr><td class='l bad'>{_e(k)}</td><td>{n:,}</td></tr>" for k, n, _ in others)
+    text = f"{ok:,} ok" + (f", {bad:,} not ok: {why}" if bad else ", none failed")
+    return f"<p id='status-line'>{len(df):,} rows: {text}.</p><table id='status' hidden>{rows}</table>"
+
+
+def swept_html(swept: list[Swept]) -> str:
+    if not swept:
+        return "<p>One configuration (nothing varies).</p>"
+    rows = "".join(f"<tr><td class='l'>{_e(s.name)}</td><td class='l'>{_e(s.unit if s.unit != '-' else '')}</td>"
+                   f"<td>{len(s.values)}</td><td class='l'>{_e(values_text(s))}</td></tr>" for s in swept)
+    return f"<table id='swept'><tr><th class='l'>parameter</th><th class='l'>unit</th><th>n</th>" \
+           f"<th class='l'>values</th></tr>{rows}</table>"
+
+
+def sort_metric(df: pd.DataFrame, cols: list[Column], sort: str | None) -> tuple[str | None, bool]:
+    if sort:
+        return sort.lstrip("-"), sort.startswith("-")
+    for aux in (False, True):
+        for c in cols:
+            if c.role == "metric" and c.auxiliary == aux and not c.categorical and np.isfinite(
+                    df[c.name].to_numpy(float)).any():
+                return c.name, False
+    return None, False
+
+
+def best_html(df, swept, cols, sort, top, table_id) -> str:
+    key, largest = sort_metric(df, cols, sort)
+    if key is None:
+        return ""
+    columns = list(dict.fromkeys([s.name for s in swept] + [key] + [c for c in ("status",) if c in df]))
+    best = best_rows(df, key, largest, top, columns)
+    word = "largest" if largest else "smallest"
+    return f"<h3>Best rows: {word} {_e(key)} (status ok, finite)</h3>" + table_html(best, table_id, ("status",))
+
+
+def view_html(view_id: str, data: dict) -> tuple[str, str]:
+    """(the view's element, its data script)."""
+    return (f"<section class='view' data-view='{view_id}'></section>",
+            f"<script type='application/json' id='{view_id}'>{_script_json(data)}</script>")
+
+
+def page(title: str, body: list[str], scripts: list[str]) -> str:
+    return "\n".join([f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(title)}</title>"
+                      f"<style>{CSS}</style></head><body>", *body, *scripts,
+                      f"<script>{plotly_js()}</script>", f"<script>{VIEW_JS}</script>", "</body></html>"])
 
 
 def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int = 10) -> str:
     m = store.manifest
-    u = units(m)
     swept = swept_params(df, m)
-    metrics = metric_names(df, m)
+    names = [s.name for s in swept]
+    cols = columns_of(df, m, names)
     study = m.get("study", {})
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(study.get('name'))} - sweep report"
-             f"</title><style>{CSS}</style><script>{DRAW_JS}</script></head><body>",
-             f"<h1>{_e(study.get('name'))} <span class='muted'>({_e(m.get('model'))})</span></h1>"]
+    head_cols = [c.name for c in cols if c.role == "metric" and not c.auxiliary]
+    aux_cols = [c.name for c in cols if c.role == "metric" and c.auxiliary]
+    view = default_view(df, swept, head_cols, aux_cols)
+    el, data_script = view_html("view-data-0", dataset(df, m, names, view))
     desc = (study.get("effective") or {}).get("description")
-    if desc:
-        parts.append(f"<p>{_e(desc)}</p>")
-    parts.append(f"<p>{len(df):,} of {m.get('n_rows', 0):,} rows; started {_e(m.get('started_at'))}, finished "
-                 f"{_e(m.get('finished_at') or '(not finished)')}.</p>")
-    parts.append("<h2>What was swept</h2>")
-    if swept:
-        rows = "".join(f"<tr><td style='text-align:left'>{_e(s.name)}</td><td>{_e(s.unit)}</td>"
-                       f"<td>{len(s.values)}</td><td style='text-align:left'>{_e(values_text(s))}</td></tr>"
-                       for s in swept)
-        parts.append(f"<table id='swept'><tr><th>parameter</th><th>unit</th><th>values</th><th></th></tr>{rows}"
-                     f"</table>")
-    else:
-        parts.append("<p>One configuration (nothing varies).</p>")
-    counts = df["status"].value_counts() if "status" in df else pd.Series(dtype=int)
-    nans = nan_counts(df, metrics)
-    parts.append("<h2>Status</h2><table id='status'><tr><th>status</th><th>rows</th></tr>" +
-                 "".join(f"<tr><td style='text-align:left'>{_e(k)}</td><td>{v:,}</td></tr>" for k, v in counts.items())
-                 + "</table>")
-    if nans:
-        parts.append("<p>NaN values: " + ", ".join(f"{_e(k)} {v:,}" for k, v in nans.items()) + "</p>")
+    heads = headline(df, cols)
+    summary = [f"<h1>{_e(study.get('name'))} <span class='muted'>({_e(m.get('model'))})</span></h1>",
+               f"<p>{_e(desc)}</p>" if desc else "",
+               f"<p class='muted'>{len(df):,} of {m.get('n_rows', 0):,} rows; finished "
+               f"{_e(m.get('finished_at') or '(not finished)')}</p>",
+               "<h3>What was swept</h3>", swept_html(swept), "<h3>Rows</h3>", status_html(df, m)]
+    if len(heads):
+        shown = heads.drop(columns=[c for c in ("other values",) if not (heads[c] != "").any()])
+        summary += ["<h3>Headline metrics</h3>", table_html(shown, "headline", ("metric", "unit", "other values"))]
+    if aux_cols:
+        summary.append(f"<p class='muted'>{len(aux_cols)} auxiliary metrics (listed below, in the figure's "
+                       f"metric selector).</p>")
+    summary.append(best_html(df, swept, cols, sort, min(top, TOP_FIRST_SCREEN), "best"))
+    body = [f"<div class='top'><section id='summary'>{''.join(summary)}</section>{el}</div>"]
+    body.append("<h2>Every metric</h2>" + table_html(
+        pd.DataFrame([{**metric_facts(df[c.name], c), "role": "auxiliary" if c.auxiliary else "headline",
+                       "meaning": c.doc} for c in cols if c.role == "metric"]),
+        "metrics", ("metric", "unit", "other values", "role", "meaning")))
     times = bucket_times(m)
     if len(times):
-        parts.append("<h2>Compile and run time per bucket</h2><p class='muted'>One bucket per combination of "
-                     "static parameters (one compiled program); times summed over its chunks done, from the "
-                     "manifest.</p>" + times.to_html(index=False, table_id="buckets", na_rep="",
-                                                      float_format=lambda x: f"{x:.4g}"))
-    parts.append("<h2>Metrics against the swept parameters</h2><div class='figs'>")
-    flat, specs = [], {}
-    plan = plan_figures(df, swept)
-    for name in metrics:
-        fig = metric_figure(plan, df, name, u.get(name, ""))
-        if fig is None:
-            flat.append(name)
-            continue
-        fid = f"fig-{len(specs)}"
-        specs[fid] = fig
-        parts.append(f"<div class='fig' data-kind='{plan.kind}' data-metric='{_e(name)}'><div id='{fid}'></div></div>")
-    parts.append("</div>")
-    if flat:
-        parts.append("<p class='muted'>Constant, non-numeric or all-NaN (no figure): " +
-                     ", ".join(_e(f) for f in flat) + "</p>")
+        body.append("<h2>Compile and run time per bucket</h2><p class='muted'>One bucket per combination of "
+                    "static parameters (one compiled program); times summed over its chunks done, from the "
+                    "manifest.</p>" + table_html(times, "buckets", ("chunks done",)))
     model_figs = [store.figures_dir / f for f in m.get("figures", []) if f.endswith(".png")]
     model_figs = [f for f in model_figs if f.is_file()]
     if model_figs:
-        parts.append("<h2>The model's figures</h2><div class='figs'>")
+        body.append("<h2>The model's figures</h2><div class='figs'>")
         for f in model_figs:
             b64 = base64.b64encode(f.read_bytes()).decode()
-            parts.append(f"<div class='fig'><img alt='{_e(f.name)}' src='data:image/png;base64,{b64}'></div>")
-        parts.append("</div>")
-    sort = sort or next((n for n in metrics if df[n].dtype.kind == "f"), None)
-    if sort and sort.lstrip("-") in df:
-        cols = [s.name for s in swept] + [sort.lstrip("-")] + [c for c in ("status", "config_id") if c in df]
-        best = best_rows(df, sort, top, list(dict.fromkeys(cols)))
-        order = "largest" if sort.startswith("-") else "smallest"
-        parts.append(f"<h2>Best rows: {order} {_e(sort.lstrip('-'))}</h2>" +
-                     best.to_html(index=False, table_id="best", float_format=lambda x: f"{x:.6g}"))
-    parts.append("<h2>Provenance</h2><table id='provenance'>")
-    dev = m.get("device", {})
-    fp = m.get("fingerprint", {})
-    prov = [("device", f"{dev.get('count')}x {dev.get('platform')} ({dev.get('kind')})"),
-            ("git commit", m.get("git_commit")), ("model code sha256", fp.get("model_code_sha256")),
-            ("JAX flags", json.dumps(m.get("jax_flags", {}))), ("study file", study.get("path")),
-            ("overrides", " ".join(study.get("overrides") or []) or "none"),
-            ("study versions", len(m.get("study_versions", [])) or 1),
-            ("timing", json.dumps(m.get("timing", {})))]
-    prov += [(k, v) for k, v in (m.get("versions") or {}).items()]
-    parts.append("".join(f"<tr><th style='text-align:left'>{_e(k)}</th><td style='text-align:left'>{_e(v)}</td></tr>"
-                         for k, v in prov) + "</table>")
-    parts.append(f"<details><summary>study file as run</summary><pre>{_e(study.get('text', ''))}</pre></details>")
-    parts.append(f"<script type='application/json' id='figure-data'>{_script_json(specs)}</script>")
-    parts.append(f"<script>{plotly_js() if specs else 'var Plotly=null;'}</script>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
+            body.append(f"<div class='fig'><img alt='{_e(f.name)}' src='data:image/png;base64,{b64}'></div>")
+        body.append("</div>")
+    if top > TOP_FIRST_SCREEN:
+        body.append(best_html(df, swept, cols, sort, top, "best-all").replace("<h3>", "<h2>").replace("</h3>",
+                                                                                                      "</h2>"))
+    body.append("<h2>Provenance</h2><table id='provenance'>" + "".join(
+        f"<tr><th class='l'>{_e(k)}</th><td class='l'>{_e(v)}</td></tr>" for k, v in provenance_rows(m)) + "</table>")
+    body.append(f"<details><summary>study file as run</summary><pre>{_e(study.get('text', ''))}</pre></details>")
+    return page(f"{study.get('name')} - sweep report", body, [data_script])
 
 
 def write_report(store: Store, df: pd.DataFrame | None = None, sort: str | None = None, top: int = 10) -> Path:
@@ -234,6 +278,6 @@ def write_report(store: Store, df: pd.DataFrame | None = None, sort: str | None 
         raise InputError(f"--sort {sort!r}: not a column of the table; metrics are {metric_names(df, store.manifest)}")
     path = store.out / REPORT
     with np.errstate(all="ignore"):
-        page = build_html(store, df, sort, top)
-    atomic_write_bytes(path, page.encode())
+        html_text = build_html(store, df, sort, top)
+    atomic_write_bytes(path, html_text.encode())
     return path

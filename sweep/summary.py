@@ -2,13 +2,15 @@
 from __future__ import annotations
 
 import datetime as _dt
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .errors import InputError
-from .report import metric_names, nan_counts, swept_params, units, values_text
+from .report import metric_names, swept_params, units, values_text
+from .report_data import best_rows, column_meta, non_finite_counts, non_finite_text
 from .store import MANIFEST, read_manifest
 
 
@@ -53,19 +55,25 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
     lines.append("swept     " + ("; ".join(f"{s.label()}: {values_text(s)}" for s in swept) if swept else "nothing"))
     lines.append("status    " + ", ".join(f"{k} {v:,}" for k, v in df["status"].value_counts().items()))
     metrics = metric_names(df, m)
-    nans = nan_counts(df, metrics)
-    lines.append("NaN       " + (", ".join(f"{k} {v:,}" for k, v in nans.items()) if nans else "none"))
+    meta = column_meta(m)
+    nf = {n: non_finite_text(non_finite_counts(df[n].to_numpy(float)), meaning(meta, n)) for n in metrics
+          if df[n].dtype.kind == "f"}
+    nf = {k: v for k, v in nf.items() if v}
+    lines.append("non-finite " + ("; ".join(f"{k}: {v}" for k, v in nf.items()) if nf else "none"))
     u = units(m)
     if sort is not None:
         key = sort.lstrip("-")
         if key not in df:
             raise InputError(f"--sort {sort!r}: not a column of the table; metrics are {metrics}")
         cols = _columns(columns, df) or [s.name for s in swept] + [key, "status"]
-        ok = df[df["status"] == "ok"]
-        best = ok.sort_values(key, ascending=not sort.startswith("-"), na_position="last").head(top)
+        best = best_rows(df, key, sort.startswith("-"), top, list(dict.fromkeys(cols)))
+        ok = df[df["status"] == "ok"] if "status" in df else df
+        skipped = non_finite_text(non_finite_counts(ok[key].to_numpy(float)), meaning(meta, key)) \
+            if df[key].dtype.kind == "f" else ""
         lines.append(f"top {len(best)} by {key}" + (f" [{u[key]}]" if u.get(key) else "") +
-                     (" (largest first)" if sort.startswith("-") else " (smallest first)") + ", status ok:")
-        lines.append(_table_text(best[list(dict.fromkeys(cols))]))
+                     (" (largest first)" if sort.startswith("-") else " (smallest first)") + ", status ok" +
+                     (f"; not ranked: {skipped}" if skipped else "") + ":")
+        lines.append(_table_text(best))
     else:
         cols = _columns(columns, df)
         if cols:
@@ -80,11 +88,18 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
                     fin = col[np.isfinite(col)]
                     rows.append({"metric": name, "unit": u.get(name, ""), "min": fin.min() if len(fin) else np.nan,
                                  "median": fin.median() if len(fin) else np.nan,
-                                 "max": fin.max() if len(fin) else np.nan, "non-finite": int(len(col) - len(fin))})
+                                 "max": fin.max() if len(fin) else np.nan,
+                                 "non-finite": non_finite_text(non_finite_counts(col.to_numpy(float)),
+                                                               meaning(meta, name)) or "0"})
             if rows:
                 lines.append("metrics (finite values; `--sort METRIC` lists the best rows):")
                 lines.append(_table_text(pd.DataFrame(rows)))
     return "\n".join(lines)
+
+
+def meaning(meta: dict, name: str) -> dict:
+    """What the model says the non-finite values of a metric mean ({"inf": "...", ...})."""
+    return dict(meta.get(name, {}).get("non_finite") or {})
 
 
 def _columns(columns: str | None, df: pd.DataFrame) -> list[str]:
@@ -125,7 +140,30 @@ def _when(stamp) -> str:
         return str(stamp)
 
 
-def compare(a: Path, b: Path, metrics: str | None = None) -> str:
+@dataclass
+class Pair:
+    """Two runs of one model, matched by config_id: their stores and tables, the shared rows (columns
+    NAME_a, NAME_b) and the numeric metrics compared."""
+    a: Path
+    b: Path
+    sa: object
+    sb: object
+    da: pd.DataFrame
+    db: pd.DataFrame
+    shared: pd.DataFrame
+    names: list[str]
+
+    def header(self) -> list[str]:
+        return [f"a  {self.a}: {len(self.da):,} rows ({self.sa.manifest['study'].get('name')})",
+                f"b  {self.b}: {len(self.db):,} rows ({self.sb.manifest['study'].get('name')})",
+                f"shared configurations (same config_id): {len(self.shared):,}; only in a: "
+                f"{len(self.da) - len(self.shared):,}; only in b: {len(self.db) - len(self.shared):,}"]
+
+    def status_differs(self) -> int:
+        return int((self.shared["status_a"] != self.shared["status_b"]).sum())
+
+
+def pair(a: Path, b: Path, metrics: str | None = None) -> Pair:
     from .api import open_run
 
     sa, sb = open_run(a), open_run(b)
@@ -147,25 +185,35 @@ def compare(a: Path, b: Path, metrics: str | None = None) -> str:
         if bad:
             raise InputError(f"--metrics: {bad} are not numeric metrics of both runs; they share {names}")
         names = want
-    lines = [f"a  {a}: {len(da):,} rows ({sa.manifest['study'].get('name')})",
-             f"b  {b}: {len(db):,} rows ({sb.manifest['study'].get('name')})",
-             f"shared configurations (same config_id): {len(shared):,}; only in a: {len(da) - len(shared):,}; "
-             f"only in b: {len(db) - len(shared):,}"]
-    if not len(shared):
+    return Pair(Path(a), Path(b), sa, sb, da, db, shared, names)
+
+
+def compare(a: Path, b: Path, metrics: str | None = None) -> str:
+    p = pair(a, b, metrics)
+    lines = p.header()
+    if not len(p.shared):
         return "\n".join(lines)
-    st = (shared["status_a"] != shared["status_b"]).sum()
-    lines.append(f"status differs in {st:,} shared rows")
-    u = units(sa.manifest)
+    lines.append(f"status differs in {p.status_differs():,} shared rows")
+    lines.append(_table_text(difference_table(p.shared, p.names, units(p.sa.manifest))))
+    return "\n".join(lines)
+
+
+def difference_table(shared: pd.DataFrame, names: list[str], u: dict) -> pd.DataFrame:
+    """Per metric over the shared rows (columns NAME_a, NAME_b): the largest and mean b - a and the largest
+    relative difference over rows finite in both; rows differing counts a row once unless both runs hold
+    the same value there (the same infinity, or NaN in both, is no difference); rows where exactly one run
+    is finite, or the infinities differ, are counted apart."""
     rows = []
     with np.errstate(all="ignore"):
         for n in names:
-            d = shared[f"{n}_b"] - shared[f"{n}_a"]
-            fin = d[np.isfinite(d)]
-            scale = np.abs(shared[f"{n}_a"])[np.isfinite(d)]
-            rel = (np.abs(fin) / scale.where(scale > 0)).max() if len(fin) else np.nan
-            rows.append({"metric": n, "unit": u.get(n, ""), "max |b - a|": np.abs(fin).max() if len(fin) else np.nan,
-                         "mean b - a": fin.mean() if len(fin) else np.nan, "max relative": rel,
-                         "rows differing": int((d != 0).sum())})
-    lines.append(_table_text(pd.DataFrame(rows)))
-    return "\n".join(lines)
-
+            a, b = shared[f"{n}_a"].to_numpy(float), shared[f"{n}_b"].to_numpy(float)
+            both = np.isfinite(a) & np.isfinite(b)
+            same = (a == b) | (np.isnan(a) & np.isnan(b))
+            d = (b - a)[both]
+            scale = np.abs(a[both])
+            rel = np.abs(d)[scale > 0] / scale[scale > 0]
+            rows.append({"metric": n, "unit": u.get(n, ""), "max |b - a|": np.abs(d).max() if len(d) else np.nan,
+                         "mean b - a": d.mean() if len(d) else np.nan,
+                         "max relative": rel.max() if len(rel) else np.nan,
+                         "rows differing": int((~same).sum()), "non-finite differing": int((~same & ~both).sum())})
+    return pd.DataFrame(rows)

@@ -18,17 +18,40 @@ def browser_flags(profile: Path) -> list[str]:
             "--host-resolver-rules=MAP * ~NOTFOUND", f"--user-data-dir={profile}"]
 
 
-def render_dom(page: Path, profile: Path, size: str = "1400,900", fragment: str = "") -> str:
-    """The DOM after the page's scripts ran (virtual time: timers and loads complete first)."""
+def render_dom(page: Path, profile: Path, size: str = "1400,900", fragment: str = "",
+               shot: Path | None = None) -> str:
+    """The DOM after the page's scripts ran (virtual time: timers and loads complete first); with `shot`,
+    a screenshot of the first screen from the same load."""
     url = page.as_uri() + (f"#{fragment}" if fragment else "")
+    extra = [f"--screenshot={shot}", "--hide-scrollbars"] if shot is not None else []
     return subprocess.run(browser_flags(profile) + [f"--window-size={size}", "--virtual-time-budget=10000",
-                                                    "--dump-dom", url],
+                                                    *extra, "--dump-dom", url],
                           capture_output=True, text=True, timeout=180).stdout
 
 
-def screenshot(page: Path, profile: Path, shot: Path, size: str = "1400,900", fragment: str = "") -> Path:
-    url = page.as_uri() + (f"#{fragment}" if fragment else "")
-    subprocess.run(browser_flags(profile) + [f"--window-size={size}", "--virtual-time-budget=10000",
-                                             "--hide-scrollbars", f"--screenshot={shot}", url],
-                   capture_output=True, timeout=180)
-    return shot
+def attributes(dom: str, tag_attr: str = "data-kind") -> list[dict]:
+    """The data-* attributes of every element that has `tag_attr`, decoded (JSON where they hold JSON)."""
+    import html
+    import json
+    import re
+
+    out = []
+    for m in re.finditer(r"<[a-z]+ ([^>]*" + re.escape(tag_attr) + r'="[^>]*)>', dom):
+        attrs = {}
+        for k, v in re.findall(r'(data-[\w-]+)="([^"]*)"', m.group(1)):
+            v = html.unescape(v)
+            try:
+                attrs[k] = json.loads(v)
+            except ValueError:
+                attrs[k] = v
+        out.append(attrs)
+    return out
+
+
+def body_attributes(dom: str) -> dict:
+    return attributes(dom, "data-figures-rendered")[0]
+
+
+def overlaps(a, b) -> bool:
+    """Two [left, top, right, bottom] boxes share area."""
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]

@@ -15,6 +15,7 @@ import pytest
 
 import store_faults
 import sweep
+from browser import browser_flags, chromium, render_dom
 from sweep.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -172,7 +173,7 @@ def test_show_is_a_summary_a_person_reads(capsys, finished):
     rc, text, err = cli(capsys, "show", finished / "out")
     assert rc == 0, err
     assert "swept     omega_rad_s [rad/s]: 1, 2; zeta: 0, 0.1, 0.5; n_steps: 40, 50" in text
-    assert "status    ok 12" in text and "NaN       none" in text and "state     finished" in text
+    assert "status    ok 12" in text and "non-finite none" in text and "state     finished" in text
     assert re.search(r"x_final_m\s+m\s", text), text
     rc, text, _ = cli(capsys, "show", finished / "out", "--sort=-x_min_m", "--top", "3")
     assert "top 3 by x_min_m [m] (largest first), status ok:" in text
@@ -181,7 +182,7 @@ def test_show_is_a_summary_a_person_reads(capsys, finished):
     df = sweep.load(finished / "out")
     assert float(listed[1].split()[3]) == pytest.approx(df["x_min_m"].max(), rel=1e-5)
     rc, text, _ = cli(capsys, "show", finished / "out", "--columns", "row,zeta", "--top", "2")
-    assert text.splitlines()[-3].split() == ["row", "zeta"] and len(text.split("NaN")[1].splitlines()) == 4
+    assert text.splitlines()[-3].split() == ["row", "zeta"] and len(text.split("non-finite none")[1].splitlines()) == 4
     rc, _, err = cli(capsys, "show", finished / "out", "--sort", "nosuch")
     assert rc == 2 and "--sort 'nosuch': not a column" in err
 
@@ -267,101 +268,7 @@ def test_ctrl_c_and_sigterm_end_with_one_line_and_nothing_lost(write_study, tmp_
     assert sweep.run(path, out=out, progress=False, figures=False)["row"].tolist() == list(range(40))
 
 
-# ---- 4. the report ----
-def test_report_default_figures_by_number_of_swept_parameters(tmp_path):
-    from sweep.report import build_html
-    from sweep.store import Store
-
-    m = {"study": {"name": "r"}, "model": "oscillator", "n_rows": 0,
-         "columns": {"params": [{"name": n, "unit": u} for n, u in (("a", "m"), ("b", "s"), ("c", "-"))],
-                     "metrics": [{"name": "y", "unit": "N"}, {"name": "flat", "unit": "N"}]}}
-    store = Store(tmp_path)
-    store.manifest = m
-    rng = np.random.default_rng(0)
-
-    def kinds(df):
-        df = df.assign(status="ok", config_id=[str(i) for i in range(len(df))], flat=1.0)
-        page = build_html(store, df)
-        return re.findall(r"data-kind='(\w+)'", page), page
-
-    one = pd.DataFrame({"a": np.arange(5.0), "b": 1.0, "c": 0.0, "y": np.arange(5.0) ** 2})
-    assert kinds(one)[0] == ["line"]
-    a, b = np.meshgrid(np.arange(4.0), np.arange(3.0))
-    lines = pd.DataFrame({"a": a.ravel(), "b": b.ravel(), "c": 0.0, "y": (a + b).ravel()})
-    assert kinds(lines)[0] == ["line"]
-    a, b = np.meshgrid(np.arange(12.0), np.arange(10.0))
-    heat = pd.DataFrame({"a": a.ravel(), "b": b.ravel(), "c": 0.0, "y": np.exp(a + b).ravel()})
-    got, page = kinds(heat)
-    assert got == ["heatmap"] and "Constant, non-numeric or all-NaN (no figure): flat" in page
-    sampled = pd.DataFrame({"a": rng.random(30), "b": rng.random(30), "c": 0.0, "y": rng.random(30)})
-    assert kinds(sampled)[0] == ["scatter"]
-    more = pd.DataFrame({"a": rng.random(30), "b": rng.random(30), "c": rng.random(30), "y": rng.random(30)})
-    assert kinds(more)[0] == ["parallel"]
-    if chromium() is not None:  # every kind drawn by plotly.js in the browser, not only written
-        for name, df in (("one", one), ("lines", lines), ("heat", heat), ("sampled", sampled), ("more", more)):
-            f = tmp_path / f"{name}.html"
-            f.write_text(kinds(df)[1])
-            assert 'data-figures-rendered="1/1"' in render_dom(f, tmp_path / "profile"), name
-
-
-def test_the_heat_map_is_the_mean_per_cell_and_decodes_to_the_values():
-    import base64
-
-    from sweep.report_figures import Swept, metric_figure, plan_figures
-
-    a, b = np.meshgrid(np.arange(12.0), np.arange(10.0))
-    df = pd.DataFrame({"a": np.r_[a.ravel(), a.ravel()], "b": np.r_[b.ravel(), b.ravel()]})
-    df["y"] = np.r_[(a + 2 * b).ravel(), (a - b).ravel()]
-    df.loc[3, "y"] = np.nan  # a NaN row is left out of its cell's mean
-    swept = [Swept("a", "m", list(np.arange(12.0)), True), Swept("b", "s", list(np.arange(10.0)), True)]
-    plan = plan_figures(df, swept)
-    assert plan.kind == "heatmap"
-    trace = metric_figure(plan, df, "y", "N")["data"][0]
-    z = np.frombuffer(base64.b64decode(trace["z"]["bdata"]), dtype=np.float32).reshape(10, 12)
-    want = df.pivot_table(index="b", columns="a", values="y", aggfunc="mean").to_numpy()
-    np.testing.assert_allclose(z, want, rtol=1e-6)
-    assert trace["z"]["shape"] == "10,12"
-    # a log colour bar over 19 decades keeps at most 8 ticks, at powers of ten
-    from sweep.report_figures import colour_field
-
-    _, bar = colour_field(np.logspace(-8, 10, 50), "e")
-    assert len(bar["tickvals"]) <= 9 and bar["tickvals"][0] == -8 and all(np.diff(bar["tickvals"]) == 3)
-
-
-def test_colour_scales_fit_the_data():
-    from sweep.report_figures import colour_field, group_colours
-
-    z, bar = colour_field(np.array([1e-3, 1.0, 50.0]), "y [N]")
-    assert np.allclose(z, [-3.0, 0.0, np.log10(50.0)]) and "log scale" in bar["title"]["text"]
-    assert bar["tickvals"] == [-3, -2, -1, 0, 1, 2] and bar["ticktext"][0] == "1e-3"
-    for linear in ([-1.0, 0.0, 5.0], [1.0, 20.0]):  # signed data, or under two decades: the values themselves
-        z, bar = colour_field(np.array(linear), "y")
-        assert np.array_equal(z, linear) and "tickvals" not in bar
-    c1, c2 = group_colours([0.0, 90.0, 180.0, 270.0], True), group_colours([0.0, 90.0, 180.0, 270.0], True)
-    assert c1 == c2 and c1[0.0] != c1[270.0]  # a value keeps its colour; a sequential map, not a cyclic one
-    rgb = [tuple(float(v) for v in c[4:-1].split(",")) for c in c1.values()]
-    lum = [0.299 * r + 0.587 * g + 0.114 * b for r, g, b in rgb]
-    assert lum == sorted(lum), "colours ordered like the values"
-    labels = group_colours(["a", "b", "c"], False)
-    assert len(set(labels.values())) == 3
-
-
-def chromium() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
-
-
-def browser_flags(profile: Path) -> list[str]:
-    """Headless Chromium on a closed network: any load from elsewhere fails instead of being fetched."""
-    return [chromium(), "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            "--host-resolver-rules=MAP * ~NOTFOUND", f"--user-data-dir={profile}"]
-
-
-def render_dom(page: Path, profile: Path) -> str:
-    return subprocess.run(browser_flags(profile) + ["--virtual-time-budget=10000", "--dump-dom", page.as_uri()],
-                          capture_output=True, text=True, timeout=120).stdout
-
-
+# ---- 4. the report (its figures: tests/test_report.py, tests/test_report_nonfinite.py) ----
 def test_report_renders_in_a_headless_browser(finished, tmp_path):
     browser = chromium()
     if browser is None:
@@ -374,13 +281,13 @@ def test_report_renders_in_a_headless_browser(finished, tmp_path):
     markup = re.sub(r"<script[^>]*>.*?</script>", "", text, flags=re.S)
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", markup), "self-contained: no network"
     assert "<script src" not in text and "<link " not in markup
-    n_plots, n_img = len(re.findall(r"<div class='fig' data-kind=", text)), text.count("<img ")
-    assert (n_plots, n_img) == (5, 1)  # one plot per metric (all five vary) and the model's figure of the study
+    n_plots, n_img = len(re.findall(r"<section class='view' data-view=", text)), text.count("<img ")
+    assert (n_plots, n_img) == (1, 1)  # one figure view (a metric selector) and the model's figure of the study
     flags = browser_flags(tmp_path / "profile")
     dom = render_dom(page, tmp_path / "profile")
     assert f'data-figures-rendered="{n_plots + n_img}/{n_plots + n_img}"' in dom, dom[-500:]
     assert dom.count('class="main-svg"') >= n_plots, "plotly.js drew every plot"
-    for table in ("swept", "status", "best", "provenance"):
+    for table in ("swept", "status", "headline", "best", "provenance"):
         assert f'id="{table}"' in dom or f"id='{table}'" in dom
     shot = tmp_path / "report.png"
     subprocess.run(flags + ["--window-size=1280,2400", "--virtual-time-budget=10000", f"--screenshot={shot}",

@@ -1,5 +1,6 @@
-"""Non-finite values are data: inf, -inf and NaN in a metric never break the report page; every figure
-kind draws the finite points and counts the rest, and its scales see the finite values only."""
+"""Non-finite values are data: inf, -inf and NaN in a metric never break the report page, `sweep show`,
+`sweep compare` or the parquet tables; every figure kind draws the finite points and counts the rest
+(with what the model says they mean), and its colour scale is computed from the finite values only."""
 from __future__ import annotations
 
 import json
@@ -9,52 +10,147 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from browser import chromium, render_dom
+from browser import attributes, body_attributes, chromium, render_dom
 from sweep.report import build_html
 from sweep.store import Store
 
+MEANS = {"inf": "stable up to the search limit"}
 MANIFEST = {"study": {"name": "nonfinite"}, "model": "synthetic", "n_rows": 0,
             "columns": {"params": [{"name": n, "unit": u} for n, u in (("a_m", "m"), ("b_s", "s"), ("c", "-"))],
-                        "metrics": [{"name": "depth_mm", "unit": "mm"}]}}
+                        "metrics": [{"name": "depth_mm", "unit": "mm", "non_finite": MEANS},
+                                    {"name": "other_mm", "unit": "mm"},
+                                    {"name": "stable", "unit": "-", "dtype": "bool"}],
+                        "status": {"0": "ok", "1": "unreachable"}}}
 
 
-def tables() -> dict[str, pd.DataFrame]:
-    """One table per default figure kind, its metric holding inf, -inf and NaN besides finite values."""
+def grid_table() -> pd.DataFrame:
+    """A full 5 x 4 x 2 grid; depth_mm holds 3 inf, 2 -inf and 1 NaN (one cell holds only inf)."""
+    a, b, c = np.meshgrid(np.arange(5.0), [0.5, 1.0, 2.0, 4.0], [0.0, 1.0], indexing="ij")
+    df = pd.DataFrame({"a_m": a.ravel(), "b_s": b.ravel(), "c": c.ravel()})
     rng = np.random.default_rng(0)
-    a2, b2 = np.meshgrid(np.arange(4.0), np.arange(3.0))
-    a12, b12 = np.meshgrid(np.arange(12.0), np.arange(10.0))
-    out = {"line": pd.DataFrame({"a_m": np.arange(6.0), "b_s": 1.0, "c": 0.0}),
-           "lines": pd.DataFrame({"a_m": a2.ravel(), "b_s": b2.ravel(), "c": 0.0}),
-           "heatmap": pd.DataFrame({"a_m": a12.ravel(), "b_s": b12.ravel(), "c": 0.0}),
-           "scatter": pd.DataFrame({"a_m": rng.random(30), "b_s": rng.random(30), "c": 0.0}),
-           "parallel": pd.DataFrame({"a_m": rng.random(30), "b_s": rng.random(30), "c": rng.random(30)})}
-    for df in out.values():
-        y = np.exp(rng.random(len(df)) * 10)  # > 4 decades: a log colour scale where colour is used
-        y[:4] = [np.inf, np.inf, -np.inf, np.nan]
-        df["depth_mm"] = y
-        df["status"] = "ok"
-        df["config_id"] = [str(i) for i in range(len(df))]
-    return out
+    y = np.exp(rng.random(len(df)) * 8)  # over three decades: a log colour scale
+    y[[0, 1, 7]] = np.inf   # rows 0 and 1: the cell (a 0, b 0.5) of both c values holds only inf
+    y[[3, 9]] = -np.inf
+    y[11] = np.nan
+    df["depth_mm"] = y
+    df["other_mm"] = rng.normal(size=len(df))
+    df["stable"] = df["depth_mm"] > 20
+    df["status"] = np.where(np.arange(len(df)) == 5, "unreachable", "ok")
+    df["config_id"] = [str(i) for i in range(len(df))]
+    return df
 
 
-def page_of(tmp_path, df) -> str:
+def page_of(tmp_path, df, manifest=MANIFEST) -> str:
     store = Store(tmp_path)
-    store.manifest = MANIFEST
+    store.manifest = manifest
     return build_html(store, df)
 
 
-def figure_specs(page: str) -> dict:
-    text = re.search(r"<script type='application/json' id='figure-data'>(.*?)</script>", page, re.S).group(1)
-    return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the page's JSON"))
+def test_the_page_carries_non_finite_values_inside_typed_arrays_not_json(tmp_path):
+    df = grid_table()
+    page = page_of(tmp_path, df)
+    text = re.search(r"<script type='application/json' id='view-data-0'>(.*?)</script>", page, re.S).group(1)
+    data = json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the page's JSON"))
+    col = next(c for c in data["columns"] if c["name"] == "depth_mm")
+    import base64
+
+    back = np.frombuffer(base64.b64decode(col["data"]["bdata"]), dtype=np.float32)
+    np.testing.assert_array_equal(back, df["depth_mm"].to_numpy(np.float32))  # inf, -inf, NaN as they are
+    assert col["non_finite"] == {"inf": 3, "-inf": 2, "NaN": 1} and col["means"] == MEANS
+    # the first screen counts them, with their meaning, and ranks only finite values
+    assert "3 inf (stable up to the search limit), 2 -inf, 1 NaN" in page
+    best = re.search(r"<table id='best'>(.*?)</table>", page, re.S).group(1)
+    assert "inf" not in best and "NaN" not in best
 
 
-@pytest.mark.parametrize("kind", ["line", "lines", "heatmap", "scatter", "parallel"])
-def test_every_figure_kind_draws_the_finite_points_and_counts_the_rest(tmp_path, kind):
-    page = page_of(tmp_path, tables()[kind])
-    assert re.findall(r"data-kind='(\w+)'", page) == [kind.rstrip("s") if kind == "lines" else kind]
-    (fig,) = figure_specs(page).values()
-    assert "(2 inf, 1 -inf, 1 NaN not drawn)" in fig["layout"]["title"]["text"]
-    if chromium() is not None:
-        f = tmp_path / "page.html"
-        f.write_text(page)
-        assert 'data-figures-rendered="1/1"' in render_dom(f, tmp_path / "profile"), kind
+FRAGMENTS = {  # (kind, the trace types drawn, colour)
+    "kind=heatmap&metric=depth_mm&x=a_m&y=b_s&facet=c": ("heatmap", {"heatmap", "scatter"}, "continuous"),
+    "kind=heatmap&metric=stable&x=a_m&y=b_s&facet=": ("heatmap", {"heatmap"}, "categorical"),
+    "kind=heatmap&metric=status&x=a_m&y=b_s&facet=": ("heatmap", {"heatmap"}, "categorical"),
+    "kind=lines&metric=depth_mm&x=a_m&group=b_s": ("lines", {"scatter"}, "sequential"),
+    "kind=lines&metric=stable&x=a_m&group=b_s": ("lines", {"heatmap"}, "categorical"),
+    "kind=scatter&metric=depth_mm&x=a_m&y=b_s": ("scatter", {"scatter"}, "continuous"),
+    "kind=pareto&metric=depth_mm&metric2=other_mm&colour=stable": ("pareto", {"scatter"}, "categorical"),
+    "kind=parallel&metric=depth_mm&colour=depth_mm": ("parallel", {"scatter"}, "continuous"),
+}
+
+
+@pytest.mark.skipif(chromium() is None, reason="no Chromium on this machine (Debian: apt-get install chromium)")
+@pytest.mark.parametrize("fragment", list(FRAGMENTS))
+def test_every_figure_kind_draws_the_finite_points_and_counts_the_rest(tmp_path, fragment):
+    df = grid_table()
+    f = tmp_path / "page.html"
+    f.write_text(page_of(tmp_path, df))
+    dom = render_dom(f, tmp_path / "profile", fragment=fragment)
+    assert body_attributes(dom)["data-figures-rendered"] == "1/1", fragment
+    (view,) = attributes(dom)
+    kind, traces, colour = FRAGMENTS[fragment]
+    assert view["data-kind"] == kind and set(view["data-traces"].split(",")) == traces, view
+    assert view["data-colour"] == colour
+    metric = dict(p.split("=") for p in fragment.split("&"))["metric"]
+    if metric == "depth_mm":
+        assert view["data-non-finite"] == ({"inf": 3, "-inf": 2, "NaN": 1} if kind != "pareto" else {})
+        assert "stable up to the search limit" in dom
+    if kind in ("heatmap", "lines") and metric == "depth_mm":
+        assert view["data-drawn"] == len(df) - 6
+    if kind == "heatmap" and metric == "depth_mm":  # the colour range: finite cell means only
+        y = df["depth_mm"].where(np.isfinite(df["depth_mm"]))
+        means = y.groupby([df["a_m"], df["b_s"], df["c"]]).mean().dropna()
+        np.testing.assert_allclose(view["data-zrange"], [means.min(), means.max()], rtol=1e-5)
+        assert "inf: stable up to the search limit" in dom  # the legend of the marker on the all-inf cell
+    if kind == "pareto":  # rows with a non-finite coordinate are counted, not drawn
+        assert view["data-drawn"] == len(df) - 6 and "Not drawn (no finite position): 6 rows" in dom
+
+
+class FakeStore:
+    """What show / compare read of a run: the manifest, the table, no damage."""
+
+    def __init__(self, df, manifest):
+        self.manifest, self.df = manifest, df
+
+    def load_metrics(self):
+        return self.df
+
+    def damaged_chunks(self):
+        return {}
+
+
+def run_manifest(n: int) -> dict:
+    return {**MANIFEST, "n_rows": n, "chunks": {"c0": {"state": "done", "rows": n}}, "device": {},
+            "study": {"name": "nonfinite", "path": "s.toml", "sha256": "0" * 64}, "finished_at": "now",
+            "config_id_scheme": 1}
+
+
+def test_show_and_compare_count_and_explain_non_finite_values(monkeypatch):
+    import sweep.api
+    from sweep.summary import compare, show
+
+    a = grid_table()
+    b = a.copy()
+    b.loc[0, "depth_mm"] = 5.0        # inf -> finite: a difference of a non-finite value
+    b.loc[12, "depth_mm"] += 1.0      # finite -> finite
+    runs = {"a": FakeStore(a, run_manifest(len(a))), "b": FakeStore(b, run_manifest(len(b)))}
+    monkeypatch.setattr(sweep.api, "open_run", lambda out: runs[str(out)])
+    text = show("a")
+    assert "depth_mm: 3 inf (stable up to the search limit), 2 -inf, 1 NaN" in text
+    top = show("a", sort="-depth_mm", top=3)
+    assert "not ranked: 3 inf (stable up to the search limit), 2 -inf, 1 NaN" in top and " inf " not in \
+        top.split("not ranked")[1].split("\n", 1)[1]
+    cmp = compare("a", "b")
+    row = next(line for line in cmp.splitlines() if line.strip().startswith("depth_mm"))
+    # the same inf, -inf or NaN in both runs is no difference: 2 rows differ, one of them non-finite
+    assert row.split()[-2:] == ["2", "1"], cmp
+
+
+def test_parquet_tables_keep_non_finite_values(tmp_path):
+    """The engine's part writer (sweep/store.py) and a plain parquet reader see the same inf, -inf, NaN."""
+    import io
+
+    from sweep.store import atomic_write_parquet, parquet_bytes
+
+    df = grid_table()
+    back = pd.read_parquet(io.BytesIO(parquet_bytes(df)))
+    np.testing.assert_array_equal(back["depth_mm"].to_numpy(), df["depth_mm"].to_numpy())
+    atomic_write_parquet(tmp_path / "part.parquet", df)
+    np.testing.assert_array_equal(pd.read_parquet(tmp_path / "part.parquet")["depth_mm"].to_numpy(),
+                                  df["depth_mm"].to_numpy())
