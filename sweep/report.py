@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .figstyle import axis_label, distinct_labels, fmt_sig
+from .figstyle import axis_label, distinct_labels, fmt_sig, fmt_value
 from .report_data import Column, best_rows, columns_of, dataset, headline, metric_facts, status_lines
 from .report_figures import Swept, default_view
 from .report_view import VIEW_JS
@@ -39,6 +39,7 @@ def units(manifest: dict) -> dict[str, str]:
 def swept_params(df: pd.DataFrame, manifest: dict) -> list[Swept]:
     """Parameters (and the case label) that take more than one value in the table, in study order."""
     u = units(manifest)
+    df = displayable(df)
     names = (["case"] if "case" in df else []) + [c["name"] for c in manifest.get("columns", {}).get("params", [])]
     out = []
     for n in dict.fromkeys(names):
@@ -53,11 +54,22 @@ def swept_params(df: pd.DataFrame, manifest: dict) -> list[Swept]:
     return out
 
 
+def displayable(df: pd.DataFrame) -> pd.DataFrame:
+    """The table with list or array values (vector parameters) as their text, `(2, 0, 0)`, so that every
+    column can be counted, grouped and drawn as categories."""
+    out = None
+    for c in df.columns:
+        if df[c].dtype == object and df[c].map(lambda v: isinstance(v, (list, tuple, np.ndarray))).any():
+            out = df.copy() if out is None else out
+            out[c] = df[c].map(lambda v: fmt_value(v) if isinstance(v, (list, tuple, np.ndarray)) else v)
+    return df if out is None else out
+
+
 def values_text(s: Swept) -> str:
     v = s.values
     labels = distinct_labels(v) if s.numeric else [str(x) for x in v]
     if len(v) <= MAX_VALUES_SHOWN:
-        return ", ".join(labels)
+        return (", " if s.numeric else "; ").join(labels)
     return f"{len(v)} values in [{labels[0]}, {labels[-1]}]" if s.numeric else f"{len(v)} values"
 
 
@@ -123,7 +135,7 @@ h3{font-size:.95em;margin:.7em 0 .2em}p{margin:.25em 0}
 table{border-collapse:collapse;font-size:.82em}td,th{border:1px solid #ddd;padding:1px 5px;text-align:right}
 th{background:#f4f4f4}td.l,th.l{text-align:left}td{white-space:nowrap}td.l{white-space:normal}
 .top{display:grid;grid-template-columns:minmax(360px,520px) minmax(0,1fr);
-gap:14px;align-items:start}#summary{overflow:hidden}.figs{display:flex;flex-wrap:wrap;gap:8px}
+gap:14px;align-items:start}#summary{overflow-x:auto}.figs{display:flex;flex-wrap:wrap;gap:8px}
 .fig{border:1px solid #eee;padding:4px}.fig img{max-width:560px}.muted{color:#777}.bad{color:#a40}
 .controls{display:flex;flex-wrap:wrap;gap:4px 12px;font-size:.85em;margin-bottom:2px}.controls select{max-width:220px}
 .figtitle{font-weight:600;font-size:.95em;margin:4px 0 0}.note{font-size:.8em;color:#555}
@@ -201,7 +213,7 @@ def best_html(df, swept, cols, sort, top, table_id) -> str:
     key, largest = sort_metric(df, cols, sort)
     if key is None:
         return ""
-    columns = list(dict.fromkeys([s.name for s in swept] + [key] + [c for c in ("status",) if c in df]))
+    columns = list(dict.fromkeys([key] + [s.name for s in swept] + [c for c in ("status",) if c in df]))
     best = best_rows(df, key, largest, top, columns)
     word = "largest" if largest else "smallest"
     return f"<h3>Best rows: {word} {_e(key)} (status ok, finite)</h3>" + table_html(best, table_id, ("status",))
@@ -221,6 +233,7 @@ def page(title: str, body: list[str], scripts: list[str]) -> str:
 
 def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int = 10) -> str:
     m = store.manifest
+    df = displayable(df)
     swept = swept_params(df, m)
     names = [s.name for s in swept]
     cols = columns_of(df, m, names)

@@ -4,8 +4,8 @@ sweep/report_view.py draws it):
 - nothing swept: no figure;
 - one parameter: the headline metric against it (lines);
 - two or more on a full grid of two of them: a heat map of the pair with the most values (a full 2-D grid
-  inside a larger grid counts), with facets over a third parameter of at most MAX_FACETS values, the mean
-  over any others;
+  inside a larger grid counts), with facets over a third parameter of at most MAX_FACETS values (the case
+  label first, else the one with the most values), the mean over any others;
 - otherwise (sampled): a scatter of the two parameters coloured by the metric for two, parallel
   coordinates for more.
 
@@ -72,7 +72,10 @@ def default_view(df: pd.DataFrame, swept: list[Swept], headline: list[str], othe
     if pair is not None:
         x, y = pair
         rest = [n for n in names if n not in pair]
-        facets = sorted((n for n in rest if df[n].nunique() <= MAX_FACETS), key=lambda n: df[n].nunique())
+        # the facets: the case label where there is one (it names the configurations), else the parameter
+        # with the most values that fit, so that the fewest rows are averaged per cell
+        facets = sorted((n for n in rest if df[n].nunique() <= MAX_FACETS),
+                        key=lambda n: (n != "case", -df[n].nunique()))
         return {**view, "kind": "heatmap", "x": x, "y": y, "facet": facets[0] if facets else None}
     x, y = by_size[:2]
     return {**view, "kind": "scatter" if len(names) == 2 else "parallel", "x": x, "y": y}

@@ -150,9 +150,14 @@ View.prototype.axis=function(p){var ix=this.index(p),c=this.cols[p],ax={title:{t
 if(ix.cat){ax.tickmode='array';ax.tickvals=ix.coord;ax.ticktext=ix.ticks.map(function(t){return t.slice(0,18);});}
 else{if(ix.log)ax.type='log';if(ix.nv<=12){ax.tickmode='array';ax.tickvals=ix.coord;ax.ticktext=ix.ticks;}}
 return ax;};
-View.prototype.restNote=function(used){var self=this,rest=this.params.filter(function(p){return used.indexOf(p)<0;});
-return rest.length?'Each point or cell is the mean over the rows of the other swept parameters ('+rest.map(function(p){
-return p+', '+self.index(p).nv+' values';}).join('; ')+'); categories: the most common one.':'';};
+// a heat map's axis: one uniform cell per value (irregular values stay readable), ticks at the values
+View.prototype.cellAxis=function(p){var ix=this.index(p),c=this.cols[p],st=Math.max(1,Math.ceil(ix.nv/12)),tv=[],tt=[];
+for(var k=0;k<ix.nv;k+=st){tv.push(k);tt.push(String(ix.ticks[k]).slice(0,18));}
+return {title:{text:c.label},tickmode:'array',tickvals:tv,ticktext:tt,range:[-0.5,ix.nv-0.5]};};
+View.prototype.restNote=function(used,maxPer){var self=this,rest=this.params.filter(function(p){return used.indexOf(p)<0;});
+return rest.length&&maxPer>1?'Each point or cell is the mean of up to '+maxPer+' rows, over the other swept parameters ('+
+rest.map(function(p){return p+', '+self.index(p).nv+' values';}).join('; ')+'); categories: the most common one.':'';};
+function maxOf(a){var m=0;for(var i=0;i<a.length;i++)if(a[i]>m)m=a[i];return m;}
 View.prototype.drawnNote=function(name,drawn,total,counts,what){
 var t=(what||'rows')+' drawn: '+drawn.toLocaleString('en')+' of '+total.toLocaleString('en');
 var nf=this.nfText(name,counts);return t+(nf?'. Not drawn: '+nf+'.':'.');};
@@ -165,7 +170,7 @@ var m=s.metric,mc=this.cols[m],facet=opt.noFacet?null:s.facet;
 if(facet===x||facet===y)facet=null;
 if(y&&!this.isGrid(x,y))return {error:x+' and '+y+' do not form a full grid here: choose another pair, or the parameters scatter.'};
 if(facet&&this.index(facet).nv>MAXFACETS)return {error:'facets: '+facet+' has '+this.index(facet).nv+' values (at most '+MAXFACETS+')'};
-var X=this.index(x),Y=y?this.index(y):{idx:new Int32Array(this.n),nv:1,ticks:[''],coord:[0],cat:true};
+var X=this.index(x),Y=y?this.index(y):{idx:new Int32Array(this.n),nv:1,ticks:[''],coord:[0],cat:true},pos=function(I){return I.coord.map(function(_,k){return k;});};
 var F=facet?this.index(facet):{idx:new Int32Array(this.n),nv:1,ticks:['']};
 var nx=X.nv,ny=Y.nv,nf=F.nv,N=nx*ny*nf,v=this.values(m),cat=mc.kind==='cat',nc=cat?mc.cats.length:0;
 var sum=new Float64Array(N),cnt=new Float64Array(N),infc=new Int32Array(N),ninf=new Int32Array(N),cc=cat?new Int32Array(N*nc):null;
@@ -177,7 +182,7 @@ else if(val!==val){counts.NaN=(counts.NaN||0)+1;}else{sum[k]+=val;cnt[k]++;drawn
 var z=new Float64Array(N),hov=[];for(k=0;k<N;k++){if(cat){var best=-1,bn=0,tot=0;
 for(var c=0;c<nc;c++){tot+=cc[k*nc+c];if(cc[k*nc+c]>bn){bn=cc[k*nc+c];best=c;}}z[k]=best<0?NaN:best;
 hov.push(best<0?'no rows':mc.cats[best]+' '+bn+' of '+tot);}else z[k]=cnt[k]?sum[k]/cnt[k]:NaN;}
-var field=cat?null:colourField(z),data=[],layout={},cols=Math.min(nf,4),rows=Math.ceil(nf/4),gap=0.06,ann=[];
+var field=cat?null:colourField(z),data=[],layout={},cols=nf<=4?nf:Math.ceil(nf/2),rows=Math.ceil(nf/cols),gap=0.04,ann=[];
 var colorscale,cmin,cmax,bar;
 if(cat){colorscale=[];for(c=0;c<nc;c++){colorscale.push([c/nc,catColour(mc,c)]);colorscale.push([(c+1)/nc,catColour(mc,c)]);}
 cmin=-0.5;cmax=nc-0.5;bar={tickvals:mc.cats.map(function(_,j){return j;}),ticktext:mc.cats,title:{text:mc.label,side:'right'}};}
@@ -188,17 +193,19 @@ for(var fi=0;fi<nf;fi++){var zz=[],cd=[],infx=[],infy=[],r0=Math.floor(fi/cols),
 for(var b2=0;b2<ny;b2++){var row=[],crow=[];for(var a2=0;a2<nx;a2++){k=(fi*ny+b2)*nx+a2;
 row.push(cat?z[k]:field.z[k]);crow.push(cat?hov[k]:(cnt[k]?fmtv(z[k])+(cnt[k]>1?' (mean of '+cnt[k]+')':''):
 (infc[k]?'inf':ninf[k]?'-inf':'no finite value')));
-if(!cat&&!cnt[k]&&(infc[k]||ninf[k])){infx.push(X.coord[a2]);infy.push(Y.coord[b2]);}}zz.push(row);cd.push(crow);}
+if(!cat&&!cnt[k]&&(infc[k]||ninf[k])){infx.push(a2);infy.push(b2);}}zz.push(row);cd.push(crow);}
 var sfx=fi?String(fi+1):'';
-data.push({type:'heatmap',x:X.coord,y:Y.coord,z:zz,customdata:cd,coloraxis:'coloraxis',xaxis:'x'+sfx,yaxis:'y'+sfx,
-hovertemplate:esc(x)+' %{x}<br>'+(y?esc(y)+' %{y}<br>':'')+esc(m)+' %{customdata}<extra></extra>'});
+data.push({type:'heatmap',x:pos(X),y:pos(Y),z:zz,customdata:cd,coloraxis:'coloraxis',xaxis:'x'+sfx,yaxis:'y'+sfx,
+text:Y.coord.map(function(_,b){return X.coord.map(function(_,a){return esc(x)+' '+X.ticks[a]+(y?'<br>'+esc(y)+' '+Y.ticks[b]:'');});}),
+hovertemplate:'%{text}<br>'+esc(m)+' %{customdata}<extra></extra>'});
 if(infx.length)data.push({type:'scatter',mode:'markers',x:infx,y:infy,xaxis:'x'+sfx,yaxis:'y'+sfx,
 marker:{symbol:'triangle-up',size:9,color:'white',line:{color:'black',width:1}},showlegend:fi===0,
 name:'inf'+((mc.means||{}).inf?': '+mc.means.inf:''),hoverinfo:'name'});
 var w=(1-gap*(cols-1))/cols,h=(1-gap*(rows-1)-(facet?0.05*rows:0))/rows,x0=c0*(w+gap),y1=1-r0*(h+gap+(facet?0.05:0))-(facet?0.05:0);
-layout['xaxis'+sfx]=Object.assign(this.axis(x),{domain:[x0,x0+w],anchor:'y'+sfx});
-layout['yaxis'+sfx]=Object.assign(y?this.axis(y):{showticklabels:false,title:{text:''}},{domain:[y1-h,y1],anchor:'x'+sfx});
-if(r0<rows-1)layout['xaxis'+sfx].title={text:''};if(c0>0)layout['yaxis'+sfx].title={text:''};
+layout['xaxis'+sfx]=Object.assign(this.cellAxis(x),{domain:[x0,x0+w],anchor:'y'+sfx});
+layout['yaxis'+sfx]=Object.assign(y?this.cellAxis(y):{showticklabels:false,title:{text:''}},{domain:[y1-h,y1],anchor:'x'+sfx});
+if(c0>0)layout['yaxis'+sfx].showticklabels=false;
+if(r0<rows-1){layout['xaxis'+sfx].title={text:''};layout['xaxis'+sfx].showticklabels=false;}if(c0>0)layout['yaxis'+sfx].title={text:''};
 if(facet)ann.push({text:esc(facet)+' = '+esc(F.ticks[fi])+(this.cols[facet].unit&&this.cols[facet].unit!=='-'?' '+esc(this.cols[facet].unit):''),
 xref:'paper',yref:'paper',x:x0+w/2,y:y1+0.01,xanchor:'center',yanchor:'bottom',showarrow:false,font:{size:12}});}
 layout.annotations=ann;layout.legend={orientation:'h',x:0,y:-0.12*(facet?1:1.4),yanchor:'top'};
@@ -206,7 +213,8 @@ var used=[x];if(y)used.push(y);if(facet)used.push(facet);
 var title=esc(mc.label)+' over '+esc(x)+(y?' and '+esc(y):'')+(facet?', facets: '+esc(facet):'');
 return {data:data,layout:layout,height:facet?Math.max(520,300*rows+120):520,title:title,colour:cat?'categorical':'continuous',
 drawn:drawn,nonFinite:counts,zrange:cat?null:[field.log?Math.pow(10,field.lo):field.lo,field.log?Math.pow(10,field.hi):field.hi],
-notes:[this.drawnNote(m,drawn,this.n,counts),cat?'Colour: '+mc.name+' (the most common value per cell).':'',this.restNote(used)]};};
+notes:[this.drawnNote(m,drawn,this.n,counts),cat?'Colour: '+mc.name+' (the most common value per cell).':'',this.restNote(used,cat?maxOf(rowsPer(cc,nc)):maxOf(cnt))]};};
+function rowsPer(cc,nc){var out=new Int32Array(cc.length/nc);for(var k=0;k<out.length;k++)for(var c=0;c<nc;c++)out[k]+=cc[k*nc+c];return out;}
 
 // ---- lines ----
 View.prototype.lines=function(){var s=this.state,m=s.metric,mc=this.cols[m],x=s.x,g=s.group;
@@ -228,7 +236,7 @@ legend:{title:{text:g?gc.label:''},x:1.02,y:1,xanchor:'left'}};
 var used=[x];if(g)used.push(g);
 return {data:data,layout:layout,title:esc(mc.label)+' against '+esc(x)+(g?', a line per value of '+esc(g):''),
 colour:g?(G.cat?'categorical':'sequential'):'',drawn:drawn,nonFinite:counts,
-notes:[this.drawnNote(m,drawn,this.n,counts),this.restNote(used)]};};
+notes:[this.drawnNote(m,drawn,this.n,counts),this.restNote(used,maxOf(cnt))]};};
 function seqColour(t){var stops=[[68,1,84],[59,82,139],[33,145,140],[94,201,98],[253,231,37]];t=0.85*t;
 var p=t*(stops.length-1),i=Math.min(stops.length-2,Math.floor(p)),f=p-i,c=stops[i],d=stops[i+1];
 return 'rgb('+[0,1,2].map(function(j){return Math.round(c[j]+(d[j]-c[j])*f);}).join(',')+')';}
