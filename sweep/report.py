@@ -115,7 +115,7 @@ def provenance_rows(m: dict) -> list[tuple[str, str]]:
     dev = m.get("device", {})
     fp = m.get("fingerprint", {})
     study = m.get("study", {})
-    rows = [("device", f"{dev.get('count')}x {dev.get('platform')} ({dev.get('kind')})"),
+    rows = [("device", f"{dev.get('count')}x {dev.get('platform')} ({dev.get('kind')})" if dev else "not recorded"),
             ("git commit", str(m.get("git_commit"))), ("model code sha256", str(fp.get("model_code_sha256"))),
             ("study file", str(study.get("path"))), ("overrides", " ".join(study.get("overrides") or []) or "none"),
             ("study versions", str(len(m.get("study_versions", [])) or 1))]

@@ -153,7 +153,7 @@ return ax;};
 // a heat map's axis: one uniform cell per value (irregular values stay readable), ticks at the values
 View.prototype.cellAxis=function(p){var ix=this.index(p),c=this.cols[p],st=Math.max(1,Math.ceil(ix.nv/12)),tv=[],tt=[];
 for(var k=0;k<ix.nv;k+=st){tv.push(k);tt.push(String(ix.ticks[k]).slice(0,18));}
-return {title:{text:c.label},tickmode:'array',tickvals:tv,ticktext:tt,range:[-0.5,ix.nv-0.5]};};
+return {title:{text:c.label},tickmode:'array',tickvals:tv,ticktext:tt,range:[-0.5,ix.nv-0.5],zeroline:false,showgrid:false};};
 View.prototype.restNote=function(used,maxPer){var self=this,rest=this.params.filter(function(p){return used.indexOf(p)<0;});
 return rest.length&&maxPer>1?'Each point or cell is the mean of up to '+maxPer+' rows, over the other swept parameters ('+
 rest.map(function(p){return p+', '+self.index(p).nv+' values';}).join('; ')+'); categories: the most common one.':'';};
@@ -188,19 +188,19 @@ if(cat){colorscale=[];for(c=0;c<nc;c++){colorscale.push([c/nc,catColour(mc,c)]);
 cmin=-0.5;cmax=nc-0.5;bar={tickvals:mc.cats.map(function(_,j){return j;}),ticktext:mc.cats,title:{text:mc.label,side:'right'}};}
 else{colorscale=SCALE;cmin=field.lo;cmax=field.hi;bar=Object.assign({title:{text:mc.label+(field.log?' (log scale)':''),side:'right'}},field.bar);}
 layout.coloraxis={colorscale:colorscale,cmin:cmin,cmax:cmax,colorbar:bar};
-var fmtv=cat?null:function(q){return fmt(q);};
-for(var fi=0;fi<nf;fi++){var zz=[],cd=[],infx=[],infy=[],r0=Math.floor(fi/cols),c0=fi%cols;
+var fmtv=cat?null:function(q){return fmt(q);},shownMk={};
+for(var fi=0;fi<nf;fi++){var zz=[],cd=[],mk={inf:[[],[]],'-inf':[[],[]]},r0=Math.floor(fi/cols),c0=fi%cols;
 for(var b2=0;b2<ny;b2++){var row=[],crow=[];for(var a2=0;a2<nx;a2++){k=(fi*ny+b2)*nx+a2;
 row.push(cat?z[k]:field.z[k]);crow.push(cat?hov[k]:(cnt[k]?fmtv(z[k])+(cnt[k]>1?' (mean of '+cnt[k]+')':''):
 (infc[k]?'inf':ninf[k]?'-inf':'no finite value')));
-if(!cat&&!cnt[k]&&(infc[k]||ninf[k])){infx.push(a2);infy.push(b2);}}zz.push(row);cd.push(crow);}
+if(!cat&&!cnt[k]&&(infc[k]||ninf[k])){var w0=infc[k]>=ninf[k]?'inf':'-inf';mk[w0][0].push(a2);mk[w0][1].push(b2);}}zz.push(row);cd.push(crow);}
 var sfx=fi?String(fi+1):'';
 data.push({type:'heatmap',x:pos(X),y:pos(Y),z:zz,customdata:cd,coloraxis:'coloraxis',xaxis:'x'+sfx,yaxis:'y'+sfx,
 text:Y.coord.map(function(_,b){return X.coord.map(function(_,a){return esc(x)+' '+X.ticks[a]+(y?'<br>'+esc(y)+' '+Y.ticks[b]:'');});}),
 hovertemplate:'%{text}<br>'+esc(m)+' %{customdata}<extra></extra>'});
-if(infx.length)data.push({type:'scatter',mode:'markers',x:infx,y:infy,xaxis:'x'+sfx,yaxis:'y'+sfx,
-marker:{symbol:'triangle-up',size:9,color:'white',line:{color:'black',width:1}},showlegend:fi===0,
-name:'inf'+((mc.means||{}).inf?': '+mc.means.inf:''),hoverinfo:'name'});
+['inf','-inf'].forEach(function(w1){if(!mk[w1][0].length)return;data.push({type:'scatter',mode:'markers',x:mk[w1][0],y:mk[w1][1],
+xaxis:'x'+sfx,yaxis:'y'+sfx,legendgroup:w1,showlegend:!shownMk[w1],name:w1+((mc.means||{})[w1]?': '+mc.means[w1]:'')+' (no finite value in the cell)',
+marker:{symbol:w1==='inf'?'triangle-up':'triangle-down',size:9,color:'white',line:{color:'black',width:1}},hoverinfo:'name'});shownMk[w1]=1;});
 var w=(1-gap*(cols-1))/cols,h=(1-gap*(rows-1)-(facet?0.05*rows:0))/rows,x0=c0*(w+gap),y1=1-r0*(h+gap+(facet?0.05:0))-(facet?0.05:0);
 layout['xaxis'+sfx]=Object.assign(this.cellAxis(x),{domain:[x0,x0+w],anchor:'y'+sfx});
 layout['yaxis'+sfx]=Object.assign(y?this.cellAxis(y):{showticklabels:false,title:{text:''}},{domain:[y1-h,y1],anchor:'x'+sfx});

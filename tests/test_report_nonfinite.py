@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -154,3 +155,31 @@ def test_parquet_tables_keep_non_finite_values(tmp_path):
     atomic_write_parquet(tmp_path / "part.parquet", df)
     np.testing.assert_array_equal(pd.read_parquet(tmp_path / "part.parquet")["depth_mm"].to_numpy(),
                                   df["depth_mm"].to_numpy())
+
+
+def test_compare_report_is_one_page_with_both_runs_and_the_differences(monkeypatch, tmp_path, capsys):
+    import sweep.api
+    from sweep.cli import main
+
+    a = grid_table()
+    b = a.copy()
+    b["depth_mm"] = b["depth_mm"] * 1.5
+    b.loc[0, "depth_mm"] = 5.0
+    runs = {"ra": FakeStore(a, run_manifest(len(a))), "rb": FakeStore(b, run_manifest(len(b)))}
+    monkeypatch.setattr(sweep.api, "open_run", lambda out: runs[Path(out).name])
+    page = tmp_path / "cmp.html"
+    assert main(["compare", str(tmp_path / "ra"), str(tmp_path / "rb"), "--report", str(page)]) == 0
+    out = capsys.readouterr().out
+    assert out.strip().endswith(str(page)) and page.is_file()
+    text = page.read_text()
+    assert text.count("<section class='view'") == 2 and "<table id='differences'>" in text
+    if chromium() is None:
+        return
+    dom = render_dom(page, tmp_path / "profile")
+    assert body_attributes(dom)["data-figures-rendered"] == "2/2"
+    both, diff = attributes(dom)
+    # both runs on shared axes: the run is a facet of one heat map (one colour scale)
+    assert both["data-kind"] == "heatmap" and both["data-traces"].count("heatmap") == 2, both
+    assert diff["data-kind"] == "heatmap" and diff["data-metric"] == "depth_mm (b - a)", diff
+    # b - a: finite where both are finite (inf - inf is NaN, inf -> 5 is -inf)
+    assert diff["data-non-finite"] == {"NaN": 5, "-inf": 1}, diff
