@@ -21,7 +21,7 @@ VIEW_JS = r"""
 var PAL=['#1f77b4','#d62728','#2ca02c','#ff7f0e','#9467bd','#8c564b','#e377c2','#7f7f7f','#bcbd22','#17becf',
 '#aec7e8','#ff9896','#98df8a','#ffbb78','#c5b0d5','#c49c94','#f7b6d2','#c7c7c7','#dbdb8d','#9edae5'];
 var BOOL={'false':'#d62728','true':'#1f77b4'}, OK='#2ca02c', GREY='rgb(170,170,170)';
-var SCALE='Viridis', MAXPTS=5000, MAXLINES=1000, MAXFACETS=8, MAXGROUPS=12, LOGDEC=2;
+var SCALE='Viridis', MAXPTS=5000, MAXLINES=1000, MAXFACETS=8, MAXGROUPS=12, LOGDEC=2, BIGCELLS=20000;
 var KINDS={heatmap:'heat map',lines:'lines',scatter:'parameters scatter',pareto:'metric vs metric',
 parallel:'parallel coordinates'};
 
@@ -152,8 +152,13 @@ else{if(ix.log)ax.type='log';if(ix.nv<=12){ax.tickmode='array';ax.tickvals=ix.co
 return ax;};
 // a heat map's axis: one uniform cell per value (irregular values stay readable), ticks at the values
 View.prototype.cellAxis=function(p){var ix=this.index(p),c=this.cols[p],st=Math.max(1,Math.ceil(ix.nv/12)),tv=[],tt=[];
-for(var k=0;k<ix.nv;k+=st){tv.push(k);tt.push(String(ix.ticks[k]).slice(0,18));}
-return {title:{text:c.label},tickmode:'array',tickvals:tv,ticktext:tt,range:[-0.5,ix.nv-0.5],zeroline:false,showgrid:false};};
+var at=cellCoord(ix);for(var k=0;k<ix.nv;k+=st){tv.push(at[k]);tt.push(String(ix.ticks[k]).slice(0,18));}
+var d=ix.nv>1?(at[ix.nv-1]-at[0])/(ix.nv-1):1;
+return {title:{text:c.label},tickmode:'array',tickvals:tv,ticktext:tt,range:[at[0]-d/2,at[ix.nv-1]+d/2],zeroline:false,showgrid:false};};
+// evenly spaced numbers sit at their values (hover shows them), anything else one uniform cell per value
+function cellCoord(I){if(!I.cat&&I.nv>1){var d0=I.coord[1]-I.coord[0],ok=d0>0;
+for(var k=2;k<I.nv&&ok;k++){var d=I.coord[k]-I.coord[k-1];if(Math.abs(d-d0)>1e-3*Math.abs(d0))ok=false;}if(ok)return I.coord;}
+return I.coord.map(function(_,k){return k;});}
 View.prototype.restNote=function(used,maxPer){var self=this,rest=this.params.filter(function(p){return used.indexOf(p)<0;});
 return rest.length&&maxPer>1?'Each point or cell is the mean of up to '+maxPer+' rows, over the other swept parameters ('+
 rest.map(function(p){return p+', '+self.index(p).nv+' values';}).join('; ')+'); categories: the most common one.':'';};
@@ -170,7 +175,7 @@ var m=s.metric,mc=this.cols[m],facet=opt.noFacet?null:s.facet;
 if(facet===x||facet===y)facet=null;
 if(y&&!this.isGrid(x,y))return {error:x+' and '+y+' do not form a full grid here: choose another pair, or the parameters scatter.'};
 if(facet&&this.index(facet).nv>MAXFACETS)return {error:'facets: '+facet+' has '+this.index(facet).nv+' values (at most '+MAXFACETS+')'};
-var X=this.index(x),Y=y?this.index(y):{idx:new Int32Array(this.n),nv:1,ticks:[''],coord:[0],cat:true},pos=function(I){return I.coord.map(function(_,k){return k;});};
+var X=this.index(x),Y=y?this.index(y):{idx:new Int32Array(this.n),nv:1,ticks:[''],coord:[0],cat:true},pos=cellCoord;
 var F=facet?this.index(facet):{idx:new Int32Array(this.n),nv:1,ticks:['']};
 var nx=X.nv,ny=Y.nv,nf=F.nv,N=nx*ny*nf,v=this.values(m),cat=mc.kind==='cat',nc=cat?mc.cats.length:0;
 var sum=new Float64Array(N),cnt=new Float64Array(N),infc=new Int32Array(N),ninf=new Int32Array(N),cc=cat?new Int32Array(N*nc):null;
@@ -188,16 +193,18 @@ if(cat){colorscale=[];for(c=0;c<nc;c++){colorscale.push([c/nc,catColour(mc,c)]);
 cmin=-0.5;cmax=nc-0.5;bar={tickvals:mc.cats.map(function(_,j){return j;}),ticktext:mc.cats,title:{text:mc.label,side:'right'}};}
 else{colorscale=SCALE;cmin=field.lo;cmax=field.hi;bar=Object.assign({title:{text:mc.label+(field.log?' (log scale)':''),side:'right'}},field.bar);}
 layout.coloraxis={colorscale:colorscale,cmin:cmin,cmax:cmax,colorbar:bar};
-var fmtv=cat?null:function(q){return fmt(q);},shownMk={};
+var fmtv=cat?null:function(q){return fmt(q);},shownMk={},big=N>BIGCELLS,PX=pos(X),PY=pos(Y);
 for(var fi=0;fi<nf;fi++){var zz=[],cd=[],mk={inf:[[],[]],'-inf':[[],[]]},r0=Math.floor(fi/cols),c0=fi%cols;
 for(var b2=0;b2<ny;b2++){var row=[],crow=[];for(var a2=0;a2<nx;a2++){k=(fi*ny+b2)*nx+a2;
-row.push(cat?z[k]:field.z[k]);crow.push(cat?hov[k]:(cnt[k]?fmtv(z[k])+(cnt[k]>1?' (mean of '+cnt[k]+')':''):
+row.push(cat?z[k]:field.z[k]);if(!big)crow.push(cat?hov[k]:(cnt[k]?fmtv(z[k])+(cnt[k]>1?' (mean of '+cnt[k]+')':''):
 (infc[k]?'inf':ninf[k]?'-inf':'no finite value')));
-if(!cat&&!cnt[k]&&(infc[k]||ninf[k])){var w0=infc[k]>=ninf[k]?'inf':'-inf';mk[w0][0].push(a2);mk[w0][1].push(b2);}}zz.push(row);cd.push(crow);}
+if(!cat&&!cnt[k]&&(infc[k]||ninf[k])){var w0=infc[k]>=ninf[k]?'inf':'-inf';mk[w0][0].push(PX[a2]);mk[w0][1].push(PY[b2]);}}zz.push(row);cd.push(crow);}
 var sfx=fi?String(fi+1):'';
-data.push({type:'heatmap',x:pos(X),y:pos(Y),z:zz,customdata:cd,coloraxis:'coloraxis',xaxis:'x'+sfx,yaxis:'y'+sfx,
-text:Y.coord.map(function(_,b){return X.coord.map(function(_,a){return esc(x)+' '+X.ticks[a]+(y?'<br>'+esc(y)+' '+Y.ticks[b]:'');});}),
-hovertemplate:'%{text}<br>'+esc(m)+' %{customdata}<extra></extra>'});
+var tr={type:'heatmap',x:PX,y:PY,z:zz,coloraxis:'coloraxis',xaxis:'x'+sfx,yaxis:'y'+sfx};
+if(big)tr.hovertemplate=esc(x)+' %{x}<br>'+(y?esc(y)+' %{y}<br>':'')+esc(m)+(field&&field.log?' (log10)':'')+' %{z:.4~g}<extra></extra>';
+else{tr.customdata=cd;tr.text=Y.coord.map(function(_,b){return X.coord.map(function(_,a){return esc(x)+' '+X.ticks[a]+(y?'<br>'+esc(y)+' '+Y.ticks[b]:'');});});
+tr.hovertemplate='%{text}<br>'+esc(m)+' %{customdata}<extra></extra>';}
+data.push(tr);
 ['inf','-inf'].forEach(function(w1){if(!mk[w1][0].length)return;data.push({type:'scatter',mode:'markers',x:mk[w1][0],y:mk[w1][1],
 xaxis:'x'+sfx,yaxis:'y'+sfx,legendgroup:w1,showlegend:!shownMk[w1],name:w1+((mc.means||{})[w1]?': '+mc.means[w1]:'')+' (no finite value in the cell)',
 marker:{symbol:w1==='inf'?'triangle-up':'triangle-down',size:9,color:'white',line:{color:'black',width:1}},hoverinfo:'name'});shownMk[w1]=1;});
