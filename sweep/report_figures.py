@@ -9,8 +9,8 @@ sweep/report_view.py draws it):
 - otherwise (sampled): a scatter of the two parameters coloured by the metric for two, parallel
   coordinates for more.
 
-The metric is the first headline (non-auxiliary) metric that varies; a categorical one (a boolean, a
-status) is drawn in categorical colours.
+The metric is the first boolean headline (non-auxiliary) metric that varies (a verdict such as `stable`:
+drawn as stable / unstable regions in categorical colours), else the first headline metric that varies.
 """
 from __future__ import annotations
 
@@ -51,6 +51,11 @@ def varies(s: pd.Series) -> bool:
 
 
 def default_metric(df: pd.DataFrame, headline: list[str], others: list[str]) -> str | None:
+    """A yes/no verdict first (a boolean headline metric such as `stable`: the stable / unstable regions),
+    else the first headline metric that varies."""
+    for name in headline:
+        if name in df and df[name].dtype.kind == "b" and varies(df[name]):
+            return name
     for name in headline + others:
         if name in df and varies(df[name]):
             return name

@@ -153,10 +153,12 @@ return ax;};
 // a heat map's axis: one uniform cell per value (irregular values stay readable), ticks at the values
 View.prototype.cellAxis=function(p){var ix=this.index(p),c=this.cols[p],st=Math.max(1,Math.ceil(ix.nv/12)),tv=[],tt=[];
 var at=cellCoord(ix);for(var k=0;k<ix.nv;k+=st){tv.push(at[k]);tt.push(String(ix.ticks[k]).slice(0,18));}
-var d=ix.nv>1?(at[ix.nv-1]-at[0])/(ix.nv-1):1;
-return {title:{text:c.label},tickmode:'array',tickvals:tv,ticktext:tt,range:[at[0]-d/2,at[ix.nv-1]+d/2],zeroline:false,showgrid:false};};
-// evenly spaced numbers sit at their values (hover shows them), anything else one uniform cell per value
-function cellCoord(I){if(!I.cat&&I.nv>1){var d0=I.coord[1]-I.coord[0],ok=d0>0;
+var d=ix.nv>1?(at[ix.nv-1]-at[0])/(ix.nv-1):1,ax={title:{text:c.label},range:[at[0]-d/2,at[ix.nv-1]+d/2],zeroline:false,showgrid:false};
+if(at===ix.coord&&ix.nv>12)return ax;  // evenly spaced numbers: plotly's own round ticks
+return Object.assign(ax,{tickmode:'array',tickvals:tv,ticktext:tt});};
+// evenly spaced numbers, or more than 12 on a linear scale, sit at their values (round ticks, the hover shows them);
+// anything else one uniform cell per value, ticks at the values
+function cellCoord(I){if(!I.cat&&I.nv>12&&!I.log)return I.coord;if(!I.cat&&I.nv>1){var d0=I.coord[1]-I.coord[0],ok=d0>0;
 for(var k=2;k<I.nv&&ok;k++){var d=I.coord[k]-I.coord[k-1];if(Math.abs(d-d0)>1e-3*Math.abs(d0))ok=false;}if(ok)return I.coord;}
 return I.coord.map(function(_,k){return k;});}
 View.prototype.restNote=function(used,maxPer){var self=this,rest=this.params.filter(function(p){return used.indexOf(p)<0;});

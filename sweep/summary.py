@@ -59,7 +59,7 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
     nf = {n: non_finite_text(non_finite_counts(df[n].to_numpy(float)), meaning(meta, n)) for n in metrics
           if df[n].dtype.kind == "f"}
     nf = {k: v for k, v in nf.items() if v}
-    lines.append("non-finite " + ("; ".join(f"{k}: {v}" for k, v in nf.items()) if nf else "none"))
+    lines.append("non-finite " + (non_finite_line(nf) if nf else "none"))
     u = units(m)
     if sort is not None:
         key = sort.lstrip("-")
@@ -95,6 +95,19 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
                 lines.append("metrics (finite values; `--sort METRIC` lists the best rows):")
                 lines.append(_table_text(pd.DataFrame(rows)))
     return "\n".join(lines)
+
+
+def non_finite_line(nf: dict[str, str]) -> str:
+    """{metric: '776 NaN'} as one line, metrics with the same counts named together:
+    'depth_lim_mm: 83 inf (stable ...), 776 NaN; margin_x, margin_y: 776 NaN'."""
+    by_text: dict[str, list[str]] = {}
+    for name, text in nf.items():
+        by_text.setdefault(text, []).append(name)
+    parts = []
+    for text, names in by_text.items():
+        shown = ", ".join(names) if len(names) <= 4 else f"{len(names)} metrics ({', '.join(names[:3])}, ...)"
+        parts.append(f"{shown}: {text}")
+    return "; ".join(parts)
 
 
 def meaning(meta: dict, name: str) -> dict:

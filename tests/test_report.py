@@ -65,6 +65,8 @@ def test_the_view_opens_on_the_figure_for_the_data():
     # the metric: the first headline metric that varies; a constant one is skipped
     two = one.assign(flat=1.0)
     assert view_of(two, p3, metrics=("flat", "y"))["metric"] == "y"
+    # a yes/no verdict first: a varying boolean headline metric opens as stable / unstable regions
+    assert view_of(two.assign(stable=two.a > 2), p3, metrics=("y", "stable"))["metric"] == "stable"
 
 
 def test_numbers_are_readable():

@@ -76,31 +76,50 @@ FRAGMENTS = {  # (kind, the trace types drawn, colour)
 }
 
 
+def views_page(tmp_path, df) -> Path:
+    """One page with a view per entry of FRAGMENTS (the page's own pieces, one browser load for all)."""
+    from sweep.report import page, view_html
+    from sweep.report_data import dataset
+
+    swept = ["a_m", "b_s", "c"]
+    base = {"kind": None, "metric": None, "x": None, "y": None, "group": None, "facet": None, "colour": None,
+            "metric2": None}
+    els, scripts = [], []
+    for k, fragment in enumerate(FRAGMENTS):
+        state = {**base, **{key: (v or None) for key, v in (p.split("=") for p in fragment.split("&"))}}
+        el, script = view_html(f"view-data-{k}", dataset(df, MANIFEST, swept, state))
+        els.append(el)
+        scripts.append(script)
+    f = tmp_path / "views.html"
+    f.write_text(page("views", els, scripts))
+    return f
+
+
 @pytest.mark.skipif(chromium() is None, reason="no Chromium on this machine (Debian: apt-get install chromium)")
-@pytest.mark.parametrize("fragment", list(FRAGMENTS))
-def test_every_figure_kind_draws_the_finite_points_and_counts_the_rest(tmp_path, fragment):
+def test_every_figure_kind_draws_the_finite_points_and_counts_the_rest(tmp_path):
     df = grid_table()
-    f = tmp_path / "page.html"
-    f.write_text(page_of(tmp_path, df))
-    dom = render_dom(f, tmp_path / "profile", fragment=fragment)
-    assert body_attributes(dom)["data-figures-rendered"] == "1/1", fragment
-    (view,) = attributes(dom)
-    kind, traces, colour = FRAGMENTS[fragment]
-    assert view["data-kind"] == kind and set(view["data-traces"].split(",")) == traces, view
-    assert view["data-colour"] == colour
-    metric = dict(p.split("=") for p in fragment.split("&"))["metric"]
-    if metric == "depth_mm":
-        assert view["data-non-finite"] == ({"inf": 3, "-inf": 2, "NaN": 1} if kind != "pareto" else {})
-        assert "stable up to the search limit" in dom
-    if kind in ("heatmap", "lines") and metric == "depth_mm":
-        assert view["data-drawn"] == len(df) - 6
-    if kind == "heatmap" and metric == "depth_mm":  # the colour range: finite cell means only
-        y = df["depth_mm"].where(np.isfinite(df["depth_mm"]))
-        means = y.groupby([df["a_m"], df["b_s"], df["c"]]).mean().dropna()
-        np.testing.assert_allclose(view["data-zrange"], [means.min(), means.max()], rtol=1e-5)
-        assert "inf: stable up to the search limit" in dom  # the legend of the marker on the all-inf cell
-    if kind == "pareto":  # rows with a non-finite coordinate are counted, not drawn
-        assert view["data-drawn"] == len(df) - 6 and "Not drawn (no finite position): 6 rows" in dom
+    dom = render_dom(views_page(tmp_path, df), tmp_path / "profile", size="1400,6000")
+    assert body_attributes(dom)["data-figures-rendered"] == f"{len(FRAGMENTS)}/{len(FRAGMENTS)}"
+    views = attributes(dom)
+    assert len(views) == len(FRAGMENTS)
+    notes = re.findall(r'<div class="note">(.*?)</div>', dom)
+    for fragment, view, note in zip(FRAGMENTS, views, notes):
+        kind, traces, colour = FRAGMENTS[fragment]
+        assert view["data-kind"] == kind and set(view["data-traces"].split(",")) == traces, (fragment, view)
+        assert view["data-colour"] == colour, fragment
+        metric = dict(p.split("=") for p in fragment.split("&"))["metric"]
+        if metric == "depth_mm" and kind != "pareto":
+            assert view["data-non-finite"] == {"inf": 3, "-inf": 2, "NaN": 1}, fragment
+            assert "3 inf (stable up to the search limit)" in note, (fragment, note)
+        if kind in ("heatmap", "lines") and metric == "depth_mm":
+            assert view["data-drawn"] == len(df) - 6, fragment
+        if kind == "heatmap" and metric == "depth_mm":  # the colour range: finite cell means only
+            y = df["depth_mm"].where(np.isfinite(df["depth_mm"]))
+            means = y.groupby([df["a_m"], df["b_s"], df["c"]]).mean().dropna()
+            np.testing.assert_allclose(view["data-zrange"], [means.min(), means.max()], rtol=1e-5)
+        if kind == "pareto":  # rows with a non-finite coordinate are counted, not drawn
+            assert view["data-drawn"] == len(df) - 6 and "Not drawn (no finite position): 6 rows" in note
+    assert "inf: stable up to the search limit (no finite value in the cell)" in dom  # the all-inf cell marked
 
 
 class FakeStore:
