@@ -67,10 +67,9 @@ def displayable(df: pd.DataFrame) -> pd.DataFrame:
 
 def values_text(s: Swept) -> str:
     v = s.values
-    labels = distinct_labels(v) if s.numeric else [str(x) for x in v]
-    if len(v) <= MAX_VALUES_SHOWN:
-        return (", " if s.numeric else "; ").join(labels)
-    return f"{len(v)} values in [{labels[0]}, {labels[-1]}]" if s.numeric else f"{len(v)} values"
+    if len(v) > MAX_VALUES_SHOWN:
+        return f"{len(v):,} values in [{fmt_sig(v[0])}, {fmt_sig(v[-1])}]" if s.numeric else f"{len(v):,} values"
+    return ", ".join(distinct_labels(v)) if s.numeric else "; ".join(str(x) for x in v)
 
 
 def metric_names(df: pd.DataFrame, manifest: dict) -> list[str]:

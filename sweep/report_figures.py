@@ -3,9 +3,10 @@ sweep/report_view.py draws it):
 
 - nothing swept: no figure;
 - one parameter: the headline metric against it (lines);
-- two or more on a full grid of two of them: a heat map of the pair with the most values (a full 2-D grid
-  inside a larger grid counts), with facets over a third parameter of at most MAX_FACETS values (the case
-  label first, else the one with the most values), the mean over any others;
+- two or more on a full grid of two of them (each of at most MAX_GRID_VALUES values, each repeated): a
+  heat map of the pair with the most values (a full 2-D grid inside a larger grid counts), with facets
+  over a third parameter of at most MAX_FACETS values (the case label first, else the one with the most
+  values), the mean over any others, where no cell averages more than MAX_ROWS_PER_CELL rows;
 - otherwise (sampled): a scatter of the two parameters coloured by the metric for two, parallel
   coordinates for more.
 
@@ -23,6 +24,8 @@ import pandas as pd
 from .figstyle import axis_label
 
 MAX_FACETS = 8
+MAX_GRID_VALUES = 200  # a parameter with more values is sampled, not a grid axis
+MAX_ROWS_PER_CELL = 8  # a heat map whose cells would each average more rows hides the data: not the default
 
 
 @dataclass
@@ -73,7 +76,8 @@ def default_view(df: pd.DataFrame, swept: list[Swept], headline: list[str], othe
     by_size = sorted(names, key=lambda n: -len(next(s for s in swept if s.name == n).values))
     if len(names) == 1:
         return {**view, "kind": "lines", "x": names[0]}
-    pair = next((p for p in combinations(by_size, 2) if is_grid(df, list(p))), None)
+    axes = [n for n in by_size if df[n].nunique() <= min(MAX_GRID_VALUES, len(df) // 2)]
+    pair = next((p for p in combinations(axes, 2) if is_grid(df, list(p))), None)
     if pair is not None:
         x, y = pair
         rest = [n for n in names if n not in pair]
@@ -81,6 +85,9 @@ def default_view(df: pd.DataFrame, swept: list[Swept], headline: list[str], othe
         # with the most values that fit, so that the fewest rows are averaged per cell
         facets = sorted((n for n in rest if df[n].nunique() <= MAX_FACETS),
                         key=lambda n: (n != "case", -df[n].nunique()))
-        return {**view, "kind": "heatmap", "x": x, "y": y, "facet": facets[0] if facets else None}
+        facet = facets[0] if facets else None
+        per_cell = df.groupby([x, y] + ([facet] if facet else []), dropna=False).size().max()
+        if per_cell <= MAX_ROWS_PER_CELL:
+            return {**view, "kind": "heatmap", "x": x, "y": y, "facet": facet}
     x, y = by_size[:2]
     return {**view, "kind": "scatter" if len(names) == 2 else "parallel", "x": x, "y": y}

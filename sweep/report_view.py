@@ -21,7 +21,7 @@ VIEW_JS = r"""
 var PAL=['#1f77b4','#d62728','#2ca02c','#ff7f0e','#9467bd','#8c564b','#e377c2','#7f7f7f','#bcbd22','#17becf',
 '#aec7e8','#ff9896','#98df8a','#ffbb78','#c5b0d5','#c49c94','#f7b6d2','#c7c7c7','#dbdb8d','#9edae5'];
 var BOOL={'false':'#d62728','true':'#1f77b4'}, OK='#2ca02c', GREY='rgb(170,170,170)';
-var SCALE='Viridis', MAXPTS=5000, MAXLINES=1000, MAXFACETS=8, MAXGROUPS=12, LOGDEC=2, BIGCELLS=20000;
+var SCALE='Viridis', MAXPTS=5000, MAXLINES=1000, MAXFACETS=8, MAXGROUPS=12, LOGDEC=2, BIGCELLS=20000, MAXGRID=400;
 var KINDS={heatmap:'heat map',lines:'lines',scatter:'parameters scatter',pareto:'metric vs metric',
 parallel:'parallel coordinates'};
 
@@ -60,7 +60,8 @@ for(var j=0;j<this.n;j++){var k=m.get(v[j]);idx[j]=k===undefined?-1:k;}
 res={idx:idx,nv:c.values.length,ticks:c.ticktext,coord:c.values,cat:false,
 log:c.values[0]>0&&c.values[c.values.length-1]/c.values[0]>Math.pow(10,LOGDEC)};}
 this.cache[key]=res;return res;};
-View.prototype.isGrid=function(x,y){var a=this.index(x),b=this.index(y),seen=new Uint8Array(a.nv*b.nv),n=0;
+View.prototype.isGrid=function(x,y){var a=this.index(x),b=this.index(y);if(a.nv>MAXGRID||b.nv>MAXGRID)return false;
+var seen=new Uint8Array(a.nv*b.nv),n=0;
 for(var i=0;i<this.n;i++){if(a.idx[i]<0||b.idx[i]<0)continue;var k=b.idx[i]*a.nv+a.idx[i];if(!seen[k]){seen[k]=1;n++;}}
 return n===a.nv*b.nv;};
 View.prototype.kinds=function(){var out=[];var np=this.params.length;
@@ -168,8 +169,11 @@ function maxOf(a){var m=0;for(var i=0;i<a.length;i++)if(a[i]>m)m=a[i];return m;}
 View.prototype.drawnNote=function(name,drawn,total,counts,what){
 var t=(what||'rows')+' drawn: '+drawn.toLocaleString('en')+' of '+total.toLocaleString('en');
 var nf=this.nfText(name,counts);return t+(nf?'. Not drawn: '+nf+'.':'.');};
-View.prototype.sample=function(rows,cap){if(rows.length<=cap)return rows;var st=rows.length/cap,out=[];
-for(var i=0;i<cap;i++)out.push(rows[Math.floor(i*st)]);return out;};
+// a fixed pseudo-random sample in table order (a stride would pick the same sample index in every grid block)
+View.prototype.sample=function(rows,cap){if(rows.length<=cap)return rows;var a=rows.slice(),seed=12345;
+function rnd(){seed=(seed*1103515245+12345)%2147483648;return seed/2147483648;}
+for(var i=0;i<cap;i++){var j=i+Math.floor(rnd()*(a.length-i)),t=a[i];a[i]=a[j];a[j]=t;}
+return a.slice(0,cap).sort(function(p,q){return p-q;});};
 
 // ---- heat map (also the strip of a categorical metric in the lines view) ----
 View.prototype.heatmap=function(opt){opt=opt||{};var s=this.state,x=opt.x||s.x,y=opt.y===undefined?s.y:opt.y;
@@ -274,7 +278,7 @@ var mean=(cc.means||{})[kind];data.push({type:'scatter',mode:'markers',x:r.map(c
 name:cn+' '+kind+(mean?': '+mean:''),marker:{size:7,symbol:['triangle-up','triangle-down','x'][j],color:GREY}});});}
 var ax=function(n,idx){return n&&idx?self.axis(n):{title:{text:self.cols[n].label}};};
 var notes=['Points drawn: '+shown.length.toLocaleString('en')+' of '+this.n.toLocaleString('en')+' rows'+
-(shown.length<all.length?' (an even sample of the '+all.length.toLocaleString('en')+' drawable)':'')+'.'];
+(shown.length<all.length?' (a fixed random sample of the '+all.length.toLocaleString('en')+' drawable)':'')+'.'];
 if(pairsLost){var lost={};[xn,yn].forEach(function(n){if(self.cols[n].kind==='num'){var c=self.countNonFinite(self.values(n));
 if(Object.keys(c).length)lost[n]=self.nfText(n,c);}});
 notes.push('Not drawn (no finite position): '+pairsLost.toLocaleString('en')+' rows; '+Object.keys(lost).map(function(n){return n+': '+lost[n];}).join('; ')+'.');}
@@ -328,7 +332,7 @@ range:[-0.5,na-0.7],showgrid:false,zeroline:false,showline:false,ticks:'',side:'
 yaxis:{visible:false,range:[-0.12,1.12]}};
 return {data:data,layout:layout,margin:{l:40,r:30,t:80,b:40},title:'Parallel coordinates: the swept parameters and '+esc(this.cols[m].label)+', coloured by '+esc(cn),
 colour:colour,drawn:rows.length,nonFinite:counts,notes:['Rows drawn: '+rows.length.toLocaleString('en')+' of '+this.n.toLocaleString('en')+
-(rows.length<this.n?' (an even sample)':'')+'.',Object.keys(counts).length?m+' non-finite (drawn at the ends of its axis, marked inf / -inf; NaN: the line stops): '+this.nfText(m,counts)+'.':'']};};
+(rows.length<this.n?' (a fixed random sample)':'')+'.',Object.keys(counts).length?m+' non-finite (drawn at the ends of its axis, marked inf / -inf; NaN: the line stops): '+this.nfText(m,counts)+'.':'']};};
 
 function fromHash(){var h={};(location.hash||'').replace(/^#/,'').split('&').forEach(function(p){var kv=p.split('=');
 if(kv[0])h[decodeURIComponent(kv[0])]=decodeURIComponent(kv[1]||'');});return h;}
