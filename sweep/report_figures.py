@@ -45,6 +45,12 @@ def is_grid(df: pd.DataFrame, names: list[str]) -> bool:
     return n == len(df[names].drop_duplicates())
 
 
+def determined(df: pd.DataFrame, name: str, by: str) -> bool:
+    """Each value of `by` goes with one value of `name` (a label that only renames another parameter,
+    e.g. a case per method): faceting over it would leave most panels empty."""
+    return len(df[[by, name]].drop_duplicates()) == df[by].nunique()
+
+
 def varies(s: pd.Series) -> bool:
     if s.dtype.kind == "f":
         v = s.to_numpy(float)
@@ -83,8 +89,8 @@ def default_view(df: pd.DataFrame, swept: list[Swept], headline: list[str], othe
         rest = [n for n in names if n not in pair]
         # the facets: the case label where there is one (it names the configurations), else the parameter
         # with the most values that fit, so that the fewest rows are averaged per cell
-        facets = sorted((n for n in rest if df[n].nunique() <= MAX_FACETS),
-                        key=lambda n: (n != "case", -df[n].nunique()))
+        facets = sorted((n for n in rest if df[n].nunique() <= MAX_FACETS and not determined(df, n, x)
+                         and not determined(df, n, y)), key=lambda n: (n != "case", -df[n].nunique()))
         facet = facets[0] if facets else None
         per_cell = df.groupby([x, y] + ([facet] if facet else []), dropna=False).size().max()
         if per_cell <= MAX_ROWS_PER_CELL:

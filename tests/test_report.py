@@ -62,6 +62,9 @@ def test_the_view_opens_on_the_figure_for_the_data():
     # a full grid of two inside a sampled third: still a heat map of the pair
     inner = pd.concat([grid(a=np.arange(4.0), b=np.arange(3.0)).assign(c=rng.random(12)) for _ in range(2)])
     assert view_of(inner.assign(y=1.0).assign(y=lambda d: d.a + d.c), p3)["kind"] == "heatmap"
+    # no facet over a label that only renames the y parameter (a case per method)
+    alias = grid(a=np.arange(6.0), b=[0.0, 1.0]).assign(c=lambda d: d.b * 10, y=lambda d: d.a)
+    assert view_of(alias, p3)["facet"] is None
     # the metric: the first headline metric that varies; a constant one is skipped
     two = one.assign(flat=1.0)
     assert view_of(two, p3, metrics=("flat", "y"))["metric"] == "y"
