@@ -9,12 +9,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .report import _e, page, provenance_rows, swept_params, table_html, view_html
+from .report import _e, page, provenance_rows, swept_params, table_html, units, view_html
 from .report_data import dataset
 from .report_figures import default_view
 from .store import atomic_write_bytes
 from .summary import Pair, difference_table, pair
-from .report import units
 
 RUN = "run"
 
@@ -40,21 +39,20 @@ def both_runs(p: Pair) -> tuple[pd.DataFrame, dict, list[str]]:
 def differences(p: Pair) -> tuple[pd.DataFrame, dict, list[str]]:
     """Per shared row: the swept parameters and b - a of every compared metric (named `NAME (b - a)`)."""
     sh = p.shared
-    base = pd.DataFrame({"config_id": sh["config_id"]})
     man_a = p.sa.manifest
     params = [c["name"] for c in man_a.get("columns", {}).get("params", [])] + ["case"]
-    for n in params:
-        if f"{n}_a" in sh:
-            base[n] = sh[f"{n}_a"]
+    cols = {"config_id": sh["config_id"].to_numpy()}
+    cols.update({n: sh[f"{n}_a"].to_numpy() for n in params if f"{n}_a" in sh})
     u = units(man_a)
     metrics = []
     with np.errstate(all="ignore"):
         for n in p.names:
             d = f"{n} (b - a)"
-            base[d] = sh[f"{n}_b"].to_numpy(float) - sh[f"{n}_a"].to_numpy(float)
+            cols[d] = sh[f"{n}_b"].to_numpy(float) - sh[f"{n}_a"].to_numpy(float)
             metrics.append({"name": d, "unit": u.get(n, ""), "doc": f"{n} of run b minus run a"})
-    base["status"] = np.where(sh["status_a"] == sh["status_b"], sh["status_a"].astype(str),
-                              sh["status_a"].astype(str) + " -> " + sh["status_b"].astype(str))
+    sa, sb = sh["status_a"].astype(str), sh["status_b"].astype(str)
+    cols["status"] = np.where(sa == sb, sa, sa + " -> " + sb)
+    base = pd.DataFrame(cols)
     man = {"columns": {"params": man_a.get("columns", {}).get("params", []), "metrics": metrics,
                        "status": {}}}
     swept = [s.name for s in swept_params(base, man)]
