@@ -76,10 +76,6 @@ def metric_names(df: pd.DataFrame, manifest: dict) -> list[str]:
     return [c["name"] for c in manifest.get("columns", {}).get("metrics", []) if c["name"] in df]
 
 
-def nan_counts(df: pd.DataFrame, metrics: list[str]) -> dict[str, int]:
-    return {m: int(df[m].isna().sum()) for m in metrics if df[m].dtype.kind == "f" and df[m].isna().any()}
-
-
 def bucket_times(manifest: dict) -> pd.DataFrame:
     """Per bucket (one compiled program each): the static values that tell the buckets apart, rows, chunks
     done, and the compile and run time summed over its chunks; rows carried over from an earlier study

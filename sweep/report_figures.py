@@ -3,7 +3,8 @@ sweep/report_view.py draws it):
 
 - nothing swept: no figure;
 - one parameter: the headline metric against it (lines);
-- two or more on a full grid of two of them (each of at most MAX_GRID_VALUES values, each repeated): a
+- two or more on a full grid of two of them (each of at most MAX_GRID_VALUES values, each repeated, not
+  drawn together with another parameter from a sample): a
   heat map of the pair with the most values (a full 2-D grid inside a larger grid counts), with facets
   over a third parameter of at most MAX_FACETS values (the case label first, else the one with the most
   values), the mean over any others, where no cell averages more than MAX_ROWS_PER_CELL rows;
@@ -24,7 +25,7 @@ import pandas as pd
 from .figstyle import axis_label
 
 MAX_FACETS = 8
-MAX_GRID_VALUES = 200  # a parameter with more values is sampled, not a grid axis
+MAX_GRID_VALUES = 1024  # a heat-map axis of more values is not drawn by default
 MAX_ROWS_PER_CELL = 8  # a heat map whose cells would each average more rows hides the data: not the default
 
 
@@ -49,6 +50,12 @@ def determined(df: pd.DataFrame, name: str, by: str) -> bool:
     """Each value of `by` goes with one value of `name` (a label that only renames another parameter,
     e.g. a case per method): faceting over it would leave most panels empty."""
     return len(df[[by, name]].drop_duplicates()) == df[by].nunique()
+
+
+def co_sampled(df: pd.DataFrame, name: str, names: list[str]) -> bool:
+    """The parameter's values each go with one value of another parameter of many values: both are drawn
+    together from a sample (tcp_x_m with tcp_y_m), so neither is a grid axis."""
+    return any(o != name and df[o].nunique() > 12 and determined(df, o, name) for o in names)
 
 
 def varies(s: pd.Series) -> bool:
@@ -82,7 +89,8 @@ def default_view(df: pd.DataFrame, swept: list[Swept], headline: list[str], othe
     by_size = sorted(names, key=lambda n: -len(next(s for s in swept if s.name == n).values))
     if len(names) == 1:
         return {**view, "kind": "lines", "x": names[0]}
-    axes = [n for n in by_size if df[n].nunique() <= min(MAX_GRID_VALUES, len(df) // 2)]
+    axes = [n for n in by_size if df[n].nunique() <= min(MAX_GRID_VALUES, len(df) // 2)
+            and not co_sampled(df, n, names)]
     pair = next((p for p in combinations(axes, 2) if is_grid(df, list(p))), None)
     if pair is not None:
         x, y = pair

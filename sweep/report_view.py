@@ -21,7 +21,7 @@ VIEW_JS = r"""
 var PAL=['#1f77b4','#d62728','#2ca02c','#ff7f0e','#9467bd','#8c564b','#e377c2','#7f7f7f','#bcbd22','#17becf',
 '#aec7e8','#ff9896','#98df8a','#ffbb78','#c5b0d5','#c49c94','#f7b6d2','#c7c7c7','#dbdb8d','#9edae5'];
 var BOOL={'false':'#d62728','true':'#1f77b4'}, OK='#2ca02c', GREY='rgb(170,170,170)';
-var SCALE='Viridis', MAXPTS=5000, MAXLINES=1000, MAXFACETS=8, MAXGROUPS=12, LOGDEC=2, BIGCELLS=20000, MAXGRID=400;
+var SCALE='Viridis', MAXPTS=5000, MAXLINES=1000, MAXFACETS=8, MAXGROUPS=12, LOGDEC=2, BIGCELLS=20000, MAXGRID=1024;
 var KINDS={heatmap:'heat map',lines:'lines',scatter:'parameters scatter',pareto:'metric vs metric',
 parallel:'parallel coordinates'};
 

@@ -205,3 +205,37 @@ def test_booleans_and_statuses_are_categorical_colours(tmp_path):
         assert view["data-colour"] == "categorical" and view["data-traces"] == "heatmap", (metric, view)
     (view,) = attributes(render_dom(page, tmp_path / "profile", fragment="kind=lines&metric=stable&group="))
     assert view["data-traces"] == "heatmap", "a boolean against one parameter: a strip, never a line"
+
+
+@NEEDS_CHROMIUM
+def test_a_131072_row_page_draws_its_heat_map(tmp_path):
+    """The engine benchmark's size (512 x 256 oscillator grid): the page carries 4 bytes per row and
+    column drawn (plus plotly.js) and draws one heat map with no per-cell hover text. The load time
+    (data-load-ms: navigation start to the figure drawn) is printed, not asserted."""
+    from sweep.api import column_docs
+    import sweep_models.oscillator as osc
+
+    om, ze = np.meshgrid(np.linspace(0.5, 4.0, 512), np.linspace(0.0, 2.0, 256), indexing="ij")
+    df = pd.DataFrame({"omega_rad_s": om.ravel(), "zeta": ze.ravel(), "x0_m": 1.0, "n_steps": 2000})
+    rng = np.random.default_rng(0)
+    for m in osc.MODEL.metrics:
+        df[m.name] = rng.normal(size=len(df))
+    df["status"] = "ok"
+    df["config_id"] = [f"{i:08x}" for i in range(len(df))]
+    store = Store(tmp_path / "big")
+    store.manifest = {"study": {"name": "big"}, "model": "oscillator", "n_rows": len(df),
+                      "columns": column_docs(osc.MODEL)}
+    page = tmp_path / "big.html"
+    text = build_html(store, df)
+    page.write_text(text)
+    from sweep.report import plotly_js
+
+    data_bytes = len(text) - len(plotly_js())
+    assert data_bytes < 1.4 * 4 * len(df) * (2 + len(osc.MODEL.metrics)) + len(df) * 1.4 + 200_000
+    dom = render_dom(page, tmp_path / "profile")
+    body = body_attributes(dom)
+    (view,) = attributes(dom)
+    assert body["data-figures-rendered"] == "1/1" and view["data-kind"] == "heatmap"
+    assert view["data-drawn"] == len(df) and view["data-traces"] == "heatmap"
+    print(f"131,072-row page: {len(text) / 1e6:.1f} MB, loaded and drawn {body['data-load-ms']} ms after "
+          f"navigation start (draw {body['data-draw-ms']} ms)")
