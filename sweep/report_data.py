@@ -50,11 +50,13 @@ def typed(values, dtype: str = "f4") -> dict:
 
 
 def categories(s: pd.Series, role: str) -> list:
-    """The categories of a column in display order: false before true, ok first for a status, sorted
-    otherwise (numbers by value)."""
+    """The categories of a column in display order: false before true; a parameter's labels in the order
+    of the study (its cases as written); ok first for a status; sorted otherwise (numbers by value)."""
     vals = pd.unique(s.dropna())
     if s.dtype.kind == "b":
         return [v for v in (False, True) if v in set(vals.tolist())]
+    if role == "param":
+        return vals.tolist()
     vals = sorted(vals.tolist(), key=lambda v: (not isinstance(v, (int, float)), v if isinstance(v, (int, float))
                                                  else str(v)))
     if role == "status" and "ok" in vals:

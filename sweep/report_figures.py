@@ -2,7 +2,8 @@
 sweep/report_view.py draws it):
 
 - nothing swept: no figure;
-- one parameter: the headline metric against it (lines);
+- one parameter, or cases that set every other swept parameter: the headline metric against it (lines;
+  markers only against a label);
 - two or more on a full grid of two of them (each of at most MAX_GRID_VALUES values, each repeated, not
   drawn together with another parameter from a sample): a
   heat map of the pair with the most values (a full 2-D grid inside a larger grid counts), with facets
@@ -89,6 +90,8 @@ def default_view(df: pd.DataFrame, swept: list[Swept], headline: list[str], othe
     by_size = sorted(names, key=lambda n: -len(next(s for s in swept if s.name == n).values))
     if len(names) == 1:
         return {**view, "kind": "lines", "x": names[0]}
+    if "case" in names and all(determined(df, n, "case") for n in names if n != "case"):
+        return {**view, "kind": "lines", "x": "case"}  # the cases name every configuration: a value per case
     axes = [n for n in by_size if df[n].nunique() <= min(MAX_GRID_VALUES, len(df) // 2)
             and not co_sampled(df, n, names)]
     pair = next((p for p in combinations(axes, 2) if is_grid(df, list(p))), None)

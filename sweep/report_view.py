@@ -148,7 +148,8 @@ for(var k=a;k<=b;k+=st){tv.push(k);tt.push(fmt(Math.pow(10,k)));}
 return {z:z,lo:Math.log10(lo),hi:Math.log10(hi),log:true,bar:{tickvals:tv,ticktext:tt}};}
 return {z:vals,lo:lo,hi:hi===lo?lo+1:hi,bar:{exponentformat:'power'}};}
 View.prototype.axis=function(p){var ix=this.index(p),c=this.cols[p],ax={title:{text:c.label}};
-if(ix.cat){ax.tickmode='array';ax.tickvals=ix.coord;ax.ticktext=ix.ticks.map(function(t){return t.slice(0,18);});}
+if(ix.cat){ax.tickmode='array';ax.tickvals=ix.coord;ax.ticktext=ix.ticks.map(function(t){return t.slice(0,18);});ax.zeroline=false;
+ax.range=[-0.5,ix.nv-0.5];}
 else{if(ix.log)ax.type='log';if(ix.nv<=12){ax.tickmode='array';ax.tickvals=ix.coord;ax.ticktext=ix.ticks;}}
 return ax;};
 // a heat map's axis: one uniform cell per value (irregular values stay readable), ticks at the values
@@ -241,8 +242,8 @@ else if(val!==val)counts.NaN=(counts.NaN||0)+1;else{sum[b*nx+a]+=val;cnt[b*nx+a]
 var data=[],gc=g?this.cols[g]:null;
 for(var b2=0;b2<ng;b2++){var ys=[];for(var a2=0;a2<nx;a2++){var k=b2*nx+a2;ys.push(cnt[k]?sum[k]/cnt[k]:null);}
 var colour=!g?PAL[0]:G.cat?PAL[b2%PAL.length]:seqColour(ng>1?b2/(ng-1):0.5);
-data.push({type:'scatter',mode:'lines+markers',x:X.coord,y:ys,name:g?G.ticks[b2]:mc.label,connectgaps:false,
-line:{color:colour,width:1.6},marker:{size:6,color:colour},
+data.push({type:'scatter',mode:X.cat?'markers':'lines+markers',x:X.coord,y:ys,name:g?G.ticks[b2]:mc.label,connectgaps:false,
+line:{color:colour,width:1.6},marker:{size:X.cat?10:6,color:colour},
 hovertemplate:esc(x)+' %{x}<br>'+esc(m)+' %{y:.4~g}'+(g?'<br>'+esc(g)+' '+esc(G.ticks[b2]):'')+'<extra></extra>'});}
 var layout={xaxis:this.axis(x),yaxis:{title:{text:mc.label}},showlegend:!!g,
 legend:{title:{text:g?gc.label:''},x:1.02,y:1,xanchor:'left'}};
