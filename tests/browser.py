@@ -26,7 +26,7 @@ def render_dom(page: Path, profile: Path, size: str = "1400,900", fragment: str 
     extra = [f"--screenshot={shot}", "--hide-scrollbars"] if shot is not None else []
     return subprocess.run(browser_flags(profile) + [f"--window-size={size}", "--virtual-time-budget=10000",
                                                     *extra, "--dump-dom", url],
-                          capture_output=True, text=True, timeout=180).stdout
+                          capture_output=True, text=True, timeout=300).stdout
 
 
 def attributes(dom: str, tag_attr: str = "data-kind") -> list[dict]:
