@@ -11,9 +11,10 @@ import numpy as np
 import pandas as pd
 
 from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
+from .backend import problem as backend_problem
 from .build import Geometry, bridle_problem
-from .options import (AntennaDrag, AttachAxes, Bridle, DragModel, Integrator, Jacobian, MatmulPrecision, Solver,
-                      choices, option)
+from .options import (AntennaDrag, AttachAxes, Backend, Bridle, DragModel, Integrator, Jacobian, MatmulPrecision,
+                      Solver, choices, option)
 from .status import LABELS as STATUS_LABELS
 
 TRACES = (
@@ -22,7 +23,7 @@ TRACES = (
     Metric("roll_deg", "deg", "antenna roll (ZYX, about x)"),
     Metric("yaw_deg", "deg", "antenna yaw (ZYX, about z)"),
     Metric("attach_speed_m_s", "m/s", "attachment-point (drone) velocity along x"),
-    Metric("flight_ref_m_s", "m/s", "reference flight speed of the PID loop (flight_speed + schedule)"),
+    Metric("flight_ref_m_s", "m/s", "reference flight speed of the PID loop (flight_speed + schedule + speed profile)"),
     Metric("wind_m_s", "m/s", "wind: air velocity along +x (wind_speed + schedule)"),
     Metric("offset_x_m", "m", "antenna centre x minus attachment x"),
     Metric("offset_y_m", "m", "antenna centre y minus attachment y"),
@@ -102,6 +103,9 @@ PARAMS = (
       choices=choices(MatmulPrecision)),
     P("steps_per_iteration", "-", 1, "MuJoCo steps per iteration of the compiled inner loop (loop unrolling: "
       "speed only, the results are the same)", kind="int", static=True, low=1, high=50),
+    P("backend", "-", "jax", "implementation of the MuJoCo step: 'jax' (MJX's JAX code; the default) or 'warp' "
+      "(MuJoCo Warp through MJX: float32, no gradients, needs mujoco-mjx >= 3.17 and warp-lang; see README)",
+      kind="str", choices=choices(Backend)),
     P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
       choices=choices(DragModel)),
     P("antenna_drag", "-", "paper", "antenna drag law: 'paper' (front area 2 Ro h times |cos tilt|, Eq. 3 "
@@ -125,6 +129,11 @@ PARAMS = (
     P("flight_speed", "m/s", 0.0, "reference attachment velocity along +x", low=-100.0, high=100.0),
     P("schedule", "-", [[0.0, 0.0, 0.0]], "rows [t_s, flight_speed, wind_speed], sorted in t; piecewise-constant "
       "offsets ADDED to flight_speed and wind_speed from t_s on (zero before the first row)", kind="array"),
+    P("speed_profile", "m/s", [0.0] * 8, "knots of the speed profile: offsets ADDED to the reference flight speed "
+      "at t = i profile_duration_s / K (i = 0 .. K-1), a C1 cubic through them reaching 0 at profile_duration_s "
+      "(README, 'Speed profile'); zeros: the step at t = 0", kind="array", shape=(None,), low=-100.0, high=100.0),
+    P("profile_duration_s", "s", 5.0, "the speed profile's span: the reference reaches flight_speed (plus the "
+      "schedule) at this time", low=0.0, low_open=True, high=1e4),
     P("init_pitch_deg", "deg", 5.0, "initial tilt of the whole hang about +y at the top joint (untrimmed)",
       low=-60.0, high=60.0),
     P("init_roll_deg", "deg", 0.0, "initial roll of the whole hang (ZYX, at the top joint)", low=-60.0, high=60.0),
@@ -183,6 +192,11 @@ class Tether(ModelBase):
         over the table: a million-row sweep is checked in under a second on a 2-core CPU. Each error names the first
         offending row."""
         col = self._column(table)
+        backends = col("backend").to_numpy()
+        for value in sorted(set(backends)):
+            why = backend_problem(option(Backend, "backend", value))
+            if why:
+                raise ParamError("backend", value, why, f"row {table.index[int(np.argmax(backends == value))]}")
         bad = bridle_problem(*(col(k).to_numpy(float) for k in BRIDLE_FIELDS))
         if bad:
             i, name, value, reason = bad
@@ -247,15 +261,29 @@ class Tether(ModelBase):
     def _force_problem(v) -> str:
         return "" if np.asarray(v, dtype=float).shape == (3,) else "ext_force_n must be [fx, fy, fz]"
 
+    tune_baseline_names = ("step", "ramp", "zv", "zvd")   # shaping.NAMES, without importing it
+
+    def tune_baselines(self, names, traced, simulate, channel: str):
+        """The baseline speed commands of the steady objective (shaping.py): ({label: traced values},
+        {measured free swing})."""
+        from . import shaping
+
+        return shaping.designs(names, traced, simulate, channel)
+
     def build(self, static) -> Program:
         import jax                 # imported here: importing the model (to plan or check a study) stays cheap
-        from mujoco import mjx
 
+        from . import backend
         from .build import build
         from .rollout import RolloutConfig, float_dtype, make_rollout
 
         static = {**{p.name: p.default for p in self.params if p.static}, **dict(static)}
         g = geometry(static)       # raises ParamError for a structure that cannot be built
+        step_impl = option(Backend, "backend", static["backend"])
+        if step_impl is Backend.WARP and float_dtype() == jax.numpy.float64:
+            raise ParamError("backend", step_impl.value, backend.FLOAT64)
+        if backend.problem(step_impl):
+            raise ParamError("backend", step_impl.value, backend.problem(step_impl))
         b = build(g)
         n_samples, decim = steps(static)
         config = RolloutConfig(
@@ -263,7 +291,7 @@ class Tether(ModelBase):
             drag_model=option(DragModel, "drag_model", static["drag_model"]),
             antenna_drag=option(AntennaDrag, "antenna_drag", static["antenna_drag"]),
             matmul_precision=option(MatmulPrecision, "matmul_precision", static["matmul_precision"]),
-            final_window_s=float(static["final_window_s"]), fdt=float_dtype())
+            final_window_s=float(static["final_window_s"]), fdt=float_dtype(), backend=step_impl)
         ext_link = min(int(math.floor(float(static["ext_force_pos"]) * g.n_links)), g.n_links - 1)
         evaluate_raw, mx = make_rollout(b, config, ext_link)
         traced = self.traced_names
@@ -274,7 +302,7 @@ class Tether(ModelBase):
             return Output(metrics=metrics, status=status, traces=tr)
 
         data_bytes = sum(int(np.prod(x.shape)) * 4 for x in jax.tree_util.tree_leaves(
-            jax.eval_shape(lambda: mjx.make_data(mx))))
+            jax.eval_shape(lambda: backend.make_data(b.mj, mx, step_impl))))
         trace_bytes = n_samples * len(TRACES) * 4
         return Program(evaluate=evaluate, bytes_per_config=int(12 * data_bytes + 2 * trace_bytes + 65536),
                        info={**b.info, "n_samples": n_samples, "decim": decim, "xml": b.xml})

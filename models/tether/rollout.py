@@ -1,7 +1,8 @@
 """The rollout: one pure function of the traced parameters (nested lax.scan over mjx.step).
 
 Per MuJoCo step (dt_s):
-  inputs   piecewise-constant schedule -> reference flight speed v_ref(t) and wind w(t) (air velocity, +x)
+  inputs   piecewise-constant schedule and the speed profile (profile.py) -> reference flight speed v_ref(t)
+           and wind w(t) (air velocity, +x)
   aero     drag on every link, the ring and the fin from the state left by the previous step (d.xipos, d.xmat,
            d.cvel of the state at the start of that step, i.e. explicit forces lagged by one step), written to
            d.xfrc_applied (force at the body COM + torque)
@@ -18,7 +19,6 @@ rollout runs in float64.
 """
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
@@ -28,10 +28,10 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from . import aero
+from . import aero, backend, profile
 from .build import G, Built
 from .metrics import RAD2DEG, final_mean, overshoot, settling_time, zyx_angles_deg
-from .options import AntennaDrag, DragModel, MatmulPrecision
+from .options import AntennaDrag, Backend, DragModel, MatmulPrecision
 from .status import GAP_LIMIT_M, QVEL_LIMIT, Status
 
 N_SHAPE = 11      # points along the main tether in the final-shape metrics
@@ -72,6 +72,7 @@ class RolloutConfig:
     final_window_s: float        # window of the final means
     fdt: object                  # float dtype of the rollout (float_dtype())
     settle_tol_deg: float = 0.5  # band of the settling time
+    backend: Backend = Backend.JAX   # implementation of the MuJoCo step (backend.py)
 
     def arr(self, x):
         return jnp.asarray(x, dtype=self.fdt)
@@ -86,15 +87,6 @@ class Tables:
     @property
     def n_slide(self) -> int:
         return len(self.b.slide_dofs)
-
-
-def _put_model(mj):
-    """mjx.put_model with the JAX implementation asked for explicitly where the argument exists (newer MJX
-    may default to Warp on CUDA, where Model.replace of traced fields under vmap is not what this rollout
-    needs)."""
-    if "impl" in inspect.signature(mjx.put_model).parameters:
-        return mjx.put_model(mj, impl="jax")
-    return mjx.put_model(mj)
 
 
 def _safe_norm(v):
@@ -119,12 +111,14 @@ def _quat_zyx(yaw, pitch, roll):
 
 
 def inputs(t, p):
-    """(reference flight speed, wind) at time t: flight_speed / wind_speed plus the schedule row in force."""
+    """(reference flight speed, wind) at time t: flight_speed / wind_speed plus the schedule row in force,
+    the reference plus the speed profile's offset (profile.py; 0 from profile_duration_s on)."""
     s = p["schedule"]
     k = jnp.sum(t >= s[:, 0]) - 1
     row = s[jnp.maximum(k, 0)]
     on = k >= 0
-    return p["flight_speed"] + jnp.where(on, row[1], 0.0), p["wind_speed"] + jnp.where(on, row[2], 0.0)
+    shaped = profile.offset(t, p["speed_profile"], p["profile_duration_s"], jnp)
+    return p["flight_speed"] + jnp.where(on, row[1], 0.0) + shaped, p["wind_speed"] + jnp.where(on, row[2], 0.0)
 
 
 def com_vel(tab: Tables, d):
@@ -283,7 +277,7 @@ def initial_state(cfg: RolloutConfig, tab: Tables, m, p) -> SampleState:
                                             p["init_roll_deg"] / RAD2DEG))
     # no mjx.forward here (it would double the compiled graph): the first step sees the zeroed kinematic
     # fields of make_data, so its aero forces are masked to zero (step 0), and its momentum is zero.
-    d = mjx.make_data(m).replace(qpos=qpos0)
+    d = backend.make_data(b.mj, m, cfg.backend).replace(qpos=qpos0)
     zeros = jnp.zeros(tab.n_slide, dtype=cfg.fdt)
     return SampleState(StepState(d, zeros, zeros, jnp.int32(0)), jnp.zeros(3, cfg.fdt),
                        jnp.int32(Status.OK), jnp.array(jnp.nan, cfg.fdt), jnp.zeros((), cfg.fdt))
@@ -344,8 +338,11 @@ def evaluate(cfg: RolloutConfig, tab: Tables, mx, p):
     with jax.default_matmul_precision(cfg.matmul_precision.jax_precision):
         p = {k: jnp.asarray(v, dtype=cfg.fdt) for k, v in p.items()}
         m = with_joint_params(cfg, tab, mx, p)
-        end, tr = jax.lax.scan(partial(record, cfg, tab, m, p), initial_state(cfg, tab, m, p), None,
-                               length=cfg.n_samples)
+        # jax.checkpoint of each recorded sample: reverse mode keeps one SampleState per sample and recomputes
+        # the decim steps inside it on the way back (memory ~ n_samples + decim states, not n_samples x decim);
+        # forward runs are unchanged by it
+        sample = jax.checkpoint(partial(record, cfg, tab, m, p), prevent_cse=False)
+        end, tr = jax.lax.scan(sample, initial_state(cfg, tab, m, p), None, length=cfg.n_samples)
         metrics = final_metrics(cfg, tab, p, end, tr)
         status = jnp.where((end.status == Status.OK) & ~jnp.all(jnp.isfinite(tr["pitch_deg"])),
                            Status.NONFINITE, end.status).astype(jnp.int32)
@@ -354,6 +351,7 @@ def evaluate(cfg: RolloutConfig, tab: Tables, mx, p):
 
 def make_rollout(b: Built, cfg: RolloutConfig, ext_link: int):
     """(evaluate(traced params) -> (metrics, status, traces) for one configuration, the mjx.Model)."""
-    mx = _put_model(b.mj)
+    mx = backend.put_model(b.mj, cfg.backend)
     tab = Tables(b=b, ext_body=int(b.link_body[ext_link]))
-    return partial(evaluate, cfg, tab, mx), mx
+    run = partial(evaluate, cfg, tab, mx)
+    return (backend.forward_only(run) if cfg.backend is Backend.WARP else run), mx
