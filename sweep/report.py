@@ -236,7 +236,8 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
     head_cols = [c.name for c in cols if c.role == "metric" and not c.auxiliary]
     aux_cols = [c.name for c in cols if c.role == "metric" and c.auxiliary]
     view = default_view(df, swept, head_cols, aux_cols)
-    el, data_script = view_html("view-data-0", dataset(df, m, names, view))
+    # one configuration (nothing swept): no figure, the tables say it all
+    el, data_script = view_html("view-data-0", dataset(df, m, names, view)) if view["kind"] else ("", "")
     desc = (study.get("effective") or {}).get("description")
     heads = headline(df, cols)
     summary = [f"<h1>{_e(study.get('name'))} <span class='muted'>({_e(m.get('model'))})</span></h1>",
@@ -251,7 +252,8 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
         summary.append(f"<p class='muted'>{len(aux_cols)} auxiliary metrics (listed below, in the figure's "
                        f"metric selector).</p>")
     summary.append(best_html(df, swept, cols, sort, min(top, TOP_FIRST_SCREEN), "best"))
-    body = [f"<div class='top'><section id='summary'>{''.join(summary)}</section>{el}</div>"]
+    body = [f"<div class='top'><section id='summary'>{''.join(summary)}</section>{el}</div>" if el else
+            f"<section id='summary'>{''.join(summary)}</section>"]
     body.append("<h2>Every metric</h2>" + table_html(
         pd.DataFrame([{**metric_facts(df[c.name], c), "role": "auxiliary" if c.auxiliary else "headline",
                        "meaning": c.doc} for c in cols if c.role == "metric"]),
@@ -275,7 +277,7 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
     body.append("<h2>Provenance</h2><table id='provenance'>" + "".join(
         f"<tr><th class='l'>{_e(k)}</th><td class='l'>{_e(v)}</td></tr>" for k, v in provenance_rows(m)) + "</table>")
     body.append(f"<details><summary>study file as run</summary><pre>{_e(study.get('text', ''))}</pre></details>")
-    return page(f"{study.get('name')} - sweep report", body, [data_script])
+    return page(f"{study.get('name')} - sweep report", body, [data_script] if data_script else [])
 
 
 def write_report(store: Store, df: pd.DataFrame | None = None, sort: str | None = None, top: int = 10) -> Path:

@@ -178,13 +178,17 @@ def test_the_page_of_every_shipped_study(tmp_path, name):
     SHOTS.mkdir(parents=True, exist_ok=True)
     dom = render_dom(page, tmp_path / "profile", size="1400,900", shot=SHOTS / f"{name}.png")
     body = body_attributes(dom)
-    assert body["data-figures-rendered"] == "1/1", body
-    (view,) = attributes(dom)
     swept = swept_params(df, man)
     heads = [c["name"] for c in man["columns"]["metrics"] if not c.get("auxiliary")]
     aux = [c["name"] for c in man["columns"]["metrics"] if c.get("auxiliary")]
     want = default_view(displayable(df), swept, heads, aux)
-    assert view["data-kind"] == (want["kind"] or ""), (view, want)
+    if want["kind"] is None:  # one configuration: the summary alone, no figure
+        assert not swept and body["data-figures-rendered"] == "0/0" and not attributes(dom), body
+        assert body["data-first-screen"]["summary"][3] <= 900
+        return
+    assert body["data-figures-rendered"] == "1/1", body
+    (view,) = attributes(dom)
+    assert view["data-kind"] == want["kind"], (view, want)
     if want["kind"] == "heatmap":
         assert "heatmap" in view["data-traces"].split(",")
     boxes = view["data-boxes"]
