@@ -33,10 +33,6 @@ SUMMARY = re.compile(r"^sweep: [\d,]+ rows \([\d,]+ new, [\d,]+ resumed, [\d,]+ 
 TETHER_SHAPE = ["fixed.branch_links=1", "fixed.n_branches=3", "fixed.dt_s=0.002", "fixed.duration_s=5",
                 "fixed.record_dt_s=0.02", "--chunk", "4"]
 TETHER_CPU = ["fixed.n_links=3", *TETHER_SHAPE]
-INF_IN_REPORT = ("an infinite critical depth (stable up to the search limit: depth_lim_mm / critical_depth_mm = "
-                 "inf) reaches the report's figure JSON: report.py _script_json raises 'Out of range float "
-                 "values are not JSON compliant' (issue 22, item 2)")
-
 # The chatter studies at CPU size: the smoke study's 32 tooth-angle samples (a compile costs ~10-60 s);
 # the lobes robot studies: 20 SD intervals (lobes_smoke's), 8 scan depths and 6 bisections.
 CHATTER_CPU = ["fixed.n_phi=32"]
@@ -74,16 +70,15 @@ SKIPPED = {
                     "README 'Tuning'); gradient tuning at CPU size is tests/test_tune_tether.py",
     "tune_settle": "a [tune] study: it runs through `sweep tune`, not `sweep run` (minutes on a 2-core CPU); "
                    "gradient tuning at CPU size is tests/test_tune_tether.py",
+    "steady_profile": "a [tune] study: it runs through `sweep tune`, not `sweep run` (its compile alone is minutes "
+                      "on a 2-core CPU); the design by gradient at CPU size is tests/test_tune_steady.py",
 }
-XFAIL = {name: INF_IN_REPORT for name in ("chatter_posture_map", "chatter_feed_direction", "chatter_criterion_vs_eig",
-                                          "lobes_posture_map", "lobes_postures", "lobes_zoa_vs_sd")}
 
 
 def _study_params():
     out = []
     for name in sorted(STUDIES):
-        marks = [pytest.mark.xfail(strict=True, reason=XFAIL[name])] if name in XFAIL else []
-        out.append(pytest.param(name, marks=marks, id=name))
+        out.append(pytest.param(name, id=name))
     return out
 
 
