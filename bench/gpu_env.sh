@@ -9,7 +9,7 @@ if python3 -c "import setuptools.command.bdist_wheel" 2>/dev/null || python3 -c 
 then BUILD=(--no-build-isolation)
 else BUILD=(--find-links .whl)
 fi
-if python3 -c "import mujoco.mjx, plotly" 2>/dev/null; then
+if python3 -c "import mujoco.mjx, plotly" >/dev/null 2>&1; then
   python3 -m pip install -q --no-deps "${BUILD[@]}" -e . || return 1
 else
   SITE=$(mktemp -d)
