@@ -60,6 +60,13 @@ VARIANTS = {
     "rigid5": ({"bridle": "rigid", "dt_s": 0.005}, 4096, 2.0, {}),
     "rigid5_60s": ({"bridle": "rigid", "dt_s": 0.005}, 4096, 60.0, {}),
     "connect_60s": ({}, 4096, 60.0, {}),
+    # the structures of bench/accuracy.py (a longer step with the closure scaled, fewer links), timed alone
+    "dt2": ({"dt_s": 0.002, "eq_timeconst_s": 0.004}, 4096, 0.5, {}),
+    "dt3": ({"dt_s": 0.003, "eq_timeconst_s": 0.006, "record_dt_s": 0.048}, 4096, 0.48, {}),
+    "dt5": ({"dt_s": 0.005, "eq_timeconst_s": 0.01}, 4096, 0.5, {}),
+    "links8": ({"n_links": 8}, 4096, 0.5, {}),
+    "links12": ({"n_links": 12}, 4096, 0.5, {}),
+    "links16": ({"n_links": 16}, 4096, 0.5, {}),
     # MuJoCo Warp through MJX (models/tether/backend.py): needs warp-lang; its kernels load on the first run,
     # so these variants run once untimed before the timed run (the "warmup" of bench/jobs.py)
     "warp": ({"backend": "warp"}, 4096, 0.5, {}),
@@ -75,10 +82,13 @@ def variant_specs(names: list[str], work: Path, small: bool = False) -> list[dic
         if name not in VARIANTS:
             raise SystemExit(f"unknown variant {name!r}; one of {sorted(VARIANTS)}")
         fixed, n, duration, env = VARIANTS[name]
+        links = fixed.get("n_links", 28)
+        fixed = {k: v for k, v in fixed.items() if k != "n_links"}
         if small:
-            n, duration, fixed = 8, 0.05, {**fixed, "duration_s": 0.05, "record_dt_s": 0.05}
+            rec = fixed.get("record_dt_s", 0.05)
+            n, duration, fixed, links = 8, rec, {**fixed, "duration_s": rec, "record_dt_s": rec}, 3
         spec = {"name": name, "table": "bench_tether", "precision": "float32", "n": n, "duration": duration,
-                "fixed": fixed, "env": env, "out": str(work / f"{name}.npz"), "n_links": 3 if small else 28}
+                "fixed": fixed, "env": env, "out": str(work / f"{name}.npz"), "n_links": links}
         if name == "profile":
             spec["profile"] = str(work / "profile")
         if fixed.get("backend") == "warp":
