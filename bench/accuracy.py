@@ -1,7 +1,7 @@
 """A longer step and fewer links at the same answer? The acceptance check's sampled rows at other dt and n_links,
 against the dt 1 ms float64 CPU reference, with the check's own tolerances.
 
-    python bench/accuracy.py --out acc.json             # on a GPU (every variant; about 4-6 minutes on one H100)
+    python bench/accuracy.py --out acc.json             # on a GPU (every variant; expected 4-6 minutes on one H100)
     python bench/accuracy.py --variants dt1,dt3 --rows 16
     python bench/accuracy.py --small                     # a tiny structure on the CPU: tests the script
 

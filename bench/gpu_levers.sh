@@ -1,7 +1,7 @@
 #!/bin/bash
-# The tether's speed levers on a GPU in one command each (bench/NOTES.md, "GPU: levers"), each ending within
-# about 9 minutes. On a machine without network, MuJoCo and MJX come as wheels in .whl/ and warp-lang from
-# .whl/ or a folder on PYTHONPATH (bench/NOTES.md, "Running on a GPU machine").
+# The tether's speed levers on a GPU in one command each (bench/NOTES.md, "GPU: the lever commands"), each
+# ending within about 9 minutes. On a machine without network, MuJoCo and MJX come as wheels in .whl/ and
+# warp-lang from .whl/ or a folder on PYTHONPATH (bench/NOTES.md, "Running on a GPU machine").
 #
 #   bash bench/gpu_levers.sh OUTDIR [jax]   # JAX levers + the accuracy table of dt and n_links
 #   bash bench/gpu_levers.sh OUTDIR warp    # MuJoCo Warp: the acceptance check with --backend warp + its variants
