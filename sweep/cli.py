@@ -18,6 +18,17 @@ an earlier run in --out: the same study is resumed (parts verified, damaged ones
 study keeps every row whose config_id is unchanged and computes only the new ones; --force recomputes all.
 Ctrl-C / SIGTERM stop with every finished chunk saved (exit 130 / 143); rerun the command to resume."""
 
+EPILOG_TUNE = """overrides (as `sweep run` takes them; the manifest stores the effective study):
+  tune.steps=5  tune.learning_rate=0.1  tune.restarts=1     the search
+  tune.params.damping.init=10  tune.target.damping=25       one field of a tuned parameter / the target
+  fixed.duration_s=2                                        the configuration
+
+writes <out>/manifest.json, history.parquet (step, restart, parameters, loss, grad_norm, skipped),
+traces.parquet, best.json, figures/{loss,path,fit}.png and report.html; `sweep show`, `ls`, `report` and
+`compare` read it. A number changed by an override reuses the compiled program (persistent compile cache);
+a changed structure (a static parameter such as duration_s, the tuned names, the restarts) compiles anew.
+Ctrl-C / SIGTERM stop with the steps done saved (exit 130 / 143)."""
+
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sweep", description="GPU-batched parameter sweeps in JAX")
@@ -60,11 +71,16 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--sort", help="metric of the best-rows table (prefix '-' for largest first)")
     rp.add_argument("--top", type=int, default=10)
     sub.add_parser("info", help="devices, versions, compile cache location")
-    t = sub.add_parser("tune", help="tune parameters by gradient search (optax)")
+    t = sub.add_parser("tune", help="tune parameters by gradient search (optax)", epilog=EPILOG_TUNE,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("study", help="studies/<name>.toml with a [tune] table")
-    t.add_argument("--out", help="output directory (default results/<study name>)")
-    t.add_argument("--device", choices=["cpu", "gpu"])
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("overrides", nargs="*", help="section.key=value changes of the study (see below)")
+    t.add_argument("--out", help="output directory (default results/<study name>); an earlier tune's output "
+                   "there is replaced")
+    t.add_argument("--device", choices=["cpu", "gpu"], help="platform (default: JAX's default)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--no-figures", action="store_true", help="skip figures/{loss,path,fit}.png")
+    t.add_argument("--no-report", action="store_true", help="skip <out>/report.html")
     return ap
 
 
@@ -82,7 +98,7 @@ def main(argv=None) -> int:
     args, extra = ap.parse_known_args(argv)
     if extra:  # overrides after an option (`run x.toml --out o grid.a=1`) are left over by argparse
         unknown = [a for a in extra if a.startswith("-") and not a.startswith("~")]
-        if unknown or args.cmd not in ("run", "plan"):
+        if unknown or args.cmd not in ("run", "plan", "tune"):
             ap.error(f"unrecognized arguments: {' '.join(unknown or extra)}")
         args.overrides = [*args.overrides, *extra]
     warnings.filterwarnings("ignore", message="Failed to import warp")
@@ -128,6 +144,8 @@ def _dispatch(args) -> int:
                 from .api import run
 
                 run(args.study, args.out, device=args.device, **common)
+    elif args.cmd in ("show", "report", "compare") and _tune_outputs(args):
+        _dispatch_tune_output(args)
     elif args.cmd == "show":
         from .summary import show
 
@@ -150,8 +168,40 @@ def _dispatch(args) -> int:
     elif args.cmd == "tune":
         from .tune import tune
 
-        tune(args.study, args.out, device=args.device, progress=not args.no_progress)
+        tune(args.study, args.out, overrides=args.overrides, device=args.device, progress=not args.no_progress,
+             figures=not args.no_figures, report=not args.no_report)
     return 0
+
+
+def _tune_outputs(args) -> bool:
+    """show / report / compare of tune outputs (sweep/tune/summary.py, report.py read those)."""
+    from .tune.output import is_tune_output
+
+    paths = [args.a, args.b] if args.cmd == "compare" else [args.out]
+    kinds = [is_tune_output(Path(p)) for p in paths]
+    if any(kinds) and not all(kinds):
+        from .errors import InputError
+
+        raise InputError(f"{paths[kinds.index(True)]!r} is a tune output and {paths[kinds.index(False)]!r} is "
+                         f"not: compare needs two sweeps or two tunes")
+    return all(kinds)
+
+
+def _dispatch_tune_output(args) -> None:
+    from .tune import summary
+
+    if args.cmd == "show":
+        print(summary.show_tune(Path(args.out), sort=args.sort, top=args.top, columns=args.columns), flush=True)
+    elif args.cmd == "compare":
+        print(summary.compare_tune(Path(args.a), Path(args.b), metrics=args.metrics), flush=True)
+    else:
+        from .tune.report import write_tune_report
+
+        if args.sort is not None:
+            from .errors import InputError
+
+            raise InputError(f"--sort {args.sort!r}: a tune report lists its steps by loss; --sort is for sweeps")
+        print(write_tune_report(Path(args.out), top=args.top), flush=True)
 
 
 def info() -> str:

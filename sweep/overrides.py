@@ -1,7 +1,8 @@
 """Command-line overrides of a study, Hydra-like: `grid.damping=1,5,20 fixed.duration_s=10 sample.n=512`.
 
-    section.key=value     set a value; section is fixed, grid, sample, sample.ranges or output, or none
-                          for the top-level keys (name, description, precision, figures)
+    section.key=value     set a value; section is fixed, grid, sample, sample.ranges, output, tune,
+                          tune.params, tune.params.<name> or tune.target, or none for the top-level keys
+                          (name, description, precision, figures)
     grid.key=a,b,c        a comma list is the list of grid values (or write it as TOML: [a, b, c])
     ~section.key          remove a key (e.g. ~grid.wind_speed to fall back to the model default)
 
@@ -18,7 +19,16 @@ import tomllib
 from .errors import InputError
 
 PARAM_SECTIONS = ("fixed", "grid", "sample.ranges")
-SECTIONS = ("fixed", "grid", "sample", "sample.ranges", "output")
+SECTIONS = ("fixed", "grid", "sample", "sample.ranges", "output", "tune", "tune.params", "tune.params.<name>",
+            "tune.target")
+
+
+def _known_section(section: str) -> bool:
+    """One of SECTIONS; tune.params.<name> sets one field of a tuned parameter (tune.params.damping.init=10)."""
+    if section in SECTIONS:
+        return True
+    head, _, name = section.rpartition(".")
+    return head == "tune.params" and bool(name)
 
 
 def _value(text: str, as_list: bool):
@@ -67,7 +77,7 @@ def apply_overrides(raw: dict, overrides) -> dict:
             raise InputError(f"override {o!r} must be section.key=value (e.g. grid.zeta=0.1,0.2 or "
                              f"fixed.duration_s=10) or ~section.key")
         section, _, key = path.strip().rpartition(".")
-        if not key or (section and section not in SECTIONS):
+        if not key or (section and not _known_section(section)):
             raise InputError(f"override {o!r}: {path.strip()!r} must be a top-level key or one of "
                              f"{[s + '.<key>' for s in SECTIONS]}")
         table = out

@@ -462,6 +462,9 @@ def read_manifest(out: Path) -> dict:
         m = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as e:
         raise InputError(f"{str(mpath)!r} is damaged (not valid JSON: {str(e)[:80]}); {how}") from None
+    if isinstance(m, dict) and m.get("kind") == "tune":
+        raise InputError(f"{str(out)!r} is the output of `sweep tune`, not of a sweep: `sweep show`, `report` and "
+                         f"`compare` read it, and its steps are in {str(Path(out) / 'history.parquet')!r}")
     if not isinstance(m, dict) or m.get("kind") != "sweep":
         raise InputError(f"{str(mpath)!r} is damaged (not a sweep manifest: a JSON "
                          f"{type(m).__name__} without kind = 'sweep'); {how}")

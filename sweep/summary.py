@@ -10,6 +10,8 @@ import pandas as pd
 from .errors import InputError
 from .report import metric_names, nan_counts, swept_params, units, values_text
 from .store import MANIFEST, read_manifest
+from .tune.output import is_tune_output
+from .tune.summary import ls_row as tune_ls_row
 
 
 def _table_text(df: pd.DataFrame) -> str:
@@ -103,6 +105,9 @@ def ls(folder: Path) -> str:
         raise InputError(f"{str(folder)!r} is not a folder")
     rows = []
     for d in sorted(p for p in folder.iterdir() if p.is_dir() and (p / MANIFEST).is_file()):
+        if is_tune_output(d):  # a tune's manifest: its own row (sweep/tune/summary.py)
+            rows.append(tune_ls_row(d))
+            continue
         try:
             m = read_manifest(d)
         except InputError as e:

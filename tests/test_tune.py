@@ -15,8 +15,9 @@ from sweep.errors import InputError
 from sweep.model import Metric, ModelBase, Param
 from sweep.space import expand
 from sweep.study import Study, load_study, parse_study
-from sweep.tune import Objective, TuneSpec, make_objective, parse_tune, tune
+from sweep.tune import OBJECTIVES, Objective, StepInputs, TuneSpec, parse_tune, tune
 from sweep.tune.optimise import make_optimizer, make_step
+from sweep.tune.run import prepare
 
 BASE = """
 model = "oscillator"
@@ -51,16 +52,19 @@ def test_fit_recovers_the_target_parameter(write_study, tmp_path):
 
 
 def test_gradient_matches_central_difference(write_study):
-    import jax
-    import jax.numpy as jnp
-
-    study = load_study(write_study(TUNE.replace("[tune.params]\nzeta", "[tune.params]\nomega_rad_s = { init = 1.7, low = 0.5, high = 5.0 }\nzeta").replace("omega_rad_s = 2.0\n", "")))
+    """The gradient out of the tune's compiled step against central differences of its loss, with the five
+    evaluations (u, u ± h e_i) as five restarts of one call."""
+    text = TUNE.replace("[tune.params]\nzeta", "[tune.params]\nomega_rad_s = { init = 1.7, low = 0.5, high = 5.0 }\nzeta") \
+        .replace("omega_rad_s = 2.0\n", "").replace("restarts = 3", "restarts = 5")
+    study = load_study(write_study(text))
     spec = parse_tune(study)
-    obj = make_objective(study, spec, expand(study), None)
-    u = obj.to_u(jnp.asarray([1.7, 0.12]))
-    g = np.asarray(jax.grad(obj.loss)(u))
+    search, *_ = prepare(study, spec, expand(study))
+    u = np.asarray(search.obj.to_u(np.asarray([1.7, 0.12], np.float32)))
     h = 1e-2
-    fd = [(float(obj.loss(u + h * e)) - float(obj.loss(u - h * e))) / (2 * h) for e in np.eye(2, dtype=np.float32)]
+    rows = np.stack([u, u + h * np.eye(2)[0], u - h * np.eye(2)[0], u + h * np.eye(2)[1], u - h * np.eye(2)[1]])
+    out = search.at(rows)
+    loss, g = np.asarray(out.loss, float), np.asarray(out.grad)[0]
+    fd = [(loss[1] - loss[2]) / (2 * h), (loss[3] - loss[4]) / (2 * h)]
     np.testing.assert_allclose(g, fd, rtol=1e-3)  # measured 3.6e-4 and 1.8e-5 (the difference's truncation)
     assert np.all(np.abs(g) > 1e-3)
 
@@ -167,9 +171,10 @@ def step_fixture(lr=0.3, steps=5):
     bounds [-1, 0.7]."""
     import jax.numpy as jnp
 
-    loss = lambda u: jnp.where(u[0] > 0.5, jnp.inf, (u[0] - 3.0) ** 2)  # noqa: E731
+    value = lambda u, inputs: (jnp.where(u[0] > 0.5, jnp.inf, (u[0] - 3.0) ** 2), {})  # noqa: E731
     ident = lambda u: u  # noqa: E731
-    obj = Objective(loss, ident, ident, None, None, jnp.asarray([-1.0]), jnp.asarray([0.7]))
+    inputs = StepInputs({}, {}, jnp.asarray([-1.0]), jnp.asarray([0.7]))
+    obj = Objective(value, ident, ident, inputs, OBJECTIVES["fit_trace"], ())
     spec = TuneSpec(names=("u",), init=np.zeros(1), low=np.asarray([-1.0]), high=np.asarray([0.7]),
                     log=np.asarray([False]), optimizer="adam", learning_rate=lr, steps=steps, restarts=2, seed=0,
                     objective="fit_trace", channels=("y",), target=None, penalty_weight=0.0)
@@ -183,18 +188,18 @@ def test_step_skips_non_finite_losses_keeping_parameters_and_state_and_projects_
     obj, opt = step_fixture()
     step = make_step(obj, opt)
     u = jnp.asarray([[0.0], [0.45]])
-    s1 = step(u, jax.vmap(opt.init)(u))
+    s1 = step(u, jax.vmap(opt.init)(u), obj.inputs)
     # adam's first step has length lr (2e-6 short: its float32 bias correction 1 - 0.999); restart 1
     # overshoots the bound 0.7 and is put on it
     assert s1.skipped.tolist() == [False, False]
     np.testing.assert_allclose(np.asarray(s1.u[:, 0]), [0.3, 0.7], atol=1e-5)
     assert float(s1.u[1, 0]) == np.float32(0.7)
-    s2 = step(s1.u, s1.state)  # restart 1 sits at 0.7 > 0.5: loss inf, gradient 0
+    s2 = step(s1.u, s1.state, obj.inputs)  # restart 1 sits at 0.7 > 0.5: loss inf, gradient 0
     assert s2.skipped.tolist() == [False, True] and np.isinf(float(s2.loss[1]))
     assert float(s2.u[1, 0]) == float(s1.u[1, 0])
     for before, after in zip(jax.tree.leaves(s1.state.inner_state), jax.tree.leaves(s2.state.inner_state)):
         np.testing.assert_array_equal(np.asarray(after)[1], np.asarray(before)[1])
-    s3 = step(s2.u, s2.state)  # restart 0 has crossed 0.5 now
+    s3 = step(s2.u, s2.state, obj.inputs)  # restart 0 has crossed 0.5 now
     assert float(s2.u[0, 0]) > 0.5 and s3.skipped.tolist() == [True, True]
     np.testing.assert_array_equal(np.asarray(s3.u), np.asarray(s2.u))
     for before, after in zip(jax.tree.leaves(s2.state.inner_state), jax.tree.leaves(s3.state.inner_state)):

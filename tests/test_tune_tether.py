@@ -1,15 +1,16 @@
 """Damping tuning through the MJX tether rollout (gradient search). CPU-sized: a 3-link tether with a
-2-branch bridle, 2 s; one compiled objective shared by the tests."""
-import json
-
-import jax
+2-branch bridle, 2 s; the tune's one compiled program (loss, gradient, traces, update) shared by the tests
+(the command's own path, manifest and figures are tested on the oscillator, test_tune.py)."""
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from sweep import devices
 from sweep.space import expand
 from sweep.study import parse_study
-from sweep.tune import make_objective, parse_tune, tune
+from sweep.tune import optimise, parse_tune
+from sweep.tune.progress import LossBar
+from sweep.tune.run import prepare
 
 STUDY = """
 model = "tether"
@@ -39,30 +40,30 @@ damping = { init = 5.0, low = 0.5, high = 200.0, log = true }
 
 
 @pytest.fixture(scope="module")
-def objective():
+def search():
+    """The tune's one compiled program for STUDY (traced and compiled once for this module), its target made."""
     study = parse_study(STUDY)
-    spec = parse_tune(study)
-    return make_objective(study, spec, expand(study), None)
+    devices.configure(None, study.precision)  # the persistent compile cache
+    found, *_ = prepare(study, parse_tune(study), expand(study))
+    return found
 
 
-def test_gradient_matches_central_difference(objective):
-    loss = jax.jit(objective.loss)
-    grad = jax.jit(jax.grad(objective.loss))
+def test_gradient_matches_central_difference(search):
     for d0 in (5.0, 40.0):
-        u = objective.to_u(jnp.asarray([d0]))
-        g = float(grad(u)[0])
+        u = float(search.obj.to_u(jnp.asarray([d0]))[0])
         h = 0.02
-        fd = (float(loss(u + h)) - float(loss(u - h))) / (2 * h)
+        at = lambda x: search.at([[x]])  # noqa: E731
+        g = float(at(u).grad[0, 0])
+        fd = (float(at(u + h).loss[0]) - float(at(u - h).loss[0])) / (2 * h)
         assert np.isfinite(g) and abs(g) > 1e-4
         assert g == pytest.approx(fd, rel=5e-4), (d0, g, fd)  # measured 5.8e-5 (d0 5), 1.6e-4 (d0 40)
 
 
-def test_fit_recovers_damping_20_from_5(tmp_path):
-    path = tmp_path / "tune.toml"
-    path.write_text(STUDY)
-    hist = tune(path, tmp_path / "out", progress=False)
-    best = json.loads((tmp_path / "out" / "best.json").read_text())
-    assert abs(best["best"]["damping"] - 20.0) / 20.0 < 0.03, best  # measured 0.010 (19.80)
+def test_fit_recovers_damping_20_from_5(search):
+    result = optimise(search, LossBar(False, 0, ""))
+    hist = result.history
+    best = hist.loc[hist["loss"].idxmin()]
+    assert abs(best["damping"] - 20.0) / 20.0 < 0.03, best  # measured 0.010 (19.80)
     assert hist["loss"].min() < 6e-5 * hist["loss"].iloc[0]  # measured 2.0e-5
     assert not hist["skipped"].any()
-    assert (tmp_path / "out" / "figures" / "fit.png").exists()
+    assert set(result.best) == {"pitch_deg", "t_s"} and np.all(np.isfinite(result.best["pitch_deg"]))

@@ -24,14 +24,29 @@ back into [low, high] after every step (optax.projections.projection_box). A non
 skips that restart's update (optax.apply_if_finite: its parameters and optimiser state are kept, the
 history row says `skipped`) instead of corrupting the state.
 
-Modules: spec (the [tune] table -> TuneSpec), target (a target file), objective (the loss),
-optimise (the optax loop), figure (loss.png, fit.png), run (the command: checks, outputs).
+The whole tune is one compiled program (loss, gradient, traces and the optax update of every restart),
+called once per step; the target trace and the figures' traces come out of it too. Every number (the
+configuration's traced values, bounds, weights, target, learning rate, steps) is an argument of it, so a
+tune that changes only numbers reuses the compiled program (and the persistent compile cache).
+
+Like `sweep run`, `sweep tune` takes overrides (`tune.steps=5 fixed.duration_s=2 tune.learning_rate=0.1
+tune.params.damping.init=10`) and writes a manifest; `sweep show`, `ls`, `report` and `compare` read its
+output (sweep/tune/output.py lists the files).
+
+Modules: objectives (the registry of objectives: add one there), spec (the [tune] table -> TuneSpec),
+target (a target file; the simulated target), objective (the loss and its program inputs), optimise (the
+compiled step and the optax loop), progress (the bar), xla_log (XLA's alarms off the terminal), output (the
+folder and its manifest), figure (loss.png, path.png, fit.png), summary (show, ls, compare), report (the
+page), run (the command).
 """
-from .objective import Objective, make_objective, settle_loss, trace_loss
-from .optimise import optimise
+from .objective import Objective, StepInputs, make_objective
+from .objectives import OBJECTIVES, LossContext, ObjectiveKind, register, settle_loss, trace_loss
+from .optimise import Search, optimise
+from .output import is_tune_output
 from .run import tune
 from .spec import TuneSpec, TunedParam, parse_tune
 from .target import load_target_file
 
-__all__ = ["Objective", "TuneSpec", "TunedParam", "load_target_file", "make_objective", "optimise",
-           "parse_tune", "settle_loss", "trace_loss", "tune"]
+__all__ = ["OBJECTIVES", "LossContext", "Objective", "ObjectiveKind", "Search", "StepInputs", "TuneSpec",
+           "TunedParam", "is_tune_output", "load_target_file", "make_objective", "optimise", "parse_tune",
+           "register", "settle_loss", "trace_loss", "tune"]

@@ -1,121 +1,108 @@
-"""The differentiable loss of one configuration as a function of the tuned parameters."""
+"""The differentiable loss of one configuration as a function of the tuned parameters.
+
+Every number the loss reads (the configuration's traced parameters, the bounds, the objective's weights and
+target) is an argument of the compiled program (`StepInputs`), never a constant baked into it: the program
+depends on the structure alone (the model's static parameters, the tuned names, the number of restarts), so
+a tune with another target, start, bound, weight, learning rate or number of steps reuses it (and the
+persistent compile cache)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable
+from dataclasses import dataclass, replace
+from typing import Callable, NamedTuple
 
 import numpy as np
 import pandas as pd
 
-from ..plan import make_buckets
 from ..batch import dtypes, evaluate_one, stack_traced
+from ..plan import make_buckets
 from ..study import Study, quiet_import
+from .objectives import OBJECTIVES, LossContext, ObjectiveKind
 from .spec import TuneSpec
-from .target import TargetTrace, resample_target
 
 
-def trace_loss(traces: dict, target: dict, mask, channels):
-    """Mean squared error over the samples the target covers, averaged over channels (unit^2)."""
-    import jax.numpy as jnp
+class StepInputs(NamedTuple):
+    """The numbers of the tune program (a pytree of arrays, passed as arguments)."""
 
-    errs = [jnp.sum(mask * (traces[c] - target[c]) ** 2) / jnp.sum(mask) for c in channels]
-    return sum(errs) / len(errs)
-
-
-def settle_loss(y, t, p, high, weight, settle_to=None):
-    """Smooth settling measure of the channel y(t): time-weighted mean squared deviation from the value it
-    should settle to, sum(t·(y - y_end)^2) / sum(t), in unit^2 (y_end = settle_to if given, else the mean of
-    the last 20 % of samples: an overdamped creep that has not arrived then looks settled, so give settle_to
-    where the equilibrium is known, e.g. 0 deg pitch without wind); plus
-    weight·sum((p / high)^2), a penalty growing toward each tuned parameter's upper bound, which keeps the
-    optimiser from making the tether rigid (huge damping settles fastest but is unphysical)."""
-    import jax.numpy as jnp
-
-    n_end = max(1, y.shape[0] // 5)
-    y_end = jnp.mean(y[-n_end:]) if settle_to is None else settle_to
-    return jnp.sum(t * (y - y_end) ** 2) / jnp.sum(t) + weight * jnp.sum((p / high) ** 2)
-
-
-@dataclass(frozen=True)
-class Objective:
-    """loss(u) -> scalar, u = log(p) where the parameter is tuned in log space, else p; forward(p) -> the
-    traces at parameters p; target: the fitted target per channel (fit_trace) or None; u_low/u_high: the
-    bounds in u."""
-
-    loss: Callable
-    to_p: Callable
-    to_u: Callable
-    forward: Callable
-    target: dict | None
-    u_low: object
-    u_high: object
+    base: dict    # traced parameter name -> value of the configuration; the tuned ones are replaced by p
+    data: dict    # the objective's numbers (objectives.py); fit_trace: "target" {channel: [T]}, "mask" [T]
+    u_low: object   # [P] bounds in optimisation space
+    u_high: object  # [P]
 
 
 @dataclass(frozen=True)
 class Simulator:
-    """The model at the study's one configuration with the tuned parameters replaced."""
+    """The model at the study's one configuration (its structure compiled in, its numbers given)."""
 
     program: object
-    base: dict  # traced parameter name -> 0-d (or fixed-shape) array of the configuration
     names: tuple[str, ...]
 
-    def traced(self, p) -> dict:
-        """The configuration's traced parameters with the tuned ones (ordered as `names`) set to p."""
-        return {**self.base, **{n: p[i].astype(self.base[n].dtype) for i, n in enumerate(self.names)}}
+    def traced(self, base: dict, p) -> dict:
+        """base with the tuned parameters (ordered as `names`) set to p."""
+        return {**base, **{n: p[i].astype(base[n].dtype) for i, n in enumerate(self.names)}}
 
     def evaluate(self, traced: dict):
         """The model's Output for one full set of traced parameters (the one call into the model)."""
         return evaluate_one(self.program, traced)
 
-    def __call__(self, p):
-        return self.evaluate(self.traced(p))
+
+@dataclass(frozen=True)
+class Objective:
+    """value(u, inputs) -> (loss, traces): the loss at u = log(p) where the parameter is tuned in log space
+    (else p), and the traces it was computed from (the objective's channels and the time channel);
+    inputs: the StepInputs of this tune."""
+
+    value: Callable
+    to_p: Callable
+    to_u: Callable
+    inputs: StepInputs
+    kind: ObjectiveKind
+    channels: tuple[str, ...]  # the traces `value` returns
+
+    def loss(self, u, inputs: StepInputs | None = None):
+        return self.value(u, self.inputs if inputs is None else inputs)[0]
+
+    def with_data(self, **arrays) -> "Objective":
+        """The objective with entries of inputs.data added or replaced (e.g. the target once made)."""
+        return replace(self, inputs=self.inputs._replace(data={**self.inputs.data, **arrays}))
 
 
-def simulator(study: Study, spec: TuneSpec, table: pd.DataFrame) -> Simulator:
+def simulator(study: Study, spec: TuneSpec, table: pd.DataFrame) -> tuple[Simulator, dict]:
+    """(the simulator, the configuration's traced parameters as 0-d / fixed-shape arrays)."""
     import jax.numpy as jnp
 
     model = study.model
     program = quiet_import(model.build, dict(make_buckets(model, table)[0].static))
     base = {k: jnp.asarray(v[0]) for k, v in stack_traced(model, table.iloc[[0]]).items()}
-    return Simulator(program, base, spec.names)
+    return Simulator(program, spec.names), base
 
 
-def fit_target(spec: TuneSpec, sim: Simulator, run_traces: Callable, forward: Callable, time: str | None,
-               target_df: pd.DataFrame | None) -> TargetTrace:
-    """The target on the simulated samples: simulated at the target's parameter values, or the file's."""
-    import jax.numpy as jnp
-
-    if target_df is None:
-        values = {k: jnp.asarray(v, sim.base[k].dtype) for k, v in spec.target.items()}
-        traces = run_traces({**sim.base, **values})
-        target = {c: jnp.asarray(traces[c]) for c in spec.channels}
-        return TargetTrace(target, jnp.ones_like(target[spec.channels[0]]))
-    t_model = np.asarray(forward(jnp.asarray(spec.init))[time])
-    return resample_target(target_df, t_model, spec.channels, time, spec.target, dtypes()[0])
-
-
-def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame, target_df: pd.DataFrame | None) -> Objective:
-    """The loss of the study's one configuration (`table`'s first row) over the tuned parameters; target_df
-    is the loaded target file (fit_trace with a file) or None."""
+def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame) -> Objective:
+    """The loss of the study's one configuration (`table`'s first row) over the tuned parameters. For an
+    objective with a target (fit_trace), inputs.data holds zeros of the target's shape until the target is
+    made (target.make_target)."""
     import jax
     import jax.numpy as jnp
 
-    sim, time = simulator(study, spec, table), study.model.time_trace
-    is_log, high = jnp.asarray(spec.log), jnp.asarray(spec.high)
+    kind = OBJECTIVES[spec.objective]
+    time = study.model.time_trace
+    sim, base = simulator(study, spec, table)
+    ctx = LossContext(spec.channels, time)
+    channels = tuple(dict.fromkeys([*spec.channels, *([time] if time else [])]))
+    is_log = np.asarray(spec.log)
+    fdt = dtypes()[0]
     to_u = lambda p: jnp.where(is_log, jnp.log(p), p)  # noqa: E731
     to_p = lambda u: jnp.where(is_log, jnp.exp(u), u)  # noqa: E731
-    run_traces = jax.jit(lambda traced: sim.evaluate(traced).traces)
-    forward = lambda p: run_traces(sim.traced(p))  # noqa: E731
-    target = None
-    if spec.objective == "fit_trace":
-        target, mask = fit_target(spec, sim, run_traces, forward, time, target_df)
 
-        def loss(u):
-            return trace_loss(sim(to_p(u)).traces, target, mask, spec.channels)
-    else:
-        def loss(u):
-            p = to_p(u)
-            traces = sim(p).traces
-            return settle_loss(traces[spec.channels[0]], traces[time], p, high, spec.penalty_weight,
-                               spec.settle_to)
-    return Objective(loss, to_p, to_u, forward, target, to_u(jnp.asarray(spec.low)), to_u(high))
+    def value(u, inputs: StepInputs):
+        p = to_p(u)
+        traces = sim.evaluate(sim.traced(inputs.base, p)).traces
+        picked = {c: traces[c] for c in channels}
+        return kind.loss(ctx, picked, p, inputs.data), picked
+
+    data = {k: jnp.asarray(v, fdt) for k, v in kind.data(spec).items()}
+    if kind.uses_target:
+        shapes = jax.eval_shape(lambda b: sim.evaluate(b).traces, base)
+        n = shapes[spec.channels[0]].shape
+        data.update(target={c: jnp.zeros(shapes[c].shape, fdt) for c in spec.channels}, mask=jnp.zeros(n, fdt))
+    u_low, u_high = (to_u(jnp.asarray(b, fdt)) for b in (spec.low, spec.high))
+    return Objective(value, to_p, to_u, StepInputs(base, data, u_low, u_high), kind, channels)

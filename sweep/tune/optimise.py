@@ -1,70 +1,121 @@
-"""Gradient search over the tuned parameters: the restarts run side by side (vmapped), every step is one
-compiled call; a non-finite loss or gradient skips that restart's update (optax.apply_if_finite), and the
-parameters are projected back into their bounds after every update (optax.projections.projection_box)."""
+"""Gradient search over the tuned parameters: the restarts run side by side (vmapped), every step is one call
+of one compiled program (loss, gradient, traces and the optax update together); a non-finite loss or
+gradient skips that restart's update (optax.apply_if_finite), and the parameters are projected back into
+their bounds after every update (optax.projections.projection_box).
+
+The program is the only one a tune compiles: the target trace and the traces of the figures come out of
+it too (its `traces` output), so no separate forward program is compiled."""
 from __future__ import annotations
 
-import sys
+import time
 from typing import Callable, NamedTuple
 
 import numpy as np
 import pandas as pd
 
 from ..batch import dtypes
-from .objective import Objective
+from .objective import Objective, StepInputs
+from .progress import LossBar
 from .spec import TuneSpec
+
+# apply_if_finite applies an update after this many non-finite ones in a row; more than any run's steps, so
+# a restart that stays non-finite keeps its parameters for the whole run. A constant, not the run's steps:
+# the steps are then no part of the compiled program.
+MAX_SKIPS = 2**30
 
 
 class Step(NamedTuple):
-    """One optimiser step of every restart: the new state, and the loss, gradient norm and skip flag at the
-    parameters the step started from."""
+    """One optimiser step of every restart: the new state, and the loss, gradient norm, skip flag and traces
+    at the parameters the step started from."""
 
     u: object          # [restarts, P] parameters in optimisation space
     state: object      # the optimiser state, batched over restarts
     loss: object       # [restarts]
+    grad: object       # [restarts, P] gradient of the loss in optimisation space
     grad_norm: object  # [restarts]
     skipped: object    # [restarts] bool: the loss or gradient was non-finite, the update was not applied
+    traces: dict       # channel -> [restarts, samples]: the objective's channels and the time channel
 
 
 def make_optimizer(spec: TuneSpec):
-    """The named optax optimizer, skipping updates whose gradient is non-finite. apply_if_finite applies
-    them anyway after max_consecutive_errors skips in a row; steps + 1 (one more than the run calls the
-    optimizer) means a restart that stays non-finite keeps its parameters for the whole run."""
+    """The named optax optimizer with its learning rate in the optimiser state (optax.inject_hyperparams:
+    a number of the program, not a constant), skipping updates whose gradient is non-finite."""
     import optax
 
-    inner = getattr(optax, spec.optimizer)(spec.learning_rate)
-    return optax.apply_if_finite(inner, max_consecutive_errors=spec.steps + 1)
+    inner = optax.inject_hyperparams(getattr(optax, spec.optimizer))(learning_rate=spec.learning_rate)
+    return optax.apply_if_finite(inner, max_consecutive_errors=MAX_SKIPS)
 
 
 def make_step(obj: Objective, opt) -> Callable:
-    """step(u, state) -> Step, jitted, for a batch of restarts."""
+    """step(u, state, inputs) -> Step, jitted, for a batch of restarts (u: [restarts, P])."""
     import jax
     import jax.numpy as jnp
     import optax
 
-    value_and_grad = jax.vmap(jax.value_and_grad(obj.loss))
+    value_and_grad = jax.vmap(jax.value_and_grad(obj.value, has_aux=True), in_axes=(0, None))
 
-    def update(g, state, u):
+    def update(g, state, u, u_low, u_high):
         updates, state = opt.update(g, state, u)
-        return optax.projections.projection_box(optax.apply_updates(u, updates), obj.u_low, obj.u_high), state
+        return optax.projections.projection_box(optax.apply_updates(u, updates), u_low, u_high), state
 
     @jax.jit
-    def step(u, state) -> Step:
-        loss, g = value_and_grad(u)
+    def step(u, state, inputs: StepInputs) -> Step:
+        (loss, traces), g = value_and_grad(u, inputs)
         # a non-finite loss with a finite gradient must not move the parameters either
         g_checked = jnp.where(jnp.isfinite(loss)[:, None], g, jnp.nan)
-        u_new, state = jax.vmap(update)(g_checked, state, u)
-        return Step(u_new, state, loss, jnp.sqrt(jnp.sum(g**2, axis=1)), ~state.last_finite)
+        u_new, state = jax.vmap(update, in_axes=(0, 0, 0, None, None))(g_checked, state, u, inputs.u_low,
+                                                                        inputs.u_high)
+        return Step(u_new, state, loss, g, jnp.sqrt(jnp.sum(g**2, axis=1)), ~state.last_finite, traces)
 
     return step
+
+
+class Search:
+    """The compiled step of one tune (compiled once, by `compile`), and what it is called with."""
+
+    def __init__(self, spec: TuneSpec, obj: Objective):
+        import jax
+        import jax.numpy as jnp
+
+        self.spec, self.obj = spec, obj
+        self.opt = make_optimizer(spec)
+        self.u0 = jnp.asarray(initial_u(spec, obj), dtypes()[0])
+        self.state0 = jax.vmap(self.opt.init)(self.u0)
+        self.step = make_step(obj, self.opt)
+        self.trace_s = self.compile_s = 0.0
+
+    def compile(self, compile_log: Callable | None = None) -> None:
+        """Trace and compile the step (the times are kept in trace_s and compile_s); compile_log wraps the
+        XLA compile (run.py: it keeps XLA's own messages off the terminal)."""
+        import contextlib
+
+        t0 = time.perf_counter()
+        lowered = self.step.lower(self.u0, self.state0, self.obj.inputs)
+        t1 = time.perf_counter()
+        with compile_log() if compile_log else contextlib.nullcontext():
+            self.step = lowered.compile()
+        self.trace_s, self.compile_s = t1 - t0, time.perf_counter() - t1
+
+    def at(self, u_rows, inputs: StepInputs | None = None) -> Step:
+        """One call of the step at u_rows ([restarts, P], or [1, P] broadcast to every restart) from the
+        initial optimiser state: the loss, gradient and traces there (the update is for the caller to drop)."""
+        import jax.numpy as jnp
+
+        u = jnp.broadcast_to(jnp.asarray(u_rows, self.u0.dtype), self.u0.shape)
+        return self.step(u, self.state0, self.obj.inputs if inputs is None else inputs)
+
+    def traces_at(self, u_rows, inputs: StepInputs | None = None) -> dict:
+        """The traces (host arrays [restarts, samples]) at u_rows under `inputs` (see `at`)."""
+        return {c: np.asarray(v) for c, v in self.at(u_rows, inputs).traces.items()}
 
 
 def initial_u(spec: TuneSpec, obj: Objective) -> np.ndarray:
     """[restarts, P]: restart 0 at init, the others uniform in u (log space where log) inside the bounds."""
     import jax.numpy as jnp
 
-    u0 = np.asarray(obj.to_u(jnp.asarray(spec.init)))[None].repeat(spec.restarts, 0)
+    u0 = np.asarray(obj.to_u(jnp.asarray(spec.init))).astype(float)[None].repeat(spec.restarts, 0)
     if spec.restarts > 1:
-        lo, hi = np.asarray(obj.u_low), np.asarray(obj.u_high)
+        lo, hi = np.asarray(obj.inputs.u_low, float), np.asarray(obj.inputs.u_high, float)
         rng = np.random.default_rng(spec.seed)
         u0[1:] = lo + rng.random((spec.restarts - 1, len(spec.names))) * (hi - lo)
     return u0
@@ -77,29 +128,39 @@ def history_rows(k: int, p_now: np.ndarray, out: Step, names) -> list[dict]:
             for r in range(len(loss))]
 
 
-def optimise(spec: TuneSpec, obj: Objective, progress: bool) -> tuple[pd.DataFrame, float]:
-    """Run `spec.steps` updates of every restart; the history has one row per restart and step 0..steps
-    (the parameters at that step, and the loss and gradient there). Returns (history, compile seconds)."""
-    import time
+class Result(NamedTuple):
+    """What the search found: the history (one row per restart and step 0..steps: the parameters at that
+    step, and the loss and gradient there), the traces at the start (restart 0, step 0) and at the best
+    finite loss (None if there was none), and the run time of the steps (s)."""
 
-    import jax
-    import jax.numpy as jnp
-    from tqdm import tqdm
+    history: pd.DataFrame
+    initial: dict
+    best: dict | None
+    run_s: float
 
-    opt = make_optimizer(spec)
-    u = jnp.asarray(initial_u(spec, obj), dtypes()[0])
-    state = jax.vmap(opt.init)(u)
-    t_c = time.perf_counter()
-    step = make_step(obj, opt).lower(u, state).compile()
-    compile_s = time.perf_counter() - t_c
-    rows = []
-    with tqdm(range(spec.steps + 1), desc=f"tune {','.join(spec.names)}", unit="step", disable=not progress,
-              file=sys.stderr) as bar:
-        for k in bar:
+
+def optimise(search: Search, bar: LossBar) -> Result:
+    """Run `spec.steps` updates of every restart with the compiled step. A KeyboardInterrupt leaves the
+    steps done so far in `search.partial` (a Result) before it goes on."""
+    spec, obj = search.spec, search.obj
+    u, state = search.u0, search.state0
+    rows, initial, best, best_loss = [], None, None, np.inf
+    t0 = time.perf_counter()
+    try:
+        for k in range(spec.steps + 1):
             p_now = np.asarray(obj.to_p(u))
-            out = step(u, state)
+            out = search.step(u, state, obj.inputs)
+            loss = np.asarray(out.loss)
             u, state = out.u, out.state
             rows += history_rows(k, p_now, out, spec.names)
-            finite = np.asarray(out.loss)[np.isfinite(np.asarray(out.loss))]
-            bar.set_postfix_str(f"best loss {finite.min():.4g}" if finite.size else "non-finite loss")
-    return pd.DataFrame(rows), compile_s
+            if k == 0:
+                initial = {c: np.asarray(v[0]) for c, v in out.traces.items()}
+            finite = np.where(np.isfinite(loss), loss, np.inf)
+            r = int(np.argmin(finite))
+            if finite[r] < best_loss:
+                best_loss, best = finite[r], {c: np.asarray(v[r]) for c, v in out.traces.items()}
+            bar.update(loss)
+    except KeyboardInterrupt:
+        search.partial = Result(pd.DataFrame(rows), initial, best, time.perf_counter() - t0)
+        raise
+    return Result(pd.DataFrame(rows), initial, best, time.perf_counter() - t0)

@@ -1,8 +1,10 @@
-"""`sweep tune`: check everything, run the gradient search, write history.parquet, best.json and figures."""
+"""`sweep tune`: check everything, compile the one program, run the gradient search, write the output folder
+(sweep/tune/output.py: manifest, history, traces, figures, report)."""
 from __future__ import annotations
 
-import json
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -10,35 +12,43 @@ import numpy as np
 import pandas as pd
 
 from .. import devices as dev
-from ..errors import InputError, RunError
+from ..errors import InputError, Interrupted, RunError
+from ..provenance import code_fingerprint
 from ..space import expand
-from ..store import Store, atomic_write_bytes, atomic_write_parquet, check_out_path, now, only_leftovers
+from ..store import Store, check_out_path, git_commit, now
 from ..study import Study, load_study
+from . import output
 from .figure import tune_figures
-from .objective import Objective, make_objective
-from .optimise import optimise
+from .objective import make_objective
+from .optimise import Result, Search, optimise
+from .progress import LossBar
 from .spec import TuneSpec, parse_tune
-from .target import load_target_file
+from .target import load_target_file, make_target
+from .xla_log import XlaMessages
 
 
 def output_dir(study: Study, out) -> Path:
-    """--out, or results/<name>; an existing folder must be empty, leftovers only, or a tune output."""
+    """--out, or results/<name>; it must be new, empty, leftovers only or an earlier tune's output."""
     out = check_out_path(Path(out)) if out is not None else Path("results") / study.name
-    if out.exists() and not out.is_dir():
-        raise InputError(f"output path {str(out)!r} is a file, not a directory; choose another --out")
-    if out.is_dir() and any(out.iterdir()) and not only_leftovers(out) and \
-            not any((out / f).is_file() for f in ("best.json", "history.parquet")):
-        raise InputError(f"output directory {str(out)!r} exists, is not empty and holds no best.json: it is "
-                         f"not a tune output, and the engine never writes into a folder it did not create; "
-                         f"choose another --out")
+    output.check_output_dir(out)
     return out
 
 
-def tune(study_path, out=None, *, device: str | None = None, progress: bool = True) -> pd.DataFrame:
-    """Tune the study's [tune.params] (see the package docstring); returns the history, one row per step
-    and restart, also written to <out>/history.parquet."""
+class _Terminated(BaseException):
+    pass
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
+def tune(study_path, out=None, *, overrides=None, device: str | None = None, progress: bool = True,
+         figures: bool = True, report: bool = True) -> pd.DataFrame:
+    """Tune the study's [tune.params] (see the package docstring), with overrides as `sweep run` takes them
+    (["tune.steps=5", "fixed.duration_s=2"]); returns the history, one row per step and restart, also
+    written to <out>/history.parquet. Ctrl-C / SIGTERM raise sweep.Interrupted after saving the steps done."""
     t0 = time.perf_counter()
-    study = load_study(study_path)
+    study = load_study(study_path, overrides)
     spec = parse_tune(study)
     if study.grid or study.cases or study.sample:
         raise InputError(f"{study.path}: a tune study tunes one configuration: give the other parameters in "
@@ -49,54 +59,141 @@ def tune(study_path, out=None, *, device: str | None = None, progress: bool = Tr
     if spec.objective == "fit_trace" and isinstance(spec.target, str):
         target_df = load_target_file(spec.target, spec.channels, Path(study.path).parent, study.model.time_trace)
     dev.configure(device, study.precision)
-    dev.select_devices(device)
+    devices = dev.select_devices(device)
     store = Store(out)
     store.lock()  # one run per folder, for the whole run
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
+    manifest = first_manifest(study, spec, devices)
+    search = None
     try:
-        obj = make_objective(study, spec, table, target_df)
-        hist, compile_s = optimise(spec, obj, progress)
-        write_results(out, study, spec, obj, hist, compile_s, t0)
-        return hist
+        output.write_manifest(out, manifest)
+        output.remove_earlier(out)
+        search, target, manifest["xla_messages"], manifest["timing"] = prepare(study, spec, table, target_df,
+                                                                              progress)
+        bar = LossBar(progress, spec.steps + 1, f"tune {','.join(spec.names)}")
+        try:
+            result = optimise(search, bar)
+        finally:
+            bar.close()
+        return finish(out, manifest, study, spec, search, result, target, t0, figures, report)
+    except (KeyboardInterrupt, _Terminated) as e:
+        term = isinstance(e, _Terminated)
+        saved = save_stopped(out, manifest, spec, search, t0)
+        raise Interrupted(143 if term else 130, f"sweep tune: stopped by {'SIGTERM' if term else 'Ctrl-C'}; "
+                          f"{saved}; rerun the same command to tune again") from None
     finally:
         store.unlock()
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_term)
 
 
-def best_row(hist: pd.DataFrame) -> pd.Series:
+def first_manifest(study: Study, spec: TuneSpec, devices) -> dict:
+    model = study.model
+    params = [{"name": n, "unit": model.param(n).unit, "init": float(spec.init[i]), "low": float(spec.low[i]),
+               "high": float(spec.high[i]), "log": bool(spec.log[i])} for i, n in enumerate(spec.names)]
+    fingerprint = code_fingerprint(model)
+    return {
+        "format": output.FORMAT, "kind": output.KIND, "model": model.name,
+        "study": {"path": str(study.path), "name": study.name, "sha256": study.sha256, "text": study.text,
+                  "overrides": list(study.overrides), "effective": study.raw},
+        "tune": {"objective": spec.objective, "channels": list(spec.channels), "time": model.time_trace,
+                 "optimizer": spec.optimizer, "learning_rate": spec.learning_rate, "steps": spec.steps,
+                 "restarts": spec.restarts, "seed": spec.seed,
+                 "target": spec.target if isinstance(spec.target, (dict, str)) else None,
+                 "params": params, "units": {c.name: c.unit for c in model.traces}},
+        "state": "running", "steps_done": 0, "started_at": now(), "finished_at": None,
+        "files": {}, "figures": [], "result": None, "timing": {}, "xla_messages": [],
+        "versions": fingerprint["versions"], "fingerprint": fingerprint,
+        "git_commit": git_commit(Path(__file__).resolve().parent), "device": dev.describe(devices),
+        "jax_flags": dev.jax_flags(),
+    }
+
+
+def prepare(study: Study, spec: TuneSpec, table, target_df=None, progress: bool = False):
+    """The compiled search, with the target (fit_trace) made by the same program; returns (search, target
+    traces or None, XLA's slow-compile alarms, timing)."""
+    obj = make_objective(study, spec, table)
+    search = Search(spec, obj)
+    if progress:
+        print(f"tune: tracing and compiling the program (loss, gradient and update of {spec.restarts} "
+              f"restart{'s' if spec.restarts > 1 else ''}; the only one this tune compiles)", file=sys.stderr,
+              flush=True)
+    xla = XlaMessages()
+    search.compile(xla.captured)
+    timing = {"trace_s": round(search.trace_s, 2), "compile_s": round(search.compile_s, 2), "programs": 1}
+    target = None
+    if obj.kind.uses_target:
+        t = time.perf_counter()
+        made = make_target(spec, obj, search.traces_at, study.model.time_trace, target_df)
+        search.obj = obj.with_data(target=made.values, mask=made.mask)
+        target = {c: np.asarray(v) for c, v in made.values.items()}
+        timing["target_s"] = round(time.perf_counter() - t, 2)
+    return search, target, xla.alarms, timing
+
+
+def best_row(hist: pd.DataFrame) -> pd.Series | None:
     finite = hist[np.isfinite(hist["loss"])]
-    if finite.empty:
+    return None if finite.empty else finite.loc[finite["loss"].idxmin()]
+
+
+def result_record(spec: TuneSpec, hist: pd.DataFrame, best: pd.Series) -> dict:
+    """best.json's content, also the manifest's "result"."""
+    first = hist[(hist["step"] == 0) & (hist["restart"] == 0)]
+    return {"best": {n: float(best[n]) for n in spec.names}, "best_loss": float(best["loss"]),
+            "best_step": int(best["step"]), "best_restart": int(best["restart"]),
+            "init": dict(zip(spec.names, spec.init.tolist())),
+            "initial_loss": float(first["loss"].iloc[0]) if len(first) else None}
+
+
+def finish(out: Path, manifest: dict, study: Study, spec: TuneSpec, search: Search, result: Result, target,
+           t0: float, figures: bool, report: bool) -> pd.DataFrame:
+    hist = result.history
+    output.write_history(out, manifest, hist)
+    output.write_traces(out, manifest, {"initial": result.initial, "best": result.best, "target": target})
+    best = best_row(hist)
+    manifest.update(state="finished", steps_done=spec.steps + 1, finished_at=now())
+    manifest["timing"].update(run_s=round(result.run_s, 2), wall_s=round(time.perf_counter() - t0, 2))
+    if best is None:
+        output.write_manifest(out, manifest)
         raise RunError(f"every loss of every restart was non-finite ({len(hist)} steps): the model diverged "
                        f"from every start; the history is in history.parquet. Start closer to the target "
                        f"([tune.params] init), narrow the bounds, or shorten the run")
-    return finite.loc[finite["loss"].idxmin()]
+    manifest["result"] = result_record(spec, hist, best)
+    output.write_json(out / output.BEST, {"study": str(study.path), "study_sha256": study.sha256,
+                                          "model": study.model.name, "objective": spec.objective,
+                                          "channels": list(spec.channels), **manifest["result"],
+                                          "timing": manifest["timing"], "finished_at": manifest["finished_at"]})
+    if figures:
+        manifest["figures"] = tune_figures(out / "figures", manifest, hist, output.read_traces(out, manifest))
+    output.write_manifest(out, manifest)
+    if report:
+        from .report import write_tune_report
+
+        write_tune_report(out)
+    r, t = manifest["result"], manifest["timing"]
+    print(f"tune: best {', '.join(f'{n} = {v:.6g}' for n, v in r['best'].items())} "
+          f"(loss {r['best_loss']:.4g}, step {r['best_step']}, restart {r['best_restart']}) in {t['wall_s']:.1f} s "
+          f"(trace {t['trace_s']:.1f} s, compile {t['compile_s']:.1f} s, {spec.steps + 1} steps "
+          f"{t['run_s']:.1f} s) -> {out}", file=sys.stderr)
+    return hist
 
 
-def result_record(study: Study, spec: TuneSpec, best: pd.Series, compile_s: float, t0: float) -> dict:
-    """best.json's content."""
-    import jax
-
-    return {"study": str(study.path), "study_sha256": study.sha256, "model": study.model.name,
-            "objective": spec.objective, "channels": list(spec.channels),
-            "best": {n: float(best[n]) for n in spec.names}, "best_loss": float(best["loss"]),
-            "best_step": int(best["step"]), "best_restart": int(best["restart"]),
-            "init": dict(zip(spec.names, spec.init.tolist())),
-            "target": spec.target if isinstance(spec.target, (dict, str)) else None,
-            "compile_s": round(compile_s, 2), "wall_s": round(time.perf_counter() - t0, 2),
-            "versions": dev.versions(), "device": dev.describe(jax.devices()), "jax_flags": dev.jax_flags(),
-            "finished_at": now()}
-
-
-def write_results(out: Path, study: Study, spec: TuneSpec, obj: Objective, hist: pd.DataFrame,
-                  compile_s: float, t0: float) -> None:
-    import jax.numpy as jnp
-
-    atomic_write_parquet(out / "history.parquet", hist)
-    best = best_row(hist)
-    result = result_record(study, spec, best, compile_s, t0)
-    atomic_write_bytes(out / "best.json", json.dumps(result, indent=1, default=str).encode())
-    fitted = {c: np.asarray(v) for c, v in obj.forward(jnp.asarray(list(result["best"].values()))).items()}
-    initial = {c: np.asarray(v) for c, v in obj.forward(jnp.asarray(spec.init)).items()}
-    target = {c: np.asarray(obj.target[c]) for c in spec.channels} if obj.target is not None else None
-    tune_figures(out / "figures", hist, spec, study.model.time_trace, fitted, initial, target)
-    print(f"tune: best {', '.join(f'{n} = {v:.6g}' for n, v in result['best'].items())} "
-          f"(loss {best['loss']:.4g}, step {int(best['step'])}, restart {int(best['restart'])}) in "
-          f"{result['wall_s']:.1f} s (compile {compile_s:.1f} s) -> {out}", file=sys.stderr)
+def save_stopped(out: Path, manifest: dict, spec: TuneSpec, search: Search | None, t0: float) -> str:
+    """The steps done before a stop, saved with a manifest that says so; returns what was saved."""
+    partial = getattr(search, "partial", None)
+    try:
+        manifest.update(state="stopped", finished_at=None)
+        manifest["timing"]["wall_s"] = round(time.perf_counter() - t0, 2)
+        if partial is not None and len(partial.history):
+            output.write_history(out, manifest, partial.history)
+            output.write_traces(out, manifest, {"initial": partial.initial, "best": partial.best})
+            manifest["steps_done"] = int(partial.history["step"].max()) + 1
+            best = best_row(partial.history)
+            manifest["result"] = result_record(spec, partial.history, best) if best is not None else None
+        output.write_manifest(out, manifest)
+    except (RunError, OSError):
+        return f"nothing could be saved in {str(out)!r}"
+    done = manifest["steps_done"]
+    return (f"{done} of {spec.steps + 1} steps are saved in {str(out)!r} (sweep show {out})" if done else
+            f"before the first step (nothing computed; {str(out)!r} holds a manifest saying so)")

@@ -8,11 +8,15 @@ import numpy as np
 
 from ..errors import InputError
 from ..study import Study, check_keys, coerce_value, did_you_mean
+from .objectives import OBJECTIVES
 
-TUNE_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "target",
-             "penalty_weight", "settle_to", "params"}
+COMMON_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "params"}
 PARAM_KEYS = {"init", "low", "high", "log"}
-OBJECTIVES = ("fit_trace", "settle")
+
+
+def tune_keys() -> set[str]:
+    """The keys a [tune] table may hold: the common ones and every registered objective's own."""
+    return COMMON_KEYS.union(*(k.keys for k in OBJECTIVES.values()))
 
 
 @dataclass(frozen=True)
@@ -120,7 +124,7 @@ def parse_channels(model, channels, src: str) -> tuple[str, ...]:
 
 def parse_target(study: Study, raw: Mapping, channels: tuple[str, ...], src: str) -> str | dict | None:
     """fit_trace's target: a file name (kept as given) or a new {traced parameter: coerced value} table."""
-    if raw.get("objective", "fit_trace") != "fit_trace":
+    if not OBJECTIVES[raw.get("objective", "fit_trace")].uses_target:
         return raw.get("target")
     target, model = raw.get("target"), study.model
     if isinstance(target, str):
@@ -149,11 +153,11 @@ def parse_optimizer(optimizer, src: str) -> str:
 
 def parse_objective(model, raw: Mapping, src: str) -> str:
     objective = raw.get("objective", "fit_trace")
-    if objective not in OBJECTIVES:
+    if not isinstance(objective, str) or objective not in OBJECTIVES:
         raise InputError(f"{src}: objective = {objective!r} must be one of {list(OBJECTIVES)}")
-    if objective == "settle" and model.time_trace is None:
-        raise InputError(f"{src}: objective = 'settle' weights by time, and model {model.name!r} declares no "
-                         f"time channel")
+    if OBJECTIVES[objective].needs_time and model.time_trace is None:
+        raise InputError(f"{src}: objective = {objective!r} weights by time, and model {model.name!r} declares "
+                         f"no time channel")
     return objective
 
 
@@ -162,7 +166,7 @@ def parse_tune(study: Study) -> TuneSpec:
     src, raw = f"{study.path} [tune]", study.tune
     if raw is None:
         raise InputError(f"{study.path}: a tune study needs a [tune] table (see `sweep tune --help` / README)")
-    check_keys(raw, TUNE_KEYS, src)
+    check_keys(raw, tune_keys(), src)
     params = parse_params(study, raw.get("params"))
     objective = parse_objective(study.model, raw, src)
     channels = parse_channels(study.model, raw.get("channels"), src)

@@ -70,3 +70,29 @@ def resample_target(target_df: pd.DataFrame, t_model: np.ndarray, channels, time
 
     values = {c: jnp.asarray(np.interp(t_model, tt, target_df[c].to_numpy()), dtype) for c in channels}
     return TargetTrace(values, jnp.asarray(inside, dtype))
+
+
+def make_target(spec, obj, traces_at, time: str | None, target_df: pd.DataFrame | None) -> TargetTrace:
+    """fit_trace's target on the simulated samples. A table of parameter values is simulated with the model
+    itself (by the tune's own program: `traces_at(u_rows, inputs)`): the traced parameters it names replace
+    the configuration's, a tuned parameter it does not name keeps the configuration's value. A file is put
+    on the simulated times (those of a run at the start)."""
+    import jax.numpy as jnp
+
+    from ..errors import RunError
+
+    base, fdt = obj.inputs.base, obj.inputs.u_low.dtype
+    if target_df is None:
+        values = spec.target
+        base_t = {**base, **{k: jnp.asarray(v, base[k].dtype) for k, v in values.items()}}
+        p_t = jnp.asarray([values.get(n, float(base[n])) for n in spec.names], fdt)
+        traces = traces_at(obj.to_u(p_t)[None], obj.inputs._replace(base=base_t))
+        target = {c: np.asarray(traces[c][0]) for c in spec.channels}
+        bad = [c for c in spec.channels if not np.all(np.isfinite(target[c]))]
+        if bad:
+            raise RunError(f"the target trace simulated at {values} is not finite in {bad} (the model diverged "
+                           f"there); give target values the model runs at, or a target file")
+        return TargetTrace({c: jnp.asarray(v, fdt) for c, v in target.items()},
+                           jnp.ones_like(jnp.asarray(target[spec.channels[0]], fdt)))
+    t_model = traces_at(obj.to_u(jnp.asarray(spec.init, fdt))[None], obj.inputs)[time][0]
+    return resample_target(target_df, t_model, spec.channels, time, spec.target, fdt)

@@ -1,0 +1,176 @@
+"""A tune's output folder, a run like the others (`sweep show`, `ls`, `report`, `compare` read it):
+
+    <out>/manifest.json     kind "tune": the study as run (text, overrides, effective table, sha256), the
+                            [tune] settings, state, timing (trace, compile, run, wall), the result, versions,
+                            device, JAX flags, git commit, model code fingerprint, the files with their sha256
+    <out>/history.parquet   one row per restart and step: step, restart, the tuned parameters, loss,
+                            grad_norm, skipped
+    <out>/traces.parquet    the traces at the start (restart 0, step 0), at the best loss and the target
+                            (fit_trace), long format: curve, sample, the channels
+    <out>/best.json         the result alone (best parameters, loss, step, restart)
+    <out>/figures/*.png     loss.png (loss over steps), path.png (parameter path), fit.png (traces)
+    <out>/report.html       the page `sweep report` writes
+
+Every file is written atomically (sweep/store.py); the manifest last, so a reader sees a finished tune's
+files only together with the manifest that lists them."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError
+from ..store import MANIFEST, atomic_write_bytes, atomic_write_parquet, only_leftovers
+
+KIND = "tune"
+FORMAT = 1
+HISTORY = "history.parquet"
+TRACES = "traces.parquet"
+BEST = "best.json"
+REPORT = "report.html"
+FIGURES = ("loss.png", "path.png", "fit.png")
+CURVES = ("initial", "best", "target")  # the `curve` column of traces.parquet
+
+
+def manifest_kind(out: Path) -> str | None:
+    """The `kind` of out's manifest ("sweep", "tune"), None where there is none or it is not readable JSON
+    (the sweep readers then say what is wrong with it)."""
+    try:
+        m = json.loads((Path(out) / MANIFEST).read_text())
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    return m.get("kind") if isinstance(m, dict) else None
+
+
+def is_tune_output(out: Path) -> bool:
+    return manifest_kind(out) == KIND
+
+
+def json_safe(x):
+    """x with every non-finite float as a string ("inf", "-inf", "nan"): the manifest is strict JSON."""
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else str(float(x))
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+NON_FINITE = {"inf": np.inf, "-inf": -np.inf, "nan": np.nan}
+
+
+def from_json_safe(x):
+    """json_safe undone for numbers: "inf", "-inf", "nan" back to floats."""
+    if isinstance(x, dict):
+        return {k: from_json_safe(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [from_json_safe(v) for v in x]
+    return NON_FINITE.get(x, x) if isinstance(x, str) else x
+
+
+def write_json(path: Path, obj: dict) -> None:
+    atomic_write_bytes(path, json.dumps(json_safe(obj), indent=1, allow_nan=False, default=str).encode())
+
+
+def check_output_dir(out: Path) -> None:
+    """A tune writes only into a new or empty folder, leftovers only, or an earlier tune's output (whose
+    files it replaces); never into a sweep's output or a foreign folder."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"output path {str(out)!r} is a file, not a directory; choose another --out")
+    if not out.is_dir() or not any(out.iterdir()) or only_leftovers(out):
+        return
+    kind = manifest_kind(out)
+    if kind == KIND or (kind is None and not (out / MANIFEST).exists() and
+                        all((out / f).is_file() for f in (BEST, HISTORY))):  # written before tunes had a manifest
+        return
+    what = "a sweep's output (sweep run)" if kind == "sweep" else "not a tune output"
+    raise InputError(f"output directory {str(out)!r} exists, is not empty and is {what}; the engine never "
+                     f"writes into a folder it did not create for a tune; choose another --out")
+
+
+def read_tune_manifest(out: Path) -> dict:
+    """The manifest of a tune output, checked for the shape this engine writes; a clear InputError otherwise."""
+    mpath = Path(out) / MANIFEST
+    try:
+        m = json.loads(mpath.read_text())
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise InputError(f"{str(mpath)!r} cannot be read as a tune manifest ({e.__class__.__name__})") from None
+    if not isinstance(m, dict) or m.get("kind") != KIND:
+        raise InputError(f"{str(mpath)!r} is not a tune manifest")
+    if m.get("format") != FORMAT:
+        raise InputError(f"{str(mpath)!r} was written in tune manifest format {m.get('format')!r}, this engine "
+                         f"reads format {FORMAT}; rerun the tune into a new --out")
+    for key in ("result", "timing"):  # the numbers written as strings where not finite
+        m[key] = from_json_safe(m.get(key))
+    shape = {"study": dict, "tune": dict, "state": str, "files": dict}
+    for key, typ in shape.items():
+        if not isinstance(m.get(key), typ):
+            raise InputError(f"{str(mpath)!r} is damaged (its {key!r} entry is missing or not a {typ.__name__}); "
+                             f"rerun the tune")
+    return m
+
+
+def read_history(out: Path, manifest: dict) -> pd.DataFrame:
+    """history.parquet (empty with the columns where the tune stopped before its first step)."""
+    if HISTORY not in manifest["files"]:
+        names = [p["name"] for p in manifest["tune"].get("params", [])]
+        return pd.DataFrame(columns=["step", "restart", *names, "loss", "grad_norm", "skipped"])
+    try:
+        return pd.read_parquet(Path(out) / HISTORY)
+    except (OSError, ValueError) as e:
+        raise InputError(f"{str(Path(out) / HISTORY)!r} cannot be read ({e.__class__.__name__}); rerun the "
+                         f"tune") from None
+
+
+def read_traces(out: Path, manifest: dict) -> dict[str, dict[str, np.ndarray]]:
+    """curve -> channel -> values, from traces.parquet (empty where there is none)."""
+    if TRACES not in manifest["files"]:
+        return {}
+    try:
+        df = pd.read_parquet(Path(out) / TRACES)
+    except (OSError, ValueError) as e:
+        raise InputError(f"{str(Path(out) / TRACES)!r} cannot be read ({e.__class__.__name__}); rerun the "
+                         f"tune") from None
+    channels = [c for c in df.columns if c not in ("curve", "sample")]
+    return {curve: {c: g.sort_values("sample")[c].to_numpy() for c in channels if g[c].notna().any()}
+            for curve, g in df.groupby("curve", sort=False)}
+
+
+def traces_frame(curves: dict[str, dict | None]) -> pd.DataFrame:
+    """Long table of the named curves (None ones left out)."""
+    parts = []
+    for name, tr in curves.items():
+        if not tr:
+            continue
+        n = len(next(iter(tr.values())))
+        parts.append(pd.DataFrame({"curve": name, "sample": np.arange(n), **{c: np.asarray(v, float)
+                                                                             for c, v in tr.items()}}))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["curve", "sample"])
+
+
+def write_history(out: Path, manifest: dict, hist: pd.DataFrame) -> None:
+    manifest["files"][HISTORY] = atomic_write_parquet(out / HISTORY, hist)
+
+
+def write_traces(out: Path, manifest: dict, curves: dict) -> None:
+    manifest["files"][TRACES] = atomic_write_parquet(out / TRACES, traces_frame(curves))
+
+
+def write_manifest(out: Path, manifest: dict) -> None:
+    write_json(out / MANIFEST, manifest)
+
+
+def remove_earlier(out: Path) -> None:
+    """An earlier tune's files in out (names this engine writes, nothing else), once the new tune's first
+    manifest is written: a new tune replaces them."""
+    for name in (HISTORY, TRACES, BEST, REPORT):
+        (out / name).unlink(missing_ok=True)
+    for name in FIGURES:
+        (out / "figures" / name).unlink(missing_ok=True)

@@ -1,0 +1,70 @@
+"""XLA's own messages during a compile: its C++ log writes straight to file descriptor 2, past Python. When one
+compile takes over two minutes XLA prints its slow-compile alarm (a banner of asterisks, "Very slow compile?
+If you want to file a bug...", then "The operation took ..."): advice for XLA's developers, not something a
+user can act on. `XlaMessages.captured` keeps such alarms off the terminal (they are kept for the manifest)
+and passes every other line through to stderr."""
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import tempfile
+
+ALARM_SOURCE = "slow_operation_alarm"
+ALARM_TEXT = ("Very slow compile?", "Slow compile?", "The operation took", "[Compiling module")
+
+
+def split_alarms(text: str) -> tuple[str, list[str]]:
+    """(the text without XLA's slow-operation alarms, the alarms, one string each)."""
+    kept, alarms, block = [], [], None
+    for line in text.splitlines(keepends=True):
+        stripped = line.strip()
+        if ALARM_SOURCE in line:
+            if block:
+                alarms.append("".join(block).strip())
+            block = [line]
+        elif block is not None and (not stripped or set(stripped) == {"*"} or
+                                    any(a in stripped for a in ALARM_TEXT)):
+            block.append(line)
+        else:
+            if block:
+                alarms.append("".join(block).strip())
+                block = None
+            kept.append(line)
+    if block:
+        alarms.append("".join(block).strip())
+    return "".join(kept), alarms
+
+
+class XlaMessages:
+    """`with x.captured(): ...` sends file descriptor 2 to a temporary file for the block; afterwards the
+    alarms are in x.alarms and the rest is written to sys.stderr."""
+
+    def __init__(self):
+        self.alarms: list[str] = []
+
+    @contextlib.contextmanager
+    def captured(self):
+        try:
+            sys.stderr.flush()
+            saved = os.dup(2)
+        except (OSError, ValueError):  # no file descriptor 2 to redirect (embedded interpreters)
+            yield
+            return
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                yield
+            finally:
+                try:
+                    sys.stderr.flush()
+                except (OSError, ValueError):
+                    pass
+                os.dup2(saved, 2)
+                os.close(saved)
+                tmp.seek(0)
+                kept, alarms = split_alarms(tmp.read().decode("utf-8", errors="replace"))
+                self.alarms += alarms
+                if kept:
+                    sys.stderr.write(kept)
+                    sys.stderr.flush()
