@@ -293,3 +293,180 @@ zeta = { init = -1.9, low = -2.0, high = -1.8, log = false }
     assert rc == 2, err
     assert "every loss of every restart was non-finite" in err and "Traceback" not in err
     assert (tmp_path / "o" / "history.parquet").is_file()
+
+
+# ---- tune is a run like the others: overrides, manifest, show / ls / report / compare, the bar ----
+
+CLI_TUNE = BASE.replace("[fixed]", 'name = "osc_tune"\n[fixed]') + """
+[tune]
+learning_rate = 0.1
+steps = 30
+restarts = 2
+channels = ["x_m"]
+target = { zeta = 0.3 }
+[tune.params]
+zeta = { init = 0.05, low = 0.01, high = 2.0 }
+"""
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    """Two tunes through the command line with overrides (results/a: 10 steps, duration 5 s; results/b:
+    learning rate 0.2), their stderr, and the study file."""
+    import contextlib
+    import io
+
+    root = tmp_path_factory.mktemp("tuned")
+    study = root / "osc.toml"
+    study.write_text(CLI_TUNE)
+    err = {}
+    for name, over in (("a", ["tune.steps=10", "fixed.duration_s=5.0"]), ("b", ["tune.learning_rate=0.2"])):
+        buf = io.StringIO()
+        with contextlib.redirect_stderr(buf):
+            rc = main(["tune", str(study), *over, "--out", str(root / "results" / name)])
+        err[name] = buf.getvalue()
+        assert rc == 0, err[name]
+    return root, err
+
+
+def test_tune_takes_overrides_and_writes_a_manifest(tuned):
+    root, _ = tuned
+    m = json.loads((root / "results" / "a" / "manifest.json").read_text())
+    assert m["kind"] == "tune" and m["state"] == "finished" and m["steps_done"] == 11
+    assert m["study"]["overrides"] == ["tune.steps=10", "fixed.duration_s=5.0"]
+    assert m["study"]["effective"]["tune"]["steps"] == 10 and m["study"]["effective"]["fixed"]["duration_s"] == 5.0
+    assert m["timing"]["programs"] == 1 and {"trace_s", "compile_s", "run_s", "wall_s"} <= set(m["timing"])
+    assert {f: m["files"][f]["rows"] for f in m["files"]} == {"history.parquet": 22, "traces.parquet": 3 * 301}
+    hist = pd.read_parquet(root / "results" / "a" / "history.parquet")
+    assert len(hist) == 11 * 2 and m["result"]["best_loss"] == hist["loss"].min()
+    traces = pd.read_parquet(root / "results" / "a" / "traces.parquet")
+    assert set(traces["curve"]) == {"initial", "best", "target"} and traces["t_s"].max() == pytest.approx(5.0)
+    assert sorted(m["figures"]) == ["fit.png", "loss.png", "path.png"]
+
+
+def test_show_ls_report_and_compare_read_tune_outputs(capsys, tuned):
+    import sweep
+
+    root, _ = tuned
+    a, b = root / "results" / "a", root / "results" / "b"
+    assert main(["show", str(a)]) == 0
+    out = capsys.readouterr().out
+    assert "with tune.steps=10 fixed.duration_s=5.0" in out and "result    zeta = " in out and "restarts:" in out
+    assert main(["show", str(a), "--sort", "loss", "--top", "3"]) == 0
+    assert "top 3 steps by loss (smallest first)" in capsys.readouterr().out
+    assert main(["ls", str(root / "results")]) == 0
+    listing = capsys.readouterr().out
+    assert listing.count("finished (tune)") == 2 and "11/11 steps" in listing and "31/31 steps" in listing
+    assert main(["report", str(a)]) == 0
+    page = (a / "report.html").read_text()
+    assert page.count("<img alt=") == 3 and "Parameter path" in page and "id='result'" in page
+    assert main(["compare", str(a), str(b)]) == 0
+    cmp = capsys.readouterr().out
+    assert "tune.learning_rate: 0.1 | 0.2" in cmp and "fixed.duration_s: 5.0 | 6.0" in cmp and "best_loss" in cmp
+    with pytest.raises(InputError, match="output of `sweep tune`"):
+        sweep.load(a)
+
+
+def test_compare_of_a_tune_and_a_sweep_is_one_paragraph(capsys, tuned, write_study, tmp_path):
+    root, _ = tuned
+    assert main(["run", str(write_study(BASE + "[grid]\nzeta = [0.1, 0.2]\n")), "--out", str(tmp_path / "s"),
+                 "--no-progress", "--no-report", "--no-figures"]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(root / "results" / "a"), str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert "is a tune output" in err and "compare needs two sweeps or two tunes" in err and "Traceback" not in err
+
+
+def test_bar_shows_the_best_loss_so_far_and_the_current_one(tuned):
+    """Restart 1 of results/a reaches its lowest loss at step 6 and rises after (adam overshoots): the
+    bar's best loss is the history's minimum, its current loss the last step's."""
+    import re
+
+    root, err = tuned
+    hist = pd.read_parquet(root / "results" / "a" / "history.parquet")
+    last = hist[hist.step == hist.step.max()]["loss"].min()
+    assert last > 1.5 * hist["loss"].min()  # the loss rose: measured 2.25e-5 after 6.29e-6
+    best, current = re.findall(r"best loss ([0-9.e+-]+), this step ([0-9.e+-]+)", err["a"])[-1]
+    assert float(best) == pytest.approx(hist["loss"].min(), rel=1e-3)
+    assert float(current) == pytest.approx(last, rel=1e-3)
+
+
+def test_loss_tracker_never_raises_the_best():
+    from sweep.tune.progress import LossTracker
+
+    t = LossTracker()
+    seen = []
+    for losses in ([3.0, 5.0], [2.0, np.inf], [4.0, np.nan], [np.nan, np.nan], [1.0, 7.0]):
+        t.update(losses)
+        seen.append((t.best, t.current))
+    assert [b for b, _ in seen] == [3.0, 2.0, 2.0, 2.0, 1.0]
+    assert seen[2][1] == 4.0 and np.isnan(seen[3][1]) and "this step non-finite" in (t.update([np.nan]) or t.text())
+
+
+def test_numbers_are_arguments_of_the_one_program(write_study):
+    """A tune that changes only numbers (learning rate, steps, start, bounds, target, a traced value of the
+    configuration) lowers to the same program text: one compile serves them all (and the persistent cache
+    keys on it)."""
+    import hashlib
+
+    from sweep.tune.optimise import Search
+    from sweep.tune.objective import make_objective
+
+    def program_hash(text):
+        study = load_study(write_study(text))
+        spec = parse_tune(study)
+        search = Search(spec, make_objective(study, spec, expand(study)))
+        return hashlib.sha256(search.step.lower(search.u0, search.state0, search.obj.inputs).as_text().encode()).hexdigest()
+
+    base = program_hash(TUNE)
+    changed = (TUNE.replace("learning_rate = 0.1", "learning_rate = 0.3").replace("steps = 60", "steps = 7")
+               .replace("init = 0.05, low = 0.01", "init = 0.5, low = 0.02").replace("zeta = 0.3 }", "zeta = 0.7 }")
+               .replace("omega_rad_s = 2.0", "omega_rad_s = 3.0"))
+    assert all(x in changed for x in ("learning_rate = 0.3", "steps = 7", "init = 0.5, low = 0.02", "zeta = 0.7 }",
+                                      "omega_rad_s = 3.0"))
+    assert program_hash(changed) == base
+    assert program_hash(TUNE.replace("restarts = 3", "restarts = 2")) != base  # the restarts are structure
+
+
+def test_xla_alarm_is_kept_off_the_terminal(capfd):
+    """XLA's C++ log writes to file descriptor 2; its slow-compile alarm is kept (for the manifest), every
+    other line passes."""
+    import os
+
+    from sweep.tune.xla_log import XlaMessages
+
+    alarm = ("2026-08-15 06:23:03.016556: E external/xla/xla/service/slow_operation_alarm.cc:73] \n"
+             "********************************\n[Compiling module jit_step] Very slow compile? If you want to file "
+             "a bug, run with envvar XLA_FLAGS=--xla_dump_to=/tmp/foo and attach the results.\n"
+             "********************************\n")
+    took = "2026-08-15 06:24:05.368570: E external/xla/xla/service/slow_operation_alarm.cc:140] The operation took 3m2.3s\n"
+    x = XlaMessages()
+    with x.captured():
+        os.write(2, (alarm + "W0000 something else XLA said\n" + took).encode())
+    err = capfd.readouterr().err
+    assert "Very slow compile" not in err and "operation took" not in err and "*****" not in err
+    assert "W0000 something else XLA said" in err
+    assert len(x.alarms) == 2 and "Very slow compile" in x.alarms[0] and "3m2.3s" in x.alarms[1]
+
+
+def test_a_stopped_tune_keeps_its_steps_and_says_so(capsys, write_study, tmp_path, monkeypatch):
+    from sweep.tune import progress
+
+    calls = {"n": 0}
+    update = progress.LossBar.update
+
+    def stop_at_4(self, losses):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        update(self, losses)
+
+    monkeypatch.setattr(progress.LossBar, "update", stop_at_4)
+    rc = main(["tune", str(write_study(CLI_TUNE)), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 130 and "stopped by Ctrl-C; 4 of 31 steps are saved" in err and "Traceback" not in err
+    m = json.loads((tmp_path / "o" / "manifest.json").read_text())
+    assert m["state"] == "stopped" and m["steps_done"] == 4
+    assert len(pd.read_parquet(tmp_path / "o" / "history.parquet")) == 4 * 2
+    assert main(["show", str(tmp_path / "o")]) == 0
+    assert "stopped after 4 of 31 steps" in capsys.readouterr().out

@@ -27,6 +27,7 @@ final_window_s = 0.5
 init_pitch_deg = 10.0
 solver_iterations = 1
 ls_iterations = 1
+remat_steps = true
 [tune]
 objective = "fit_trace"
 channels = ["pitch_deg"]
@@ -67,3 +68,16 @@ def test_fit_recovers_damping_20_from_5(search):
     assert hist["loss"].min() < 6e-5 * hist["loss"].iloc[0]  # measured 2.0e-5
     assert not hist["skipped"].any()
     assert set(result.best) == {"pitch_deg", "t_s"} and np.all(np.isfinite(result.best["pitch_deg"]))
+
+
+def test_solver_iterations_above_one_is_a_clear_error(capsys, tmp_path):
+    """Reverse mode cannot go through MJX's solver while loop (solver_iterations > 1): exit 2 naming the
+    parameter, not a traceback."""
+    from sweep.cli import main
+
+    path = tmp_path / "t.toml"
+    path.write_text(STUDY.replace("solver_iterations = 1", "solver_iterations = 4"))
+    rc = main(["tune", str(path), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err, err
+    assert "solver_iterations = 4" in err and "fixed.solver_iterations=1" in err

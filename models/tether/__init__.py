@@ -102,6 +102,9 @@ PARAMS = (
       choices=choices(MatmulPrecision)),
     P("steps_per_iteration", "-", 1, "MuJoCo steps per iteration of the compiled inner loop (loop unrolling: "
       "speed only, the results are the same)", kind="int", static=True, low=1, high=50),
+    P("remat_steps", "-", False, "jax.checkpoint each MuJoCo step: reverse mode (sweep tune) keeps each step's input "
+      "state and recomputes the step, not every intermediate of mjx.step (less compile time and memory; results "
+      "equal; a forward-only program does not differentiate and gains nothing)", kind="bool", static=True),
     P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
       choices=choices(DragModel)),
     P("antenna_drag", "-", "paper", "antenna drag law: 'paper' (front area 2 Ro h times |cos tilt|, Eq. 3 "
@@ -260,6 +263,7 @@ class Tether(ModelBase):
         n_samples, decim = steps(static)
         config = RolloutConfig(
             dt_s=float(g.dt_s), decim=decim, n_samples=n_samples, unroll=int(static["steps_per_iteration"]),
+            remat=bool(static["remat_steps"]),
             drag_model=option(DragModel, "drag_model", static["drag_model"]),
             antenna_drag=option(AntennaDrag, "antenna_drag", static["antenna_drag"]),
             matmul_precision=option(MatmulPrecision, "matmul_precision", static["matmul_precision"]),

@@ -66,6 +66,7 @@ class RolloutConfig:
     decim: int                   # MuJoCo steps per recorded sample
     n_samples: int               # recorded samples
     unroll: int                  # MuJoCo steps per iteration of the compiled inner loop
+    remat: bool                  # jax.checkpoint each MuJoCo step (mj_step_remat)
     drag_model: DragModel
     antenna_drag: AntennaDrag
     matmul_precision: MatmulPrecision
@@ -205,6 +206,15 @@ def mj_step(cfg: RolloutConfig, tab: Tables, m, p, s: StepState, _=None):
     return StepState(d, integral, vel, s.step + 1), jnp.sum(xfrc[:, :3], axis=0)
 
 
+def mj_step_remat(cfg: RolloutConfig, tab: Tables, m, p, s: StepState, _=None):
+    """mj_step under jax.checkpoint (static parameter remat_steps). Reverse mode (sweep tune) then keeps only
+    each step's input state and recomputes the step in the backward pass, instead of stacking every
+    intermediate of mjx.step (about 500 arrays) over the steps of both scans: the gradient program's XLA
+    compile takes 38 % less CPU time and a gradient 19 % less time (bench/NOTES.md, "Tune compile time"). The
+    results are the same; off by default, so the forward programs of sweeps keep their lowered text."""
+    return jax.checkpoint(lambda m, p, s: mj_step(cfg, tab, m, p, s))(m, p, s)
+
+
 def momentum(cfg: RolloutConfig, tab: Tables, d):
     v, _ = com_vel(tab, d)
     sub = np.arange(tab.b.drone_body + 1, tab.b.mj.nbody)            # every body below the drone
@@ -242,7 +252,8 @@ def failed_test(d, gap):
 def record(cfg: RolloutConfig, tab: Tables, m, p, s: SampleState, _=None):
     """decim MuJoCo steps, then one sample of the traces and the divergence tests."""
     b = tab.b
-    inner, f_tot = jax.lax.scan(partial(mj_step, cfg, tab, m, p), s.inner, None, length=cfg.decim,
+    inner, f_tot = jax.lax.scan(partial(mj_step_remat if cfg.remat else mj_step, cfg, tab, m, p), s.inner,
+                                None, length=cfg.decim,
                                 unroll=min(cfg.unroll, cfg.decim))
     d = inner.data
     t = inner.step.astype(cfg.fdt) * cfg.dt_s

@@ -120,7 +120,12 @@ def prepare(study: Study, spec: TuneSpec, table, target_df=None, progress: bool 
               f"restart{'s' if spec.restarts > 1 else ''}; the only one this tune compiles)", file=sys.stderr,
               flush=True)
     xla = XlaMessages()
-    search.compile(xla.captured)
+    try:
+        search.compile(xla.captured)
+    except ValueError as e:
+        if "Reverse-mode differentiation does not work" not in str(e):
+            raise
+        raise InputError(reverse_mode_problem(study)) from None
     timing = {"trace_s": round(search.trace_s, 2), "compile_s": round(search.compile_s, 2), "programs": 1}
     target = None
     if obj.kind.uses_target:
@@ -130,6 +135,17 @@ def prepare(study: Study, spec: TuneSpec, table, target_df=None, progress: bool 
         target = {c: np.asarray(v) for c, v in made.values.items()}
         timing["target_s"] = round(time.perf_counter() - t, 2)
     return search, target, xla.alarms, timing
+
+
+def reverse_mode_problem(study: Study) -> str:
+    """What to change when the model's evaluate holds a loop reverse mode cannot go through (a while loop)."""
+    model = study.model
+    documented = [p for p in model.params if p.static and "reverse-mode" in (p.doc or "")]
+    hint = "; ".join(f"{p.name} = {study.fixed.get(p.name, p.default)!r} ({p.doc})" for p in documented)
+    example = f" (e.g. fixed.{documented[0].name}=1)" if documented else ""
+    return (f"model {model.name!r} at this configuration runs a loop that reverse-mode gradients cannot go through "
+            f"(a lax.while_loop)" + (f"; its parameters say: {hint}; change them in [fixed]{example}" if hint else
+                                     "; the model must use lax.scan (a fixed trip count) where gradients flow"))
 
 
 def best_row(hist: pd.DataFrame) -> pd.Series | None:
