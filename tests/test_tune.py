@@ -470,3 +470,12 @@ def test_a_stopped_tune_keeps_its_steps_and_says_so(capsys, write_study, tmp_pat
     assert len(pd.read_parquet(tmp_path / "o" / "history.parquet")) == 4 * 2
     assert main(["show", str(tmp_path / "o")]) == 0
     assert "stopped after 4 of 31 steps" in capsys.readouterr().out
+
+
+def test_overrides_reach_a_tuned_parameter_and_the_target(write_study):
+    study = load_study(write_study(CLI_TUNE), ["tune.params.zeta.init=0.2", "tune.target.zeta=0.4", "tune.restarts=1"])
+    spec = parse_tune(study)
+    assert spec.init.tolist() == [0.2] and spec.target == {"zeta": 0.4} and spec.restarts == 1
+    assert study.overrides == ("tune.params.zeta.init=0.2", "tune.target.zeta=0.4", "tune.restarts=1")
+    with pytest.raises(InputError, match="zetta"):
+        parse_tune(load_study(write_study(CLI_TUNE), ["tune.params.zetta.init=0.2"]))
