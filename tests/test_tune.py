@@ -479,3 +479,15 @@ def test_overrides_reach_a_tuned_parameter_and_the_target(write_study):
     assert study.overrides == ("tune.params.zeta.init=0.2", "tune.target.zeta=0.4", "tune.restarts=1")
     with pytest.raises(InputError, match="zetta"):
         parse_tune(load_study(write_study(CLI_TUNE), ["tune.params.zetta.init=0.2"]))
+
+
+@pytest.mark.parametrize("name", ["tune_damping", "tune_settle"])
+def test_shipped_tune_studies_are_valid_with_the_issue_overrides(name):
+    """The shipped tune studies parse, with the overrides a CPU-sized try uses (their compile is measured in
+    bench/NOTES.md, "Tune compile time")."""
+    study = load_study(Path(__file__).resolve().parents[1] / "studies" / f"{name}.toml",
+                       ["tune.steps=5", "fixed.duration_s=2"])
+    spec = parse_tune(study)
+    table = expand(study)
+    assert spec.steps == 5 and len(table) == 1 and bool(table["remat_steps"].iloc[0]) is True
+    assert float(table["duration_s"].iloc[0]) == 2.0
