@@ -39,6 +39,11 @@ def measure(study: str, overrides: list[str], xla: dict) -> dict:
     compiled = lowered.compile(compiler_options=xla or None)
     w2, c2 = time.perf_counter(), time.process_time()
     search.step = compiled
+    if search.obj.kind.uses_target and isinstance(spec.target, dict):  # the target, as a tune makes it
+        from sweep.tune.target import make_target
+
+        made = make_target(spec, search.obj, search.traces_at, s.model.time_trace, None)
+        search.obj = search.obj.with_data(target=made.values, mask=made.mask)
     jax.block_until_ready(search.at(search.u0))
     w3 = time.perf_counter()
     out = jax.block_until_ready(search.at(search.u0))

@@ -209,8 +209,8 @@ def mj_step(cfg: RolloutConfig, tab: Tables, m, p, s: StepState, _=None):
 def mj_step_remat(cfg: RolloutConfig, tab: Tables, m, p, s: StepState, _=None):
     """mj_step under jax.checkpoint (static parameter remat_steps). Reverse mode (sweep tune) then keeps only
     each step's input state and recomputes the step in the backward pass, instead of stacking every
-    intermediate of mjx.step (about 500 arrays) over the steps of both scans: the gradient program's XLA
-    compile takes 38 % less CPU time and a gradient 19 % less time (bench/NOTES.md, "Tune compile time"). The
+    intermediate of mjx.step (about 500 arrays) over the steps of both scans: the XLA compile of the tune's
+    program takes a third less CPU time, a step about as long (bench/NOTES.md, "Tune compile time"). The
     results are the same; off by default, so the forward programs of sweeps keep their lowered text."""
     return jax.checkpoint(lambda m, p, s: mj_step(cfg, tab, m, p, s))(m, p, s)
 
