@@ -82,7 +82,7 @@ def main(argv=None) -> int:
 
     study = parse_study(study_text(a))
     spec = parse_tune(study)
-    obj = make_objective(study, spec, expand(study), None)
+    obj = make_objective(study, spec, expand(study))
     u = jnp.asarray(spec.init, jnp.float32)
     t, c = time.perf_counter(), cpu_s()
     lowered = jax.jit(jax.value_and_grad(obj.loss)).lower(u)

@@ -54,6 +54,22 @@ MANIFEST_SPEC = Rec(
 
 CHUNK_STATES = ("done", "pending")
 
+# kind "tune" (sweep/tune/output.py); numbers that may be non-finite (the result, the timing) are written as
+# "inf", "-inf", "nan" strings, so their tables are checked as tables and read back by tune/output.py
+TUNE_FILE = Rec({"file": str, "sha256": str}, {"rows": INT, "bytes": INT})
+TUNE_PARAM = Rec({"name": str}, {"unit": (str, None), "init": NUM, "low": NUM, "high": NUM, "log": bool})
+TUNE_MANIFEST_SPEC = Rec(
+    {"format": INT, "kind": str, "study": STUDY, "state": str, "files": MapOf(TUNE_FILE),
+     "tune": Rec({"objective": str, "channels": ListOf(str), "params": ListOf(TUNE_PARAM)},
+                 {"time": (str, None), "optimizer": str, "learning_rate": NUM, "steps": INT, "restarts": INT,
+                  "seed": INT, "target": (dict, str, None), "units": MapOf((str, None))})},
+    {"model": str, "steps_done": INT, "started_at": (str, None), "finished_at": (str, None),
+     "figures": ListOf(str), "result": (dict, None), "timing": dict, "xla_messages": ListOf(str),
+     "versions": MapOf((str, None)), "fingerprint": FINGERPRINT, "git_commit": (str, None), "device": dict,
+     "jax_flags": dict})
+TUNE_STATES = ("running", "finished", "stopped")
+TUNE_FORMAT = 1
+
 
 def _type_name(value) -> str:
     return {dict: "table", list: "list", str: "string", bool: "boolean", type(None): "null"}.get(
@@ -126,4 +142,16 @@ def manifest_problem(m: dict) -> str | None:
             return f"chunk_sizes.{key[:20]} = {size!r}, expected a bucket number and a positive chunk size"
     if m["n_rows"] < 0:
         return f"n_rows = {m['n_rows']}, expected a count >= 0"
+    return None
+
+
+def tune_manifest_problem(m: dict) -> str | None:
+    """What is wrong with the shape of a tune's manifest m (None: one this engine can read)."""
+    found = problem(m, TUNE_MANIFEST_SPEC)
+    if found:
+        return found
+    if m["state"] not in TUNE_STATES:
+        return f"state is {m['state'][:20]!r}, expected one of {list(TUNE_STATES)}"
+    if m.get("steps_done", 0) < 0:
+        return f"steps_done = {m['steps_done']}, expected a count >= 0"
     return None

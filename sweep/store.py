@@ -42,7 +42,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import InputError, RunError
-from .manifest_schema import manifest_problem
+from .manifest_schema import TUNE_FORMAT, manifest_problem, tune_manifest_problem
 
 MANIFEST = "manifest.json"
 REPORT = "report.html"
@@ -582,10 +582,11 @@ NOT_OURS = ("the engine deletes and overwrites only what a manifest of its own l
             "as it is: choose another --out, or move the folder away yourself")
 
 
-def read_manifest(out: Path) -> dict:
-    """The manifest of out, checked against the schema this engine writes (sweep/manifest_schema.py); a clear
-    InputError otherwise (never a suggestion to --force: a folder whose manifest is not the engine's own is
-    not the engine's to clean)."""
+def read_manifest(out: Path, kind: str = "sweep") -> dict:
+    """The manifest of out, checked against the schema this engine writes for `kind` ("sweep" or "tune",
+    sweep/manifest_schema.py); a clear InputError otherwise (never a suggestion to --force: a folder whose
+    manifest is not the engine's own is not the engine's to clean). A sweep reader given a tune's output is
+    told so by kind, before the sweep schema."""
     mpath = Path(out) / MANIFEST
 
     def damaged(what: str) -> InputError:
@@ -608,6 +609,19 @@ def read_manifest(out: Path) -> dict:
         m = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as e:
         raise damaged(f"not valid JSON: {str(e)[:80]}") from None
+    if kind == "tune":
+        if not isinstance(m, dict) or m.get("kind") != "tune":
+            raise damaged(f"not a tune manifest: a JSON {type(m).__name__} without kind = 'tune'")
+        if m.get("format") != TUNE_FORMAT:
+            raise damaged(f"tune manifest format {str(m.get('format'))[:20]!r}; this engine reads format "
+                          f"{TUNE_FORMAT}; rerun the tune into a new --out")
+        problem = tune_manifest_problem(m)
+        if problem:
+            raise damaged(f"damaged: {problem}")
+        return m
+    if isinstance(m, dict) and m.get("kind") == "tune":
+        raise InputError(f"{str(out)!r} is the output of `sweep tune`, not of a sweep: `sweep show`, `report` and "
+                         f"`compare` read it, and its steps are in {str(Path(out) / 'history.parquet')!r}")
     if not isinstance(m, dict) or m.get("kind") != "sweep":
         raise damaged(f"not a sweep manifest: a JSON {type(m).__name__} without kind = 'sweep'")
     if m.get("format") != FORMAT:

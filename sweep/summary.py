@@ -12,6 +12,8 @@ from .errors import InputError
 from .report import metric_names, swept_params, units, values_text
 from .report_data import best_rows, column_meta, non_finite_counts, non_finite_text
 from .store import MANIFEST, read_manifest
+from .tune.output import is_tune_output
+from .tune.summary import ls_row as tune_ls_row
 
 
 def _table_text(df: pd.DataFrame) -> str:
@@ -148,6 +150,9 @@ def ls(folder: Path) -> str:
         raise InputError(f"{str(folder)!r} is not a folder")
     rows = []
     for d in sorted(p for p in folder.iterdir() if p.is_dir() and (p / MANIFEST).is_file()):
+        if is_tune_output(d):  # a tune's manifest: its own row (sweep/tune/summary.py)
+            rows.append(tune_ls_row(d))
+            continue
         try:
             m = read_manifest(d)
         except InputError as e:

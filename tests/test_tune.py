@@ -15,8 +15,9 @@ from sweep.errors import InputError
 from sweep.model import Metric, ModelBase, Param
 from sweep.space import expand
 from sweep.study import Study, load_study, parse_study
-from sweep.tune import Objective, TuneSpec, make_objective, parse_tune, tune
+from sweep.tune import OBJECTIVES, Objective, StepInputs, TuneSpec, parse_tune, tune
 from sweep.tune.optimise import make_optimizer, make_step
+from sweep.tune.run import prepare
 
 BASE = """
 model = "oscillator"
@@ -51,16 +52,19 @@ def test_fit_recovers_the_target_parameter(write_study, tmp_path):
 
 
 def test_gradient_matches_central_difference(write_study):
-    import jax
-    import jax.numpy as jnp
-
-    study = load_study(write_study(TUNE.replace("[tune.params]\nzeta", "[tune.params]\nomega_rad_s = { init = 1.7, low = 0.5, high = 5.0 }\nzeta").replace("omega_rad_s = 2.0\n", "")))
+    """The gradient out of the tune's compiled step against central differences of its loss, with the five
+    evaluations (u, u ± h e_i) as five restarts of one call."""
+    text = TUNE.replace("[tune.params]\nzeta", "[tune.params]\nomega_rad_s = { init = 1.7, low = 0.5, high = 5.0 }\nzeta") \
+        .replace("omega_rad_s = 2.0\n", "").replace("restarts = 3", "restarts = 5")
+    study = load_study(write_study(text))
     spec = parse_tune(study)
-    obj = make_objective(study, spec, expand(study), None)
-    u = obj.to_u(jnp.asarray([1.7, 0.12]))
-    g = np.asarray(jax.grad(obj.loss)(u))
+    search, *_ = prepare(study, spec, expand(study))
+    u = np.asarray(search.obj.to_u(np.asarray([1.7, 0.12], np.float32)))
     h = 1e-2
-    fd = [(float(obj.loss(u + h * e)) - float(obj.loss(u - h * e))) / (2 * h) for e in np.eye(2, dtype=np.float32)]
+    rows = np.stack([u, u + h * np.eye(2)[0], u - h * np.eye(2)[0], u + h * np.eye(2)[1], u - h * np.eye(2)[1]])
+    out = search.at(rows)
+    loss, g = np.asarray(out.loss, float), np.asarray(out.grad)[0]
+    fd = [(loss[1] - loss[2]) / (2 * h), (loss[3] - loss[4]) / (2 * h)]
     np.testing.assert_allclose(g, fd, rtol=1e-3)  # measured 3.6e-4 and 1.8e-5 (the difference's truncation)
     assert np.all(np.abs(g) > 1e-3)
 
@@ -167,9 +171,10 @@ def step_fixture(lr=0.3, steps=5):
     bounds [-1, 0.7]."""
     import jax.numpy as jnp
 
-    loss = lambda u: jnp.where(u[0] > 0.5, jnp.inf, (u[0] - 3.0) ** 2)  # noqa: E731
+    value = lambda u, inputs: (jnp.where(u[0] > 0.5, jnp.inf, (u[0] - 3.0) ** 2), {})  # noqa: E731
     ident = lambda u: u  # noqa: E731
-    obj = Objective(loss, ident, ident, None, None, jnp.asarray([-1.0]), jnp.asarray([0.7]))
+    inputs = StepInputs({}, {}, jnp.asarray([-1.0]), jnp.asarray([0.7]))
+    obj = Objective(value, ident, ident, inputs, OBJECTIVES["fit_trace"], ())
     spec = TuneSpec(names=("u",), init=np.zeros(1), low=np.asarray([-1.0]), high=np.asarray([0.7]),
                     log=np.asarray([False]), optimizer="adam", learning_rate=lr, steps=steps, restarts=2, seed=0,
                     objective="fit_trace", channels=("y",), target=None, penalty_weight=0.0)
@@ -183,18 +188,18 @@ def test_step_skips_non_finite_losses_keeping_parameters_and_state_and_projects_
     obj, opt = step_fixture()
     step = make_step(obj, opt)
     u = jnp.asarray([[0.0], [0.45]])
-    s1 = step(u, jax.vmap(opt.init)(u))
+    s1 = step(u, jax.vmap(opt.init)(u), obj.inputs)
     # adam's first step has length lr (2e-6 short: its float32 bias correction 1 - 0.999); restart 1
     # overshoots the bound 0.7 and is put on it
     assert s1.skipped.tolist() == [False, False]
     np.testing.assert_allclose(np.asarray(s1.u[:, 0]), [0.3, 0.7], atol=1e-5)
     assert float(s1.u[1, 0]) == np.float32(0.7)
-    s2 = step(s1.u, s1.state)  # restart 1 sits at 0.7 > 0.5: loss inf, gradient 0
+    s2 = step(s1.u, s1.state, obj.inputs)  # restart 1 sits at 0.7 > 0.5: loss inf, gradient 0
     assert s2.skipped.tolist() == [False, True] and np.isinf(float(s2.loss[1]))
     assert float(s2.u[1, 0]) == float(s1.u[1, 0])
     for before, after in zip(jax.tree.leaves(s1.state.inner_state), jax.tree.leaves(s2.state.inner_state)):
         np.testing.assert_array_equal(np.asarray(after)[1], np.asarray(before)[1])
-    s3 = step(s2.u, s2.state)  # restart 0 has crossed 0.5 now
+    s3 = step(s2.u, s2.state, obj.inputs)  # restart 0 has crossed 0.5 now
     assert float(s2.u[0, 0]) > 0.5 and s3.skipped.tolist() == [True, True]
     np.testing.assert_array_equal(np.asarray(s3.u), np.asarray(s2.u))
     for before, after in zip(jax.tree.leaves(s2.state.inner_state), jax.tree.leaves(s3.state.inner_state)):
@@ -288,3 +293,321 @@ zeta = { init = -1.9, low = -2.0, high = -1.8, log = false }
     assert rc == 2, err
     assert "every loss of every restart was non-finite" in err and "Traceback" not in err
     assert (tmp_path / "o" / "history.parquet").is_file()
+
+
+# ---- tune is a run like the others: overrides, manifest, show / ls / report / compare, the bar ----
+
+CLI_TUNE = BASE.replace("[fixed]", 'name = "osc_tune"\n[fixed]') + """
+[tune]
+learning_rate = 0.1
+steps = 30
+restarts = 2
+channels = ["x_m"]
+target = { zeta = 0.3 }
+[tune.params]
+zeta = { init = 0.05, low = 0.01, high = 2.0 }
+"""
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    """Two tunes through the command line with overrides (results/a: 10 steps, duration 5 s; results/b:
+    learning rate 0.2), their stderr, and the study file."""
+    import contextlib
+    import io
+
+    root = tmp_path_factory.mktemp("tuned")
+    study = root / "osc.toml"
+    study.write_text(CLI_TUNE)
+    err = {}
+    for name, over in (("a", ["tune.steps=10", "fixed.duration_s=5.0"]), ("b", ["tune.learning_rate=0.2"])):
+        buf = io.StringIO()
+        with contextlib.redirect_stderr(buf):
+            rc = main(["tune", str(study), *over, "--out", str(root / "results" / name)])
+        err[name] = buf.getvalue()
+        assert rc == 0, err[name]
+    return root, err
+
+
+def test_tune_takes_overrides_and_writes_a_manifest(tuned):
+    root, _ = tuned
+    m = json.loads((root / "results" / "a" / "manifest.json").read_text())
+    assert m["kind"] == "tune" and m["state"] == "finished" and m["steps_done"] == 11
+    assert m["study"]["overrides"] == ["tune.steps=10", "fixed.duration_s=5.0"]
+    assert m["study"]["effective"]["tune"]["steps"] == 10 and m["study"]["effective"]["fixed"]["duration_s"] == 5.0
+    assert m["timing"]["programs"] == 1 and {"trace_s", "compile_s", "run_s", "wall_s"} <= set(m["timing"])
+    assert {f: m["files"][f]["rows"] for f in m["files"]} == {"history.parquet": 22, "traces.parquet": 3 * 301}
+    hist = pd.read_parquet(root / "results" / "a" / "history.parquet")
+    assert len(hist) == 11 * 2 and m["result"]["best_loss"] == hist["loss"].min()
+    traces = pd.read_parquet(root / "results" / "a" / "traces.parquet")
+    assert set(traces["curve"]) == {"initial", "best", "target"} and traces["t_s"].max() == pytest.approx(5.0)
+    assert sorted(m["figures"]) == ["fit.png", "loss.png", "path.png"]
+
+
+def test_show_ls_report_and_compare_read_tune_outputs(capsys, tuned):
+    import sweep
+
+    root, _ = tuned
+    a, b = root / "results" / "a", root / "results" / "b"
+    assert main(["show", str(a)]) == 0
+    out = capsys.readouterr().out
+    assert "with tune.steps=10 fixed.duration_s=5.0" in out and "result    zeta = " in out and "restarts:" in out
+    assert main(["show", str(a), "--sort", "loss", "--top", "3"]) == 0
+    assert "top 3 steps by loss (smallest first)" in capsys.readouterr().out
+    assert main(["ls", str(root / "results")]) == 0
+    listing = capsys.readouterr().out
+    assert listing.count("finished (tune)") == 2 and "11/11 steps" in listing and "31/31 steps" in listing
+    assert main(["report", str(a)]) == 0
+    page = (a / "report.html").read_text()
+    assert page.count("<img alt=") == 3 and "Parameter path" in page and "id='result'" in page
+    assert main(["compare", str(a), str(b)]) == 0
+    cmp = capsys.readouterr().out
+    assert "tune.learning_rate: 0.1 | 0.2" in cmp and "fixed.duration_s: 5.0 | 6.0" in cmp and "best_loss" in cmp
+    with pytest.raises(InputError, match="output of `sweep tune`"):
+        sweep.load(a)
+
+
+def test_compare_of_a_tune_and_a_sweep_is_one_paragraph(capsys, tuned, write_study, tmp_path):
+    root, _ = tuned
+    assert main(["run", str(write_study(BASE + "[grid]\nzeta = [0.1, 0.2]\n")), "--out", str(tmp_path / "s"),
+                 "--no-progress", "--no-report", "--no-figures"]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(root / "results" / "a"), str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert "is a tune output" in err and "compare needs two sweeps or two tunes" in err and "Traceback" not in err
+
+
+def test_bar_shows_the_best_loss_so_far_and_the_current_one(tuned):
+    """Restart 1 of results/a reaches its lowest loss at step 6 and rises after (adam overshoots): the
+    bar's best loss is the history's minimum, its current loss the last step's."""
+    import re
+
+    root, err = tuned
+    hist = pd.read_parquet(root / "results" / "a" / "history.parquet")
+    last = hist[hist.step == hist.step.max()]["loss"].min()
+    assert last > 1.5 * hist["loss"].min()  # the loss rose: measured 2.25e-5 after 6.29e-6
+    best, current = re.findall(r"best loss ([0-9.e+-]+), this step ([0-9.e+-]+)", err["a"])[-1]
+    assert float(best) == pytest.approx(hist["loss"].min(), rel=1e-3)
+    assert float(current) == pytest.approx(last, rel=1e-3)
+
+
+def test_loss_tracker_never_raises_the_best():
+    from sweep.tune.progress import LossTracker
+
+    t = LossTracker()
+    seen = []
+    for losses in ([3.0, 5.0], [2.0, np.inf], [4.0, np.nan], [np.nan, np.nan], [1.0, 7.0]):
+        t.update(losses)
+        seen.append((t.best, t.current))
+    assert [b for b, _ in seen] == [3.0, 2.0, 2.0, 2.0, 1.0]
+    assert seen[2][1] == 4.0 and np.isnan(seen[3][1]) and "this step non-finite" in (t.update([np.nan]) or t.text())
+
+
+def test_numbers_are_arguments_of_the_one_program(write_study):
+    """A tune that changes only numbers (learning rate, steps, start, bounds, target, a traced value of the
+    configuration) lowers to the same program text: one compile serves them all (and the persistent cache
+    keys on it)."""
+    import hashlib
+
+    from sweep.tune.optimise import Search
+    from sweep.tune.objective import make_objective
+
+    def program_hash(text):
+        study = load_study(write_study(text))
+        spec = parse_tune(study)
+        search = Search(spec, make_objective(study, spec, expand(study)))
+        return hashlib.sha256(search.step.lower(search.u0, search.state0, search.obj.inputs).as_text().encode()).hexdigest()
+
+    base = program_hash(TUNE)
+    changed = (TUNE.replace("learning_rate = 0.1", "learning_rate = 0.3").replace("steps = 60", "steps = 7")
+               .replace("init = 0.05, low = 0.01", "init = 0.5, low = 0.02").replace("zeta = 0.3 }", "zeta = 0.7 }")
+               .replace("omega_rad_s = 2.0", "omega_rad_s = 3.0"))
+    assert all(x in changed for x in ("learning_rate = 0.3", "steps = 7", "init = 0.5, low = 0.02", "zeta = 0.7 }",
+                                      "omega_rad_s = 3.0"))
+    assert program_hash(changed) == base
+    assert program_hash(TUNE.replace("restarts = 3", "restarts = 2")) != base  # the restarts are structure
+
+
+def test_xla_alarm_is_kept_off_the_terminal(capfd):
+    """XLA's C++ log writes to file descriptor 2; its slow-compile alarm is kept (for the manifest), every
+    other line passes."""
+    import os
+
+    from sweep.tune.xla_log import XlaMessages
+
+    alarm = ("2026-08-15 06:23:03.016556: E external/xla/xla/service/slow_operation_alarm.cc:73] \n"
+             "********************************\n[Compiling module jit_step] Very slow compile? If you want to file "
+             "a bug, run with envvar XLA_FLAGS=--xla_dump_to=/tmp/foo and attach the results.\n"
+             "********************************\n")
+    took = "2026-08-15 06:24:05.368570: E external/xla/xla/service/slow_operation_alarm.cc:140] The operation took 3m2.3s\n"
+    x = XlaMessages()
+    with x.captured():
+        os.write(2, (alarm + "W0000 something else XLA said\n" + took).encode())
+    err = capfd.readouterr().err
+    assert "Very slow compile" not in err and "operation took" not in err and "*****" not in err
+    assert "W0000 something else XLA said" in err
+    assert len(x.alarms) == 2 and "Very slow compile" in x.alarms[0] and "3m2.3s" in x.alarms[1]
+
+
+def test_a_stopped_tune_keeps_its_steps_and_says_so(capsys, write_study, tmp_path, monkeypatch):
+    from sweep.tune import progress
+
+    calls = {"n": 0}
+    update = progress.LossBar.update
+
+    def stop_at_4(self, losses):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        update(self, losses)
+
+    monkeypatch.setattr(progress.LossBar, "update", stop_at_4)
+    rc = main(["tune", str(write_study(CLI_TUNE)), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 130 and "stopped by Ctrl-C; 4 of 31 steps are saved" in err and "Traceback" not in err
+    m = json.loads((tmp_path / "o" / "manifest.json").read_text())
+    assert m["state"] == "stopped" and m["steps_done"] == 4
+    assert len(pd.read_parquet(tmp_path / "o" / "history.parquet")) == 4 * 2
+    assert main(["show", str(tmp_path / "o")]) == 0
+    assert "stopped after 4 of 31 steps" in capsys.readouterr().out
+
+
+def test_overrides_reach_a_tuned_parameter_and_the_target(write_study):
+    study = load_study(write_study(CLI_TUNE), ["tune.params.zeta.init=0.2", "tune.target.zeta=0.4", "tune.restarts=1"])
+    spec = parse_tune(study)
+    assert spec.init.tolist() == [0.2] and spec.target == {"zeta": 0.4} and spec.restarts == 1
+    assert study.overrides == ("tune.params.zeta.init=0.2", "tune.target.zeta=0.4", "tune.restarts=1")
+    with pytest.raises(InputError, match="zetta"):
+        parse_tune(load_study(write_study(CLI_TUNE), ["tune.params.zetta.init=0.2"]))
+
+
+@pytest.mark.parametrize("name", ["tune_damping", "tune_settle"])
+def test_shipped_tune_studies_are_valid_with_the_issue_overrides(name):
+    """The shipped tune studies parse, with the overrides a CPU-sized try uses (their compile is measured in
+    bench/NOTES.md, "Tune compile time")."""
+    study = load_study(Path(__file__).resolve().parents[1] / "studies" / f"{name}.toml",
+                       ["tune.steps=5", "fixed.duration_s=2"])
+    spec = parse_tune(study)
+    table = expand(study)
+    assert spec.steps == 5 and len(table) == 1 and bool(table["remat_steps"].iloc[0]) is True
+    assert float(table["duration_s"].iloc[0]) == 2.0
+
+
+STEADY_OSC = BASE.replace("[fixed]", 'name = "osc_steady"\n[fixed]').replace("omega_rad_s = 2.0\n", "") + """
+[tune]
+objective = "steady"
+channels = ["x_m"]
+steady_after_s = 3.0
+overshoot_weight = 0.5
+learning_rate = 0.1
+steps = 3
+[tune.batch]
+n = 3
+seed = 1
+[tune.batch.ranges]
+omega_rad_s = [1.5, 2.5]
+[tune.params]
+zeta = { init = 0.05, low = 0.01, high = 2.0 }
+"""
+
+
+def _steady_reference(obj, spec, u, data):
+    """The steady loss as steady.batch_loss computes it (its own vmap over the batch), at u and data."""
+    import jax.numpy as jnp
+
+    from sweep.tune.steady import SteadySpec, batch_loss
+
+    steady = SteadySpec(float(data["after_s"]), float(data["overshoot_weight"]), spec.extra.robust,
+                        spec.extra.batch, ())
+    traced = obj.sim.traced(obj.inputs.base, obj.to_p(jnp.asarray(u)))
+    return float(batch_loss(lambda tr: obj.sim.evaluate(tr).traces, traced, data["batch"], steady,
+                            spec.channels, "t_s"))
+
+
+def test_steady_is_an_objective_of_the_one_program_with_its_numbers_as_arguments(write_study):
+    """steady is registered; the compiled step's loss equals batch_loss's, and a changed window start
+    (after_s) or batch goes into the same compiled program as an argument."""
+    import jax.numpy as jnp
+
+    from sweep.tune.optimise import Search
+
+    assert "steady" in OBJECTIVES and OBJECTIVES["steady"].simulate is not None
+    study = load_study(write_study(STEADY_OSC))
+    spec = parse_tune(study)
+    search, _, _, timing = prepare(study, spec, expand(study))
+    assert isinstance(search, Search) and timing["programs"] == 1
+    u = np.asarray(search.u0)
+    data = search.obj.inputs.data
+    got = float(search.at(u).loss[0])
+    assert got == pytest.approx(_steady_reference(search.obj, spec, u[0], data), rel=1e-5)
+    other = {**data, "after_s": jnp.asarray(1.0, data["after_s"].dtype),
+             "batch": {k: v * 0.9 for k, v in data["batch"].items()}}
+    moved = float(search.at(u, search.obj.inputs._replace(data=other)).loss[0])
+    assert moved != pytest.approx(got, rel=1e-3)
+    assert moved == pytest.approx(_steady_reference(search.obj, spec, u[0], other), rel=1e-5)
+
+
+def test_a_steady_tune_writes_a_tune_manifest_that_show_ls_and_report_read(capsys, write_study, tmp_path):
+    from sweep.store import read_manifest
+
+    out = tmp_path / "o"
+    assert main(["tune", str(write_study(STEADY_OSC)), "--out", str(out), "--no-progress"]) == 0
+    m = read_manifest(out, "tune")
+    assert m["tune"]["objective"] == "steady" and m["timing"]["programs"] == 1 and m["state"] == "finished"
+    for name in ("history.parquet", "traces.parquet", "steady.csv", "steady.json", "forward.toml"):
+        assert name in m["files"] and (out / name).is_file()
+    assert "steady.png" in m["figures"] and (out / "figures" / "steady.png").is_file()
+    assert "tuned" in (out / "steady.csv").read_text()
+    capsys.readouterr()
+    assert main(["show", str(out)]) == 0 and "steady" in capsys.readouterr().out
+    assert main(["ls", str(tmp_path)]) == 0 and "finished (tune) 4/4 steps" in capsys.readouterr().out
+    assert main(["report", str(out)]) == 0 and (out / "report.html").is_file()
+
+
+def test_a_tune_manifest_is_read_against_the_tune_schema(tuned):
+    """store.read_manifest reads a tune's manifest with kind "tune" (the schema of manifest_schema.py), tells
+    a sweep reader what the folder is, and names the first wrong entry of a damaged one."""
+    import shutil
+
+    from sweep.store import read_manifest
+    from sweep.tune.output import read_tune_manifest
+
+    root, _ = tuned
+    out = root / "results" / "a"
+    assert read_manifest(out, "tune")["kind"] == "tune"
+    with pytest.raises(InputError, match="output of `sweep tune`"):
+        read_manifest(out)
+    bad = root / "bad_schema"
+    shutil.copytree(out, bad)
+    m = json.loads((bad / "manifest.json").read_text())
+    m["tune"]["params"][0]["init"] = "0.05"
+    (bad / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(InputError, match=r"tune\.params\[0\]\.init is string, expected an integer or a number"):
+        read_tune_manifest(bad)
+    m["tune"]["params"][0]["init"], m["state"] = 0.05, "halfway"
+    (bad / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(InputError, match="state is 'halfway'"):
+        read_tune_manifest(bad)
+
+
+def test_sigterm_stops_a_tune_through_the_signals_module(capsys, write_study, tmp_path, monkeypatch):
+    """A SIGTERM (signals.Stopped(15), as sweep/signals.py raises it) ends a tune with 143 and says so."""
+    import signal
+
+    from sweep import signals
+    from sweep.tune import progress
+
+    calls = {"n": 0}
+    update = progress.LossBar.update
+
+    def term_at_3(self, losses):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise signals.Stopped(signal.SIGTERM)
+        update(self, losses)
+
+    monkeypatch.setattr(progress.LossBar, "update", term_at_3)
+    rc = main(["tune", str(write_study(CLI_TUNE)), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 143 and "stopped by SIGTERM; 3 of 31 steps are saved" in err and "Traceback" not in err
+    assert json.loads((tmp_path / "o" / "manifest.json").read_text())["state"] == "stopped"

@@ -50,7 +50,7 @@ def objective():
 
     study = parse_study(TINY)
     spec = parse_tune(study)
-    return spec, make_objective(study, spec, expand(study), None)
+    return spec, make_objective(study, spec, expand(study))
 
 
 def test_gradient_matches_central_differences_on_the_knots(objective):

@@ -106,6 +106,9 @@ PARAMS = (
     P("backend", "-", "jax", "implementation of the MuJoCo step: 'jax' (MJX's JAX code; the default) or 'warp' "
       "(MuJoCo Warp through MJX: float32, no gradients, needs mujoco-mjx >= 3.17 and warp-lang; see README)",
       kind="str", choices=choices(Backend)),
+    P("remat_steps", "-", False, "jax.checkpoint each MuJoCo step: reverse mode (sweep tune) keeps each step's input "
+      "state and recomputes the step, not every intermediate of mjx.step (less compile time and memory; results "
+      "equal; a forward-only program does not differentiate and gains nothing)", kind="bool", static=True),
     P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
       choices=choices(DragModel)),
     P("antenna_drag", "-", "paper", "antenna drag law: 'paper' (front area 2 Ro h times |cos tilt|, Eq. 3 "
@@ -288,6 +291,7 @@ class Tether(ModelBase):
         n_samples, decim = steps(static)
         config = RolloutConfig(
             dt_s=float(g.dt_s), decim=decim, n_samples=n_samples, unroll=int(static["steps_per_iteration"]),
+            remat=bool(static["remat_steps"]),
             drag_model=option(DragModel, "drag_model", static["drag_model"]),
             antenna_drag=option(AntennaDrag, "antenna_drag", static["antenna_drag"]),
             matmul_precision=option(MatmulPrecision, "matmul_precision", static["matmul_precision"]),

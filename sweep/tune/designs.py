@@ -119,8 +119,9 @@ def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best
     def host(traces):
         return {k: np.asarray(v) for k, v in traces.items()}
 
-    tuned = {k: np.asarray(v) for k, v in sim.traced(jnp.asarray(best_p)).items()}
-    start = {k: np.asarray(v) for k, v in sim.traced(jnp.asarray(spec.init)).items()}
+    base = obj.inputs.base
+    tuned = {k: np.asarray(v) for k, v in sim.traced(base, jnp.asarray(best_p)).items()}
+    start = {k: np.asarray(v) for k, v in sim.traced(base, jnp.asarray(spec.init)).items()}
     designs, info = {}, {}
     if steady.baselines:
         designs, info = study.model.tune_baselines(steady.baselines, nominal(start, steady.batch.ranges),

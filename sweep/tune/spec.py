@@ -8,12 +8,16 @@ import numpy as np
 
 from ..errors import InputError
 from ..study import Study, check_keys, coerce_value, did_you_mean
-from .steady import STEADY_KEYS, check_no_steady_keys, parse_steady
+from .objectives import OBJECTIVES
+from .steady import check_no_steady_keys
 
-TUNE_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "target",
-             "penalty_weight", "settle_to", "params"} | STEADY_KEYS
+COMMON_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "params"}
 PARAM_KEYS = {"init", "low", "high", "log"}
-OBJECTIVES = ("fit_trace", "settle", "steady")
+
+
+def tune_keys() -> set[str]:
+    """The keys a [tune] table may hold: the common ones and every registered objective's own."""
+    return COMMON_KEYS.union(*(k.keys for k in OBJECTIVES.values()))
 
 
 @dataclass(frozen=True)
@@ -175,7 +179,7 @@ def parse_channels(model, channels, src: str) -> tuple[str, ...]:
 
 def parse_target(study: Study, raw: Mapping, channels: tuple[str, ...], src: str) -> str | dict | None:
     """fit_trace's target: a file name (kept as given) or a new {traced parameter: coerced value} table."""
-    if raw.get("objective", "fit_trace") != "fit_trace":
+    if not OBJECTIVES[raw.get("objective", "fit_trace")].uses_target:
         return raw.get("target")
     target, model = raw.get("target"), study.model
     if isinstance(target, str):
@@ -204,9 +208,9 @@ def parse_optimizer(optimizer, src: str) -> str:
 
 def parse_objective(model, raw: Mapping, src: str) -> str:
     objective = raw.get("objective", "fit_trace")
-    if objective not in OBJECTIVES:
+    if not isinstance(objective, str) or objective not in OBJECTIVES:
         raise InputError(f"{src}: objective = {objective!r} must be one of {list(OBJECTIVES)}")
-    if objective in ("settle", "steady") and model.time_trace is None:
+    if OBJECTIVES[objective].needs_time and model.time_trace is None:
         raise InputError(f"{src}: objective = {objective!r} weights by time, and model {model.name!r} declares "
                          f"no time channel")
     return objective
@@ -217,22 +221,17 @@ def parse_tune(study: Study) -> TuneSpec:
     src, raw = f"{study.path} [tune]", study.tune
     if raw is None:
         raise InputError(f"{study.path}: a tune study needs a [tune] table (see `sweep tune --help` / README)")
-    check_keys(raw, TUNE_KEYS, src)
+    check_keys(raw, tune_keys(), src)
     params = parse_params(study, raw.get("params"))
     objective = parse_objective(study.model, raw, src)
     channels = parse_channels(study.model, raw.get("channels"), src)
     target = parse_target(study, raw, channels, src)
     optimizer = parse_optimizer(raw.get("optimizer", "adam"), src)
     settle_to = raw.get("settle_to")
-    if objective == "steady":
-        extra = parse_steady(study, raw, src)
-        sampled = {k.param for k in extra.batch.ranges}
-        both = sorted(sampled & {p.param for p in params})
-        if both:
-            raise InputError(f"{src}: {both} are both tuned and sampled in [tune.batch.ranges]")
-    else:
+    kind = OBJECTIVES[objective]
+    if objective != "steady":
         check_no_steady_keys(raw, src)
-        extra = None
+    extra = kind.parse(study, raw, src) if kind.parse else None
     return TuneSpec(
         names=tuple(p.name for p in params), elements=tuple((p.param, p.index) for p in params),
         init=np.array([p.init for p in params], float),

@@ -165,6 +165,16 @@ def parse_steady(study: Study, raw: Mapping, src: str) -> SteadySpec:
     return SteadySpec(after, weight, robust, parse_batch(study, raw["batch"], src), tuple(baselines))
 
 
+def parse(study: Study, raw: Mapping, src: str) -> SteadySpec:
+    """The steady objective's TuneSpec.extra; a parameter may be tuned or sampled, not both."""
+    steady = parse_steady(study, raw, src)
+    tuned = set(raw.get("params") or {})
+    both = sorted({k.param for k in steady.batch.ranges} & tuned)
+    if both:
+        raise InputError(f"{src}: {both} are both tuned and sampled in [tune.batch.ranges]")
+    return steady
+
+
 def check_no_steady_keys(raw: Mapping, src: str) -> None:
     extra = sorted(set(raw) & STEADY_KEYS)
     if extra:
@@ -261,3 +271,44 @@ def design_row(label: str, m: Mapping[str, np.ndarray], robust: str, unit: str) 
     row["settling_time_s_worst"] = float(np.max(st)) if np.isfinite(st).all() else float("nan")
     row["unsettled"] = int((~np.isfinite(st)).sum())
     return row
+
+
+# ---- the objective in the registry (objectives.py): one program, the batch and weights as arguments ----
+
+def _data(spec) -> dict:
+    """The numbers of the steady loss: the batch's conditions {Key: [n]} (drawn once per run), the start of
+    the window, the overshoot weight and the reduction (worst = 1.0: the largest loss, 0.0: the mean)."""
+    steady = spec.extra
+    return {"batch": steady.batch.draw(), "after_s": steady.after_s, "overshoot_weight": steady.overshoot_weight,
+            "worst": 1.0 if steady.robust == "worst" else 0.0}
+
+
+def _simulate(evaluate, traced: Mapping, data: Mapping):
+    import jax
+
+    return jax.vmap(evaluate)(batched_traced(traced, data["batch"]))
+
+
+def _loss(ctx, traces: Mapping, p, data: Mapping):
+    import jax.numpy as jnp
+
+    losses = condition_loss(traces, ctx.channels, ctx.time, data["after_s"], data["overshoot_weight"])
+    return jnp.where(data["worst"] > 0.5, jnp.max(losses), jnp.mean(losses))
+
+
+def _shown(traces: Mapping) -> dict:
+    return {c: v[0] for c, v in traces.items()}
+
+
+def _register() -> None:
+    from .objectives import ObjectiveKind, register
+
+    register(ObjectiveKind(
+        "steady", _loss, _data, keys=frozenset(STEADY_KEYS), needs_time=True, parse=parse, simulate=_simulate,
+        shown=_shown,
+        doc="mean over the window after steady_after_s of the squared deviation from each channel's steady "
+            "value, plus overshoot_weight times its largest, per condition of the batch; the mean or worst "
+            "over the batch (unit^2)"))
+
+
+_register()
