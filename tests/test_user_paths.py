@@ -149,7 +149,10 @@ README_SKIPPED = {
 # Where the test substitutes CPU-size overrides (appended: the last value of a key wins).
 README_CPU = {
     "sweep run studies/damping_sweep.toml": TETHER_CPU,
+    "sweep tune studies/tune_damping.toml tune.steps=5": ["tune.steps=1", "fixed.duration_s=0.5", "--no-progress"],
 }
+# Examples of a refused input: the exit code they give (one paragraph, no traceback).
+README_REFUSED = {"sweep run /dev/zero": 2}
 # Examples that name runs by placeholders: the runs the commands before them made.
 README_CONCRETE = {
     "sweep compare a b": "sweep compare results/smoke results/damping_sweep",
@@ -252,10 +255,14 @@ def test_readme_commands_run_in_a_fresh_folder(readme_setup, capsys, tmp_path, m
         extra = next((v for k, v in README_CPU.items() if cmd.startswith(k)), [])
         argv = _sweep_argv(README_CONCRETE.get(cmd, cmd)) + list(extra)
         rc, _, err = run_cli(capsys, *argv)
+        if cmd in README_REFUSED:
+            assert rc == README_REFUSED[cmd] and "Traceback" not in err and err.count("\n\n") == 0, f"{cmd}: {err}"
+            continue
         assert rc == 0, f"{cmd}: {err[-2000:]}"
         if argv[0] == "run":
             assert SUMMARY.search(err), f"{cmd}: {err[-1500:]}"
-    assert set(README_SKIPPED) | set(README_CONCRETE) <= set(examples), "an example named here left the README"
+    assert set(README_SKIPPED) | set(README_CONCRETE) | set(README_REFUSED) <= set(examples), \
+        "an example named here left the README"
 
 
 def test_readme_synopsis_commands_work_as_written(fresh_folder, capsys):
