@@ -57,7 +57,8 @@ CHUNK_STATES = ("done", "pending")
 # kind "tune" (sweep/tune/output.py); numbers that may be non-finite (the result, the timing) are written as
 # "inf", "-inf", "nan" strings, so their tables are checked as tables and read back by tune/output.py
 TUNE_FILE = Rec({"file": str, "sha256": str}, {"rows": INT, "bytes": INT})
-TUNE_PARAM = Rec({"name": str}, {"unit": (str, None), "init": NUM, "low": NUM, "high": NUM, "log": bool})
+TUNE_PARAM = Rec({"name": str}, {"param": str, "index": (int, None), "unit": (str, None), "init": NUM, "low": NUM,
+                                  "high": NUM, "log": bool})
 TUNE_MANIFEST_SPEC = Rec(
     {"format": INT, "kind": str, "study": STUDY, "state": str, "files": MapOf(TUNE_FILE),
      "tune": Rec({"objective": str, "channels": ListOf(str), "params": ListOf(TUNE_PARAM)},

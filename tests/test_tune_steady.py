@@ -154,3 +154,21 @@ def test_the_tuned_design_runs_forward_through_sweep_run_to_the_tuned_loss(tmp_p
     spec = parse_tune(load_study(path))
     got = forward_loss(sweep.load_traces(run_out), spec, "t_s")
     assert got == pytest.approx(best["best_loss"], rel=1e-4)
+
+
+def test_the_manifest_of_a_vector_tune_names_its_elements_and_passes_the_tune_schema(tmp_path):
+    """The tune manifest's params of a vector parameter: one entry per element with its parameter, index and
+    unit (the element names such as speed_profile_0 are no model parameter), readable under the schema."""
+    import jax
+
+    from sweep.store import read_manifest
+    from sweep.tune import output
+    from sweep.tune.run import first_manifest
+
+    study = parse_study(TINY)
+    m = first_manifest(study, parse_tune(study), jax.devices())
+    unit = study.model.param("speed_profile").unit
+    assert [(p["name"], p["param"], p["index"], p["unit"]) for p in m["tune"]["params"]] == \
+        [(f"speed_profile_{i}", "speed_profile", i, unit) for i in range(3)]
+    output.write_manifest(tmp_path, m)
+    assert read_manifest(tmp_path, "tune")["tune"]["params"][2]["init"] == -0.5

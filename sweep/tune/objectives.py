@@ -13,7 +13,8 @@ Optionally an objective parses its own keys (`parse`), simulates more than the o
 the steady objective runs a batch of conditions, its values in data["batch"]) and picks the traces shown
 (`shown`).
 
-A new objective is one `register(ObjectiveKind(...))` here (steady.py registers "steady" itself); spec.py accepts its name and keys from then on.
+A new objective is one `register(ObjectiveKind(...))` here (steady.py registers "steady" itself); spec.py
+accepts its name and keys from then on.
 """
 from __future__ import annotations
 

@@ -87,8 +87,10 @@ def tune(study_path, out=None, *, overrides=None, device: str | None = None, pro
 
 def first_manifest(study: Study, spec: TuneSpec, devices) -> dict:
     model = study.model
-    params = [{"name": n, "unit": model.param(n).unit, "init": float(spec.init[i]), "low": float(spec.low[i]),
-               "high": float(spec.high[i]), "log": bool(spec.log[i])} for i, n in enumerate(spec.names)]
+    params = [{"name": n, "param": spec.element_of(i)[0], "index": spec.element_of(i)[1],
+               "unit": model.param(spec.element_of(i)[0]).unit, "init": float(spec.init[i]),
+               "low": float(spec.low[i]), "high": float(spec.high[i]), "log": bool(spec.log[i])}
+              for i, n in enumerate(spec.names)]
     fingerprint = code_fingerprint(model)
     return {
         "format": output.FORMAT, "kind": output.KIND, "model": model.name,

@@ -24,6 +24,11 @@ and the loss is the mean (robust = "mean") or the largest (robust = "worst") los
 manoeuvre time and the final speed are the model's to hold by construction (the tether's speed profile ends
 at profile_duration_s at flight_speed); `steady_after_s` says where the objective starts looking.
 
+The objective is registered in sweep/tune/objectives.py (`_register` below) and runs in the tune's one
+compiled program: the batch's values, steady_after_s, overshoot_weight and the reduction are numbers of
+it (its data), the batch simulated by a vmap inside it. Its traces output (traces.parquet, fit.png) is the
+batch's first condition.
+
 Reported per design and condition (`design_table`): the residual swing (RMS of y - y_ss over A, the first
 channel), the overshoot (largest |y - y_ss| over A) and the settling time (the first sample from which
 |y - y_ss| stays within SETTLE_BAND, from t = 0; NaN where the last sample is outside).
