@@ -132,7 +132,7 @@ this.plot.querySelectorAll('.xtitle,.ytitle,.cbtitle text,.legendtitletext,.anno
 .forEach(function(e){var b=r(e);if(b[2]>b[0]&&b[3]>b[1])out.labels.push(b);});
 this.el.setAttribute('data-boxes',JSON.stringify(out));};
 
-// ---- helpers: a metric's values, non-finite counts, colour fields ----
+// ---- shared functions: a metric's values, non-finite counts, colour fields ----
 View.prototype.countNonFinite=function(v,rows){var c={inf:0,'-inf':0,NaN:0},i,x,n=rows?rows.length:v.length;
 for(var j=0;j<n;j++){i=rows?rows[j]:j;x=v[i];if(x===Infinity)c.inf++;else if(x===-Infinity)c['-inf']++;else if(x!==x)c.NaN++;}
 var o={};for(var k in c)if(c[k])o[k]=c[k];return o;};

@@ -64,7 +64,7 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
         key = sort.lstrip("-")
         if key not in df:
             raise InputError(f"--sort {sort!r}: not a column of the table; metrics are {metrics}")
-        cols = _columns(columns, df) or [s.name for s in swept] + [key, "status"]
+        cols = columns_option(columns, df) or [s.name for s in swept] + [key, "status"]
         best = best_rows(df, key, sort.startswith("-"), top, list(dict.fromkeys(cols)))
         ok = df[df["status"] == "ok"] if "status" in df else df
         skipped = non_finite_text(non_finite_counts(ok[key].to_numpy(float)), meaning(meta, key)) \
@@ -74,7 +74,7 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
                      (f"; not ranked: {skipped}" if skipped else "") + ":")
         lines.append(_table_text(best))
     else:
-        cols = _columns(columns, df)
+        cols = columns_option(columns, df)
         if cols:
             lines.append(_table_text(df[cols].head(top)))
         else:
@@ -134,13 +134,14 @@ def meaning(meta: dict, name: str) -> dict:
     return dict(meta.get(name, {}).get("non_finite") or {})
 
 
-def _columns(columns: str | None, df: pd.DataFrame) -> list[str]:
+def columns_option(columns: str | None, df: pd.DataFrame, what: str = "the table") -> list[str]:
+    """The columns named by `--columns a,b,c` (InputError naming those `df` lacks)."""
     if not columns:
         return []
     cols = [c.strip() for c in columns.split(",") if c.strip()]
     missing = [c for c in cols if c not in df]
     if missing:
-        raise InputError(f"--columns: {missing} are not columns of the table; it has {list(df.columns)}")
+        raise InputError(f"--columns: {missing} are not columns of {what}; it has {list(df.columns)}")
     return cols
 
 

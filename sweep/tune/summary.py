@@ -104,6 +104,8 @@ def result_text(m: dict) -> str:
 
 
 def show_tune(out: Path, sort: str | None = None, top: int = 10, columns: str | None = None) -> str:
+    from ..summary import columns_option  # here: sweep.summary imports this module
+
     m, hist = open_tune(out)
     t, study, dev = m["tune"], m["study"], m.get("device", {})
     lines = [f"study     {study.get('name')}  ({study.get('path')}"
@@ -125,8 +127,8 @@ def show_tune(out: Path, sort: str | None = None, top: int = 10, columns: str | 
         key = (sort or "loss").lstrip("-")
         if key not in hist:
             raise InputError(f"--sort {sort!r}: not a column of the tune history; it has {list(hist.columns)}")
-        cols = _columns(columns, hist) or ["step", "restart", *[p["name"] for p in t["params"]], "loss",
-                                           "grad_norm", "skipped"]
+        cols = columns_option(columns, hist, "the tune history") or [
+            "step", "restart", *[p["name"] for p in t["params"]], "loss", "grad_norm", "skipped"]
         if key not in cols:
             cols.append(key)
         desc = bool(sort) and sort.startswith("-")
@@ -137,16 +139,6 @@ def show_tune(out: Path, sort: str | None = None, top: int = 10, columns: str | 
         lines.append("restarts:")
         lines.append(_table_text(restarts_frame(m, hist)))
     return "\n".join(lines)
-
-
-def _columns(columns: str | None, df: pd.DataFrame) -> list[str]:
-    if not columns:
-        return []
-    cols = [c.strip() for c in columns.split(",") if c.strip()]
-    missing = [c for c in cols if c not in df]
-    if missing:
-        raise InputError(f"--columns: {missing} are not columns of the tune history; it has {list(df.columns)}")
-    return cols
 
 
 def ls_row(d: Path) -> dict:
