@@ -33,11 +33,11 @@ model = "tether"
 name = "bench_steady"
 [fixed]
 n_links = {a.links}
-branch_links = 1
-n_branches = 3
+branch_links = {a.branch_links}
+n_branches = {a.branches}
 dt_s = {a.dt}
-eq_timeconst_s = 0.005
-eq_dmax = 0.99
+eq_timeconst_s = {a.eq_timeconst}
+eq_dmax = {a.eq_dmax}
 duration_s = {a.duration}
 record_dt_s = {a.record_dt}
 final_window_s = 2.0
@@ -62,7 +62,11 @@ speed_profile = {{ init = {knots}, low = -10.0, high = 5.0 }}
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--links", type=int, default=4)
+    ap.add_argument("--links", type=int, default=4, help="main tether links")
+    ap.add_argument("--branch-links", type=int, default=1, help="links per bridle branch")
+    ap.add_argument("--branches", type=int, default=3, help="bridle branches")
+    ap.add_argument("--eq-timeconst", type=float, default=0.005, help="bridle closure time constant, s")
+    ap.add_argument("--eq-dmax", type=float, default=0.99, help="bridle closure impedance")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
     ap.add_argument("--dt", type=float, default=0.002)
     ap.add_argument("--record-dt", type=float, default=0.02)
@@ -91,7 +95,7 @@ def main(argv=None) -> int:
     compiled = lowered.compile()
     compile_s, compile_cpu = time.perf_counter() - t, cpu_s() - c
     mem = compiled.memory_analysis()
-    out = {"links": a.links, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots,
+    out = {"links": a.links, "branch_links": a.branch_links, "branches": a.branches, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots,
            "env_steps": int(round(a.duration / a.dt)) * a.winds, "trace_s": round(lower_s, 1),
            "trace_cpu_s": round(lower_cpu, 1), "compile_s": round(compile_s, 1), "compile_cpu_s": round(compile_cpu, 1),
            "temp_bytes": getattr(mem, "temp_size_in_bytes", None),

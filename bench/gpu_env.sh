@@ -1,7 +1,7 @@
 # Sourced by the GPU scripts: installs this project (its models register through the entry-point group
-# sweep.models): editable when MuJoCo MJX is importable already, else with the wheels of .whl/ (MuJoCo,
-# MJX, plotly; bench/NOTES.md, "Running on a GPU machine") into a temporary folder $SITE put on PYTHONPATH
-# (the caller removes it).
+# sweep.models) unless it imports already: editable when MuJoCo MJX is importable already, else with the
+# wheels of .whl/ (MuJoCo, MJX, plotly; bench/NOTES.md, "Running on a GPU machine") into a temporary folder
+# $SITE put on PYTHONPATH (the caller removes it).
 SITE=
 # Building this project needs a setuptools that builds wheels (>= 70.1, or an older one with the wheel
 # package); where the python has none, pip builds in isolation with a setuptools wheel from .whl/.
@@ -9,7 +9,9 @@ if python3 -c "import setuptools.command.bdist_wheel" 2>/dev/null || python3 -c 
 then BUILD=(--no-build-isolation)
 else BUILD=(--find-links .whl)
 fi
-if python3 -c "import mujoco.mjx, plotly" >/dev/null 2>&1; then
+if python3 -c "import mujoco.mjx, sweep, sweep_models.tether" >/dev/null 2>&1; then
+  :  # this project, MuJoCo and MJX import already (installed, or on PYTHONPATH): nothing to install
+elif python3 -c "import mujoco.mjx, plotly" >/dev/null 2>&1; then
   python3 -m pip install -q --no-deps "${BUILD[@]}" -e . || return 1
 else
   SITE=$(mktemp -d)
