@@ -582,6 +582,14 @@ NOT_OURS = ("the engine deletes and overwrites only what a manifest of its own l
             "as it is: choose another --out, or move the folder away yourself")
 
 
+# kind -> (the format this engine reads, its schema check, how a message names it, what to do about another format)
+MANIFEST_KINDS = {
+    "sweep": (FORMAT, manifest_problem, "manifest", f"this engine reads and writes format {FORMAT} (verified parts)"),
+    "tune": (TUNE_FORMAT, tune_manifest_problem, "tune manifest",
+             f"this engine reads format {TUNE_FORMAT}; rerun the tune into a new --out"),
+}
+
+
 def read_manifest(out: Path, kind: str = "sweep") -> dict:
     """The manifest of out, checked against the schema this engine writes for `kind` ("sweep" or "tune",
     sweep/manifest_schema.py); a clear InputError otherwise (never a suggestion to --force: a folder whose
@@ -609,25 +617,15 @@ def read_manifest(out: Path, kind: str = "sweep") -> dict:
         m = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as e:
         raise damaged(f"not valid JSON: {str(e)[:80]}") from None
-    if kind == "tune":
-        if not isinstance(m, dict) or m.get("kind") != "tune":
-            raise damaged(f"not a tune manifest: a JSON {type(m).__name__} without kind = 'tune'")
-        if m.get("format") != TUNE_FORMAT:
-            raise damaged(f"tune manifest format {str(m.get('format'))[:20]!r}; this engine reads format "
-                          f"{TUNE_FORMAT}; rerun the tune into a new --out")
-        problem = tune_manifest_problem(m)
-        if problem:
-            raise damaged(f"damaged: {problem}")
-        return m
-    if isinstance(m, dict) and m.get("kind") == "tune":
+    if kind == "sweep" and isinstance(m, dict) and m.get("kind") == "tune":
         raise InputError(f"{str(out)!r} is the output of `sweep tune`, not of a sweep: `sweep show`, `report` and "
                          f"`compare` read it, and its steps are in {str(Path(out) / 'history.parquet')!r}")
-    if not isinstance(m, dict) or m.get("kind") != "sweep":
-        raise damaged(f"not a sweep manifest: a JSON {type(m).__name__} without kind = 'sweep'")
-    if m.get("format") != FORMAT:
-        raise damaged(f"manifest format {str(m.get('format'))[:20]!r}; this engine reads and writes format "
-                      f"{FORMAT} (verified parts)")
-    problem = manifest_problem(m)
+    fmt, problem_of, label, hint = MANIFEST_KINDS[kind]
+    if not isinstance(m, dict) or m.get("kind") != kind:
+        raise damaged(f"not a {kind} manifest: a JSON {type(m).__name__} without kind = {kind!r}")
+    if m.get("format") != fmt:
+        raise damaged(f"{label} format {str(m.get('format'))[:20]!r}; {hint}")
+    problem = problem_of(m)
     if problem:
         raise damaged(f"damaged: {problem}")
     return m
