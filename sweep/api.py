@@ -412,8 +412,7 @@ def run(study, out=None, *, overrides=None, resume: bool | None = None, force: b
     except Interrupted:
         raise
     except KeyboardInterrupt as e:
-        signals.handling()
-        stop = e if isinstance(e, signals.Stopped) else (signals.received() or signals.Stopped(2))
+        stop = signals.stopped_by(e)
         if ctx is not None and ctx.store.locked:
             try:  # the signal may have landed between a chunk's parts and its manifest entry: record it now
                 ctx.store.save_manifest()

@@ -136,8 +136,7 @@ def main(argv=None) -> int:
 
 
 def _stopped(e: KeyboardInterrupt, argv) -> int:
-    signals.handling()
-    stop = e if isinstance(e, signals.Stopped) else (signals.received() or signals.Stopped(2))
+    stop = signals.stopped_by(e)
     cmd = next((a for a in (sys.argv[1:] if argv is None else argv) if not str(a).startswith("-")), "")
     what = {"run": "before the run started: no row was computed or written; rerun the same command to start",
             "tune": "",

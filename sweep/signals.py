@@ -100,6 +100,13 @@ def handling() -> None:
     _state["handling"] = True
 
 
+def stopped_by(e: KeyboardInterrupt) -> Stopped:
+    """The stop a caught KeyboardInterrupt stands for (the handler's Stopped, else the signal recorded, else a
+    plain Ctrl-C), with further signals only recorded from here on while the caller saves what it has."""
+    handling()
+    return e if isinstance(e, Stopped) else (received() or Stopped(2))
+
+
 def ignore_until_exit() -> None:
     """For the moments between a finished command and the process's exit (main thread only)."""
     if threading.current_thread() is threading.main_thread():

@@ -74,8 +74,7 @@ def tune(study_path, out=None, *, overrides=None, device: str | None = None, pro
     except Interrupted:
         raise
     except KeyboardInterrupt as e:
-        signals.handling()
-        stop = e if isinstance(e, signals.Stopped) else (signals.received() or signals.Stopped(2))
+        stop = signals.stopped_by(e)
         saved = save_stopped(out, manifest, spec, search, t0)
         raise Interrupted(stop.exit_code, f"sweep tune: stopped by {stop.name}; {saved}; rerun the same command "
                           f"to tune again") from None
