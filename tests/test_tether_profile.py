@@ -123,3 +123,46 @@ def test_shapers_cancel_the_measured_mode_and_keep_the_final_speed(kind):
     if kind == "zvd":   # ZVD is robust: its residual grows with the square of the mistuning, ZV's linearly
         zv_t, zv_a = shaping.shaper("zv", swing)
         assert residual_vibration(times, amps, 4.6, 0.08) < residual_vibration(zv_t, zv_a, 4.6, 0.08) / 2
+
+
+def test_a_gust_of_zero_amplitude_is_no_gust_exactly():
+    """Amplitude 0 (whatever the onset and length) gives the reference and wind of the rollout without the gust
+    term, bit for bit: inputs() is where the gust enters the rollout, so its traces are the same too."""
+    import jax
+
+    p = params(flight_speed=5.0, wind_speed=-5.0, schedule=[[0.0, 0.0, 0.0], [3.0, 1.5, -2.0]],
+               gust_amplitude_m_per_s=0.0, gust_onset_s=1.0, gust_duration_s=2.5)
+    t = jnp.asarray(np.arange(0, 6000) * 0.001, jnp.float32)
+    new = jax.vmap(lambda x: inputs(x, p))(t)
+    old = jax.vmap(lambda x: old_inputs(x, p))(t)
+    np.testing.assert_array_equal(np.asarray(new[0]), np.asarray(old[0]))
+    np.testing.assert_array_equal(np.asarray(new[1]), np.asarray(old[1]))
+
+
+def test_the_gust_is_a_smooth_one_minus_cosine_pulse_added_to_the_wind():
+    import jax
+
+    from sweep_models.tether import gust
+
+    A, t0, T = -2.0, 1.0, 2.5
+    p = params(wind_speed=-5.0, schedule=[[0.0, 0.0, 0.0], [3.0, 0.0, -1.0]], gust_amplitude_m_per_s=A,
+               gust_onset_s=t0, gust_duration_s=T)
+    t = np.arange(0, 6000) * 0.001
+    wind = np.asarray(jax.vmap(lambda x: inputs(x, p))(jnp.asarray(t, jnp.float32))[1], float)
+    want = -5.0 - 1.0 * (t >= 3.0) + np.where((t >= t0) & (t <= t0 + T),
+                                              0.5 * A * (1 - np.cos(2 * np.pi * (t - t0) / T)), 0.0)
+    np.testing.assert_allclose(wind, want, atol=2e-6)
+    assert gust.speed(t0 + T / 2, A, t0, T) == pytest.approx(A)            # the peak, half way
+    assert gust.speed(t0 - 1e-9, A, t0, T) == 0.0 and gust.speed(t0 + T + 1e-9, A, t0, T) == 0.0
+    eps = 1e-6
+    for edge in (t0, t0 + T):          # C1: value and slope continuous where the pulse starts and ends
+        assert abs(gust.speed(edge, A, t0, T)) < 1e-12
+        assert abs(gust.speed(edge + eps, A, t0, T) - gust.speed(edge - eps, A, t0, T)) / (2 * eps) < 1e-4
+
+
+@pytest.mark.parametrize("name, value, bound", [("gust_amplitude_m_per_s", 60.0, "50"),
+                                                ("gust_onset_s", -1.0, "0"), ("gust_duration_s", 0.0, "0")])
+def test_gust_parameter_checks_name_the_field_its_value_and_the_range(name, value, bound):
+    with pytest.raises(ParamError) as e:
+        MODEL.param(name).coerce(value)
+    assert e.value.field_name == name and str(value) in str(e.value) and bound in str(e.value)

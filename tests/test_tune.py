@@ -4,12 +4,14 @@ non-finite steps, bounds), the [tune] table, bad input. (The tether's own tuning
 test_tune_tether.py.) Measured errors are quoted where a tolerance is set (CPU, float32)."""
 import copy
 import json
+import re
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from browser import attributes, chromium, render_dom, rendered
 from sweep.cli import main
 from sweep.errors import InputError
 from sweep.model import Metric, ModelBase, Param
@@ -562,6 +564,15 @@ def test_a_steady_tune_writes_a_tune_manifest_that_show_ls_and_report_read(capsy
     assert main(["show", str(out)]) == 0 and "steady" in capsys.readouterr().out
     assert main(["ls", str(tmp_path)]) == 0 and "finished (tune) 4/4 steps" in capsys.readouterr().out
     assert main(["report", str(out)]) == 0 and (out / "report.html").is_file()
+    page = (out / "report.html").read_text()
+    assert re.findall(r"<tr data-design='([^']+)'>", page) == ["tuned"] and "id='designs-data'" in page
+    if chromium() is not None:      # without Chromium the page's HTML is tested alone
+        dom = render_dom(out / "report.html", tmp_path / "profile")
+        drawn, total = rendered(dom)
+        assert drawn == total == 1 + len(m["figures"])          # the design figure and every PNG
+        assert re.findall(r'<tr data-design="([^"]+)">', dom) == ["tuned"]
+        (fig,) = attributes(dom, "data-plot")
+        assert fig["data-drawn"] == 1 and fig["data-traces"] == 1 and fig["data-condition"] == "mean"
 
 
 def test_a_tune_manifest_is_read_against_the_tune_schema(tuned):

@@ -28,6 +28,7 @@ solver_iterations = 1
 ls_iterations = 1
 flight_speed = 2.0
 profile_duration_s = 0.6
+gust_duration_s = 0.4
 [tune]
 objective = "steady"
 channels = ["pitch_deg"]
@@ -39,6 +40,8 @@ steps = 1
 n = 2
 [tune.batch.ranges]
 wind_speed = [-3.0, -1.0]
+gust_amplitude_m_per_s = [-1.5, -0.5]
+gust_onset_s = [0.2, 0.5]
 [tune.params]
 speed_profile = { init = [-2.0, -1.0, -0.5], low = -5.0, high = 5.0 }
 """
@@ -54,19 +57,36 @@ def objective():
 
 
 def test_gradient_matches_central_differences_on_the_knots(objective):
+    """Over a batch of headwinds with a 1-cosine gust each; the batch (its gusts) is an argument of the
+    programs: zero gust amplitudes make the onsets irrelevant, bit for bit (no gust), and the drawn gusts
+    move the loss."""
     import jax
     import jax.numpy as jnp
 
+    from sweep.tune.steady import Key
+
     spec, obj = objective
     u = jnp.asarray(spec.init, jnp.float32) + jnp.asarray([0.3, -0.2, 0.1], jnp.float32)
-    loss, g = jax.jit(jax.value_and_grad(obj.loss))(u)
+    inputs = obj.inputs
+    loss, g = jax.jit(jax.value_and_grad(obj.loss))(u, inputs)
     f = jax.jit(obj.loss)
     h = 0.02
-    fd = np.array([(float(f(u.at[i].add(h))) - float(f(u.at[i].add(-h)))) / (2 * h) for i in range(3)])
+    fd = np.array([(float(f(u.at[i].add(h), inputs)) - float(f(u.at[i].add(-h), inputs))) / (2 * h)
+                   for i in range(3)])
     g = np.asarray(g)
     assert np.isfinite(float(loss)) and np.all(np.isfinite(g))
     assert np.abs(g).max() > 1e-3                      # the knots move the loss
     np.testing.assert_allclose(g, fd, rtol=0.05, atol=0.02 * np.abs(fd).max())
+
+    batch = inputs.data["batch"]
+    amp, onset = Key("gust_amplitude_m_per_s"), Key("gust_onset_s")
+
+    def with_batch(values):
+        return inputs._replace(data={**inputs.data, "batch": {**batch, **values}})
+
+    calm = float(f(u, with_batch({amp: jnp.zeros_like(batch[amp])})))
+    calm_moved = float(f(u, with_batch({amp: jnp.zeros_like(batch[amp]), onset: batch[onset] + 0.3})))
+    assert calm_moved == calm and abs(float(loss) - calm) > 1e-3 * abs(calm)
 
 
 def test_design_metrics_of_a_known_trace():
@@ -93,8 +113,13 @@ def test_design_metrics_of_a_known_trace():
     (("wind_speed = [-3.0, -1.0]", '"schedule[0][5]" = [0.0, 1.0]'), "shape"),
     (("wind_speed = [-3.0, -1.0]", '"speed_profile[0]" = [0.0, 1.0]'), "both tuned and sampled"),
     (("wind_speed = [-3.0, -1.0]", "wind_speed = [-300.0, -1.0]"), "wind_speed"),
+    (("gust_onset_s = [0.2, 0.5]", "gust_onset_s = [-0.2, 0.5]"), r"gust_onset_s = -0\.2: .*\[0\.0, 100000\.0\]"),
+    (("gust_duration_s = 0.4\n", "gust_duration_s = 0.0\n"), r"\[fixed\]: gust_duration_s = 0\.0: .*\(0\.0, 10000\.0\]"),
+    (("gust_amplitude_m_per_s = [-1.5, -0.5]", "gust_amplitude_m_per_s = [-80.0, -0.5]"),
+     r"gust_amplitude_m_per_s = -80\.0: .*\[-50\.0, 50\.0\]"),
     (('channels = ["pitch_deg"]\n', 'channels = ["pitch_deg"]\nbaselines = ["zvdd"]\n'), "zvdd"),
-    (("[tune.batch]\nn = 2\n[tune.batch.ranges]\nwind_speed = [-3.0, -1.0]\n", ""), r"needs a \[tune.batch\]"),
+    (("[tune.batch]\nn = 2\n[tune.batch.ranges]\nwind_speed = [-3.0, -1.0]\ngust_amplitude_m_per_s = [-1.5, -0.5]\n"
+      "gust_onset_s = [0.2, 0.5]\n", ""), r"needs a \[tune.batch\]"),
 ])
 def test_bad_steady_input(change, message):
     text = TINY.replace('overshoot_weight = 0.5\n', 'overshoot_weight = 0.5\nrobust = "mean"\n')
@@ -110,11 +135,15 @@ def test_steady_keys_belong_to_the_steady_objective():
 
 
 def test_batch_elements_and_seeds():
+    """Every element of the batch has its own wind, gust amplitude and gust onset; the same seed draws the
+    same batch, another seed another."""
     text = TINY.replace("wind_speed = [-3.0, -1.0]", 'wind_speed = [-3.0, -1.0]\n"schedule[0][2]" = [-1.0, 0.0]')
-    spec = parse_tune(parse_study(text))
+    spec = parse_tune(parse_study(text.replace("[tune.batch]\nn = 2\n", "[tune.batch]\nn = 8\n")))
     batch = spec.extra.batch
     a, b = batch.draw(), batch.draw(1)
-    assert [str(k) for k in a] == ["wind_speed", "schedule[0][2]"]
+    assert [str(k) for k in a] == ["wind_speed", "schedule[0][2]", "gust_amplitude_m_per_s", "gust_onset_s"]
+    for k in a:                                      # a different value at every element
+        assert len(np.unique(a[k])) == 8
     for k in a:
         lo, hi = batch.ranges[k]
         assert np.all((a[k] >= lo) & (a[k] <= hi)) and not np.array_equal(a[k], b[k])
@@ -126,11 +155,12 @@ def test_batch_elements_and_seeds():
 
     from sweep.tune.steady import batched_traced
 
-    assert len(jax.tree.leaves(a)) == 2              # a dict of two ranges flattens (its keys are ordered)
-    base = {"wind_speed": jnp.float32(0.0), "schedule": jnp.zeros((1, 3), jnp.float32)}
+    assert len(jax.tree.leaves(a)) == 4              # a dict of ranges flattens (its keys are ordered)
+    base = {"wind_speed": jnp.float32(0.0), "schedule": jnp.zeros((1, 3), jnp.float32),
+            "gust_amplitude_m_per_s": jnp.float32(0.0), "gust_onset_s": jnp.float32(0.0)}
     tr = batched_traced(base, a)
     np.testing.assert_allclose(np.asarray(tr["schedule"][:, 0, 2]), a[next(k for k in a if k.index)], rtol=1e-6)
-    assert tr["schedule"].shape == (2, 1, 3) and np.all(np.asarray(tr["schedule"][:, 0, :2]) == 0)
+    assert tr["schedule"].shape == (8, 1, 3) and np.all(np.asarray(tr["schedule"][:, 0, :2]) == 0)
 
 
 @pytest.mark.slow

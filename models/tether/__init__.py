@@ -24,7 +24,7 @@ TRACES = (
     Metric("yaw_deg", "deg", "antenna yaw (ZYX, about z)"),
     Metric("attach_speed_m_s", "m/s", "attachment-point (drone) velocity along x"),
     Metric("flight_ref_m_s", "m/s", "reference flight speed of the PID loop (flight_speed + schedule + speed profile)"),
-    Metric("wind_m_s", "m/s", "wind: air velocity along +x (wind_speed + schedule)"),
+    Metric("wind_m_s", "m/s", "wind: air velocity along +x (wind_speed + schedule + gust)"),
     Metric("offset_x_m", "m", "antenna centre x minus attachment x"),
     Metric("offset_y_m", "m", "antenna centre y minus attachment y"),
     Metric("tension_n", "N", "magnitude of the force of the attachment on the tether (momentum balance)"),
@@ -129,6 +129,11 @@ PARAMS = (
       high=1.0),
     P("wind_speed", "m/s", 0.0, "air velocity along +x (a headwind for forward flight is negative)",
       low=-100.0, high=100.0),
+    P("gust_amplitude_m_per_s", "m/s", 0.0, "peak of the 1-cosine gust added to the wind along +x (README, "
+      "'Gust'; 0: no gust)", low=-50.0, high=50.0),
+    P("gust_onset_s", "s", 0.0, "time at which the gust starts", low=0.0, high=1e5),
+    P("gust_duration_s", "s", 1.0, "length of the gust in time (the peak at gust_onset_s + gust_duration_s / 2)",
+      low=0.0, low_open=True, high=1e4),
     P("flight_speed", "m/s", 0.0, "reference attachment velocity along +x", low=-100.0, high=100.0),
     P("schedule", "-", [[0.0, 0.0, 0.0]], "rows [t_s, flight_speed, wind_speed], sorted in t; piecewise-constant "
       "offsets ADDED to flight_speed and wind_speed from t_s on (zero before the first row)", kind="array"),

@@ -1,8 +1,8 @@
 """The rollout: one pure function of the traced parameters (nested lax.scan over mjx.step).
 
 Per MuJoCo step (dt_s):
-  inputs   piecewise-constant schedule and the speed profile (profile.py) -> reference flight speed v_ref(t)
-           and wind w(t) (air velocity, +x)
+  inputs   piecewise-constant schedule and the speed profile (profile.py) -> reference flight speed v_ref(t),
+           schedule and the 1-cosine gust (gust.py) -> wind w(t) (air velocity, +x)
   aero     drag on every link, the ring and the fin from the state left by the previous step (d.xipos, d.xmat,
            d.cvel of the state at the start of that step, i.e. explicit forces lagged by one step), written to
            d.xfrc_applied (force at the body COM + torque)
@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from . import aero, backend, profile
+from . import aero, backend, gust, profile
 from .build import G, Built
 from .metrics import RAD2DEG, final_mean, overshoot, settling_time, zyx_angles_deg
 from .options import AntennaDrag, Backend, DragModel, MatmulPrecision
@@ -113,13 +113,16 @@ def _quat_zyx(yaw, pitch, roll):
 
 def inputs(t, p):
     """(reference flight speed, wind) at time t: flight_speed / wind_speed plus the schedule row in force,
-    the reference plus the speed profile's offset (profile.py; 0 from profile_duration_s on)."""
+    the reference plus the speed profile's offset (profile.py; 0 from profile_duration_s on), the wind plus
+    the gust (gust.py; 0 outside [gust_onset_s, gust_onset_s + gust_duration_s])."""
     s = p["schedule"]
     k = jnp.sum(t >= s[:, 0]) - 1
     row = s[jnp.maximum(k, 0)]
     on = k >= 0
     shaped = profile.offset(t, p["speed_profile"], p["profile_duration_s"], jnp)
-    return p["flight_speed"] + jnp.where(on, row[1], 0.0) + shaped, p["wind_speed"] + jnp.where(on, row[2], 0.0)
+    gusted = gust.speed(t, p["gust_amplitude_m_per_s"], p["gust_onset_s"], p["gust_duration_s"], jnp)
+    return (p["flight_speed"] + jnp.where(on, row[1], 0.0) + shaped,
+            p["wind_speed"] + jnp.where(on, row[2], 0.0) + gusted)
 
 
 def com_vel(tab: Tables, d):

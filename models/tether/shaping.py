@@ -3,7 +3,7 @@ ramp over profile_duration_s, and the ZV and ZVD input shapers (Singer and Seeri
 frequency and damping of a free swing of the same model.
 
 Free swing: the configuration released from its initial tilt, hovering (flight_speed 0) in the air flow it
-meets in steady flight (wind_speed - flight_speed: only the relative air velocity enters the drag), recorded
+meets in steady flight (wind_speed - flight_speed: only the relative air velocity enters the drag; no gust), recorded
 over its duration. The channel's deviation from its final value gives the damped period Td (the median
 time between every other zero crossing) and the damping ratio from the logarithmic decrement of successive half-cycle
 peaks, ln(a_k / a_{k+1}) = zeta pi / sqrt(1 - zeta^2) (a least-squares line through ln a_k).
@@ -109,7 +109,8 @@ def designs(names, traced: Mapping[str, np.ndarray], simulate: Callable[[dict], 
     if {"zv", "zvd"} & set(names):
         free = {**traced, "flight_speed": np.asarray(0.0, traced["flight_speed"].dtype),
                 "wind_speed": np.asarray(traced["wind_speed"] - v, traced["wind_speed"].dtype),
-                "speed_profile": flat, "schedule": zeros}
+                "speed_profile": flat, "schedule": zeros,
+                "gust_amplitude_m_per_s": np.zeros_like(traced["gust_amplitude_m_per_s"])}
         tr = simulate(free)
         try:
             swing = free_swing(tr["t_s"], tr[channel])

@@ -6,6 +6,11 @@ that runs the tuned design forward through `sweep run` (forward.toml).
                     swing, overshoot and settling time (mean and worst over the batch), unsettled conditions
     steady.json     the table, the baselines' measurements (the tether's free swing), the tuned loss at the
                     batch of the run's seed and of the next SEED_CHECKS seeds
+    steady_traces.parquet
+                    every design's traces over the batch and at the nominal condition, long format: design,
+                    condition ("nominal", "c000" ...), sample, the time channel, the objective's channels and
+                    the model's input channels where it has them (INPUT_CHANNELS: the tether's reference speed
+                    and wind); the report's design figure is drawn from it
     forward.toml    [fixed] = the study's fixed values and the tuned ones, [[cases]] = the batch's conditions
 """
 from __future__ import annotations
@@ -17,13 +22,16 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-from ..store import atomic_write_bytes
+from ..store import atomic_write_bytes, atomic_write_parquet
 from ..study import Study
 from .objective import Objective
+from .output import write_json
 from .spec import TuneSpec
-from .steady import Key, batched_traced, condition_loss, design_metrics, design_row, reduce
+from .steady import SETTLE_BAND, Key, batched_traced, condition_loss, design_metrics, design_row, reduce
 
 SEED_CHECKS = 3
+INPUT_CHANNELS = ("flight_ref_m_s", "wind_m_s")   # stored beside the objective's channels where the model has them
+TRACES = "steady_traces.parquet"
 
 
 def nominal(traced: Mapping, ranges: Mapping[Key, tuple[float, float]]) -> dict:
@@ -106,9 +114,26 @@ def design_figure(path: Path, nominal_traces: Mapping[str, dict], channel: str, 
     plt.close(fig)
 
 
+def condition_label(i: int) -> str:
+    return f"c{i:03d}"
+
+
+def traces_table(over_batch: Mapping[str, dict], at_nominal: Mapping[str, dict], names) -> pd.DataFrame:
+    """Long table of each design's traces (the channels `names`) at the nominal condition and at each
+    condition of the batch ([n, T] arrays)."""
+    parts = []
+    for label, batch in over_batch.items():
+        n, n_t = np.shape(batch[names[0]])
+        for cond, tr in [("nominal", at_nominal[label]),
+                         *((condition_label(i), {c: batch[c][i] for c in names}) for i in range(n))]:
+            parts.append(pd.DataFrame({"design": label, "condition": cond, "sample": np.arange(n_t),
+                                       **{c: np.asarray(tr[c], float) for c in names}}))
+    return pd.concat(parts, ignore_index=True)
+
+
 def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best_p: np.ndarray) -> pd.DataFrame:
     """Evaluate the tuned design and the baselines over the batch; write steady.csv, steady.json,
-    figures/steady.png and forward.toml. Returns the table."""
+    steady_traces.parquet, figures/steady.png and forward.toml. Returns the table."""
     import jax
     import jax.numpy as jnp
 
@@ -128,12 +153,13 @@ def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best
                                                    lambda tr: host(one(tr)), spec.channels[0])
     designs = {**{k: {**start, **v} for k, v in designs.items()}, "tuned": tuned}
     unit = next((m.unit for m in study.model.traces if m.name == spec.channels[0]), "")
-    rows, at_nominal = [], {}
+    rows, at_nominal, batch_traces = [], {}, {}
     for label, traced in designs.items():
         tr = host(over_batch(traced, steady.batch.draw()))
         row = design_row(label, design_metrics(tr, spec.channels, time, steady.after_s, steady.overshoot_weight),
                          steady.robust, unit.replace("/", "_") or "unit")
         rows.append(row)
+        batch_traces[label] = tr
         at_nominal[label] = host(one(nominal(traced, steady.batch.ranges)))
     table = pd.DataFrame(rows)
     seeds = {}
@@ -146,8 +172,16 @@ def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best
     atomic_write_bytes(out / "steady.csv", table.to_csv(index=False).encode())
     record = {"designs": json.loads(table.to_json(orient="records")), "baselines": info,
               "loss_by_batch_seed": seeds, "robust": steady.robust, "steady_after_s": steady.after_s,
-              "batch": {str(k): list(v) for k, v in steady.batch.ranges.items()}, "n": steady.batch.n}
-    atomic_write_bytes(out / "steady.json", json.dumps(record, indent=1).encode())
+              "batch": {str(k): list(v) for k, v in steady.batch.ranges.items()}, "n": steady.batch.n,
+              "seed": steady.batch.seed,
+              "batch_units": {str(k): study.model.param(k.param).unit for k in steady.batch.ranges},
+              "channel": spec.channels[0], "unit": unit, "settle_band": SETTLE_BAND,
+              "nominal": {str(k): 0.5 * (lo + hi) for k, (lo, hi) in steady.batch.ranges.items()},
+              "conditions": {condition_label(i): {str(k): float(v[i]) for k, v in steady.batch.draw().items()}
+                             for i in range(steady.batch.n)}}
+    write_json(out / "steady.json", record)     # strict JSON: a non-finite number is written as a string
+    stored = list(dict.fromkeys([time, *spec.channels, *(c for c in INPUT_CHANNELS if c in at_nominal["tuned"])]))
+    atomic_write_parquet(out / TRACES, traces_table(batch_traces, at_nominal, stored))
     (out / "figures").mkdir(exist_ok=True)
     design_figure(out / "figures" / "steady.png", at_nominal, spec.channels[0], time, steady.after_s)
     best_values = {name: tuned[name] for name, _ in (spec.element_of(i) for i in range(len(spec.names)))}

@@ -1,6 +1,8 @@
 """`sweep report` of a tune output: one self-contained HTML page (figures embedded as PNG) with the result,
-the loss history, the parameter path and the fit (figures redrawn from the stored history and traces), the
-restarts, the timing, the best steps and the provenance (versions, device, commit, the study as run)."""
+the loss history, the parameter path and the fit (figures redrawn from the stored history and traces), for
+the steady objective its designs over the batch (a table and an interactive plotly.js figure, embedded:
+sweep/tune/report_designs.py), the restarts, the timing, the best steps and the provenance (versions,
+device, commit, the study as run)."""
 from __future__ import annotations
 
 import base64
@@ -13,18 +15,24 @@ import pandas as pd
 
 from ..store import atomic_write_bytes
 from . import output
-from .figure import tune_figures
+from ..report import plotly_js
+from .figure import loss_unit, tune_figures
+from .report_designs import design_section, has_designs
 from .summary import open_tune, params_frame, restarts_frame, result_text, state_text, timing_text
 
 CSS = """body{font-family:system-ui,sans-serif;margin:1.5em;max-width:1200px;color:#222}
 h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;margin-top:1.6em}
 table{border-collapse:collapse;font-size:.85em}td,th{border:1px solid #ddd;padding:2px 6px;text-align:right}
-th{background:#f4f4f4}.figs{display:flex;flex-wrap:wrap;gap:8px}.fig{border:1px solid #eee;padding:4px}
+th{background:#f4f4f4}td.never{text-align:center;color:#a33}.figctl{margin:.6em 0}.figs{display:flex;flex-wrap:wrap;gap:8px}.fig{border:1px solid #eee;padding:4px}
 .fig img{max-width:600px}.muted{color:#777}pre{background:#f7f7f7;padding:8px;overflow:auto;font-size:.8em}"""
 # records on <body> how many figures decoded, as the sweep report does (data-figures-rendered="drawn/total")
-DRAW_JS = """window.addEventListener('load',function(){var im=document.querySelectorAll('img'),ok=0;
-for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)ok++;}
-document.body.setAttribute('data-figures-rendered',ok+'/'+im.length);});"""
+# (images decoded, plotly figures drawn: their element's data-drawn, set once plotly drew it)
+DRAW_JS = """window.tuneFiguresCounted=function(){var im=document.querySelectorAll('img'),
+pl=document.querySelectorAll('[data-plot]'),ok=0,i;
+for(i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)ok++;}
+for(i=0;i<pl.length;i++){if(pl[i].getAttribute('data-drawn')==='1')ok++;}
+document.body.setAttribute('data-figures-rendered',ok+'/'+(im.length+pl.length));};
+window.addEventListener('load',window.tuneFiguresCounted);"""
 FIGURE_TITLES = {"loss.png": "Loss over steps", "path.png": "Parameter path", "fit.png": "The fit"}
 
 
@@ -49,6 +57,11 @@ def build_tune_html(out: Path, manifest: dict, hist: pd.DataFrame, figures: list
                  f"{t['learning_rate']:g}, {int(t['steps']) + 1} steps x {t['restarts']} restarts; "
                  f"{_e(state_text(m))}.</p>")
     parts.append(f"<h2>Result</h2><p id='result'>{_e(result_text(m))}</p>" + _table(params_frame(m), "params"))
+    scripts = []
+    if has_designs(out, m):
+        section, script = design_section(out, m, loss_unit(m))
+        parts.append(section)
+        scripts = [f"<script>{plotly_js()}</script>", script]   # plotly.js before the figure's script
     if figures:
         parts.append("<h2>Figures</h2><div class='figs'>")
         for name in figures:
@@ -72,7 +85,7 @@ def build_tune_html(out: Path, manifest: dict, hist: pd.DataFrame, figures: list
         f"<tr><th style='text-align:left'>{_e(k)}</th><td style='text-align:left'>{_e(v)}</td></tr>"
         for k, v in prov) + "</table>")
     parts.append(f"<details><summary>study file as run</summary><pre>{_e(study.get('text', ''))}</pre></details>")
-    parts.append("</body></html>")
+    parts += [*scripts, "</body></html>"]
     return "\n".join(parts)
 
 

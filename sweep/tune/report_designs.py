@@ -1,0 +1,208 @@
+"""The steady objective's section of the tune report: the design table and an interactive figure, read from
+the tune output's steady.csv, steady.json and steady_traces.parquet (sweep/tune/designs.py).
+
+Table: one row per design (the model's baselines, then the tuned one): the objective's loss over the batch
+(its reduction, mean or worst), and the mean and worst over the batch of the overshoot, the settling time and
+the residual swing of the first channel, with their units; a design that does not settle in some conditions
+says so in place of its settling times (they are NaN then: no number stands for "never").
+
+Figure (plotly.js, drawn in the browser, offline): the channel over time of every design at one condition of
+the batch, at the nominal one (the middle of every range) or the batch's mean; below, the reference speed
+of each design (its speed profile) and the condition's wind, where the model records them. A sample that is
+not finite is drawn as a gap (JSON has no inf or NaN) and counted under the figure. The figure's element
+records what it drew (data-drawn, data-traces, data-condition, data-non-finite) for the page's tests.
+"""
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..report import _script_json as script_json
+from .designs import INPUT_CHANNELS, TRACES
+from .output import from_json_safe
+
+MEAN = "mean"          # the figure's key of the batch mean
+DIGITS = 6             # significant digits of the figure's numbers
+MEASURES = (("overshoot", "overshoot"), ("settling_time", "settling time"), ("residual_swing", "residual swing"))
+
+DESIGNS_JS = r"""
+(function(){
+'use strict';
+var el=document.getElementById('designs-figure');if(!el||typeof Plotly==='undefined')return;
+var D=JSON.parse(document.getElementById('designs-data').textContent);
+var sel=document.getElementById('designs-condition'),chSel=document.getElementById('designs-channel');
+var PAL=['#1f77b4','#d62728','#2ca02c','#ff7f0e','#9467bd','#8c564b','#e377c2','#7f7f7f'];
+function colour(d,i){return d==='tuned'?'#000000':PAL[i%PAL.length];}
+function bad(ys){var n=0;for(var i=0;i<ys.length;i++)if(ys[i]===null)n++;return n;}
+function draw(){
+  var cond=sel.value,ch=chSel?chSel.value:D.channels[0],tr=[],nonFinite=0,rows=D.ref||D.wind?(D.ref&&D.wind?3:2):1;
+  var h=rows===1?[0,1]:rows===2?[[0.42,1],[0,0.34]]:[[0.5,1],[0.24,0.44],[0,0.18]];
+  D.designs.forEach(function(d,i){
+    var c=D.traces[d][cond],line={color:colour(d,i),width:d==='tuned'?3:1.5};
+    nonFinite+=bad(c[ch]);
+    tr.push({type:'scatter',mode:'lines',x:D.t,y:c[ch],name:d,legendgroup:d,line:line,xaxis:'x',yaxis:'y'});
+    if(D.ref){nonFinite+=bad(c[D.ref]);
+      tr.push({type:'scatter',mode:'lines',x:D.t,y:c[D.ref],name:d,legendgroup:d,showlegend:false,line:line,
+               xaxis:'x',yaxis:'y2'});}
+  });
+  if(D.wind){var w=D.traces[D.designs[0]][cond][D.wind];nonFinite+=bad(w);
+    tr.push({type:'scatter',mode:'lines',x:D.t,y:w,name:'wind',line:{color:'#777777',width:1.5},xaxis:'x',
+             yaxis:D.ref?'y3':'y2'});}
+  var layout={height:rows===1?420:620,margin:{l:70,r:20,t:30,b:50},legend:{orientation:'h',y:1.08},
+    xaxis:{title:{text:D.time_label},anchor:rows===1?'y':(D.ref&&D.wind?'y3':'y2'),exponentformat:'none'},
+    yaxis:{title:{text:D.labels[ch]},domain:rows===1?[0,1]:h[0],exponentformat:'none'},
+    shapes:[{type:'line',xref:'x',yref:'paper',x0:D.after_s,x1:D.after_s,y0:0,y1:1,
+             line:{color:'#999999',width:1,dash:'dot'}}]};
+  if(D.ref)layout.yaxis2={title:{text:D.labels[D.ref]},domain:h[1],anchor:'x',exponentformat:'none'};
+  if(D.wind){var k=D.ref?'yaxis3':'yaxis2';layout[k]={title:{text:D.labels[D.wind]},domain:D.ref?h[2]:h[1],
+             anchor:'x',exponentformat:'none'};}
+  var note=document.getElementById('designs-note');
+  note.textContent=nonFinite?nonFinite+' samples not finite: not drawn (gaps in the lines)':'';
+  Plotly.react(el,tr,layout,{displaylogo:false,responsive:true}).then(function(){
+    el.setAttribute('data-drawn','1');el.setAttribute('data-traces',String(tr.length));
+    el.setAttribute('data-condition',cond);el.setAttribute('data-channel',ch);
+    el.setAttribute('data-non-finite',String(nonFinite));
+    if(window.tuneFiguresCounted)window.tuneFiguresCounted();});
+}
+sel.addEventListener('change',draw);if(chSel)chSel.addEventListener('change',draw);draw();
+})();
+"""
+
+
+def _e(x) -> str:
+    return html.escape(str(x))
+
+
+def has_designs(out: Path, manifest: dict) -> bool:
+    return all(f in manifest.get("files", {}) and (Path(out) / f).is_file()
+               for f in ("steady.csv", "steady.json", TRACES))
+
+
+def _num(x) -> str:
+    return f"{x:.4g}" if np.isfinite(x) else "not finite"
+
+
+def _column(table: pd.DataFrame, measure: str, stat: str) -> str:
+    """The table's column of a measure (its name carries the channel's unit: overshoot_deg_mean)."""
+    name = "settling_time_s" if measure == "settling_time" else next(
+        c[: -len(stat) - 1] for c in table.columns if c.startswith(measure + "_") and c.endswith("_" + stat))
+    return f"{name}_{stat}"
+
+
+def design_table(table: pd.DataFrame, record: dict, loss_unit: str) -> str:
+    """The design table (HTML), one <tr data-design=...> per design."""
+    unit, n = record.get("unit", ""), int(record.get("n", 0))
+    units = {"overshoot": unit, "settling_time": "s", "residual_swing": unit}
+    head1 = (f"<tr><th rowspan='2'>design</th><th rowspan='2'>loss ({_e(record.get('robust', 'mean'))})"
+             f"{' [' + _e(loss_unit) + ']' if loss_unit else ''}</th>" +
+             "".join(f"<th colspan='2'>{_e(label)} [{_e(units[m])}]</th>" for m, label in MEASURES) + "</tr>")
+    head2 = "<tr>" + "<th>mean</th><th>worst</th>" * len(MEASURES) + "</tr>"
+    rows = []
+    for _, r in table.iterrows():
+        cells = [f"<td style='text-align:left'>{_e(r['design'])}</td>", f"<td>{_num(float(r['loss']))}</td>"]
+        for m, _ in MEASURES:
+            if m == "settling_time" and int(r.get("unsettled", 0)) > 0:
+                cells.append(f"<td colspan='2' class='never'>never settles in {int(r['unsettled'])} of {n} "
+                             f"conditions</td>")
+                continue
+            cells += [f"<td>{_num(float(r[_column(table, m, s)]))}</td>" for s in ("mean", "worst")]
+        rows.append(f"<tr data-design='{_e(r['design'])}'>" + "".join(cells) + "</tr>")
+    return f"<table id='designs'><thead>{head1}{head2}</thead><tbody>{''.join(rows)}</tbody></table>"
+
+
+def _series(values: np.ndarray) -> tuple[list, int]:
+    """(a JSON list with None for every non-finite value, how many there were)."""
+    v = np.asarray(values, float)
+    ok = np.isfinite(v)
+    return [float(f"{x:.{DIGITS}g}") if f else None for x, f in zip(v, ok)], int((~ok).sum())
+
+
+def _condition_text(values: dict, units: dict) -> str:
+    def one(k, v):
+        u = units.get(k, "")
+        return f"{k} = {v:.3g}{' ' + u if u and u != '-' else ''}"
+
+    return ", ".join(one(k, v) for k, v in values.items())
+
+
+def figure_data(traces: pd.DataFrame, record: dict, channels: list[str], time: str, labels: dict) -> dict:
+    """The figure's data: per design and condition (the batch mean included) the time series of the channels
+    and the input channels."""
+    names = [c for c in (*channels, *INPUT_CHANNELS) if c in traces.columns]
+    designs = list(dict.fromkeys(traces["design"]))
+    out = {d: {} for d in designs}
+    t = None
+    non_finite = 0
+    for d in designs:
+        g = traces[traces["design"] == d]
+        series = {cond: {c: gc.sort_values("sample")[c].to_numpy(float) for c in (time, *names)}
+                  for cond, gc in g.groupby("condition", sort=True)}
+        batch = [v for cond, v in series.items() if cond != "nominal"]
+        # the batch mean; a condition that is not finite at a sample makes the mean not finite there
+        series[MEAN] = {c: np.mean([v[c] for v in batch], axis=0) for c in (time, *names)}
+        for cond, v in series.items():
+            if t is None:
+                t = _series(v[time])[0]
+            out[d][cond] = {}
+            for c in names:
+                out[d][cond][c], bad = _series(v[c])
+                non_finite += bad
+    return {"t": t, "designs": designs, "traces": out, "channels": [c for c in channels if c in traces.columns],
+            "ref": INPUT_CHANNELS[0] if INPUT_CHANNELS[0] in names else None,
+            "wind": INPUT_CHANNELS[1] if INPUT_CHANNELS[1] in names else None,
+            "after_s": float(record.get("steady_after_s", 0.0)), "labels": labels,
+            "time_label": labels.get(time, time), "non_finite": non_finite}
+
+
+def _label(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit and unit != "-" else name
+
+
+def design_section(out: Path, manifest: dict, loss_unit: str = "") -> tuple[str, str]:
+    """(the section's HTML, its data and drawing scripts; plotly.js comes before them on the page)."""
+    out = Path(out)
+    table = pd.read_csv(out / "steady.csv")
+    record = from_json_safe(json.loads((out / "steady.json").read_text()))
+    traces = pd.read_parquet(out / TRACES)
+    t = manifest["tune"]
+    units = dict(t.get("units", {}))
+    batch_units = record.get("batch_units", {})
+    channels = list(t["channels"])
+    time = next(c for c in traces.columns if c not in ("design", "condition", "sample", *channels,
+                                                       *INPUT_CHANNELS))
+    labels = {c: _label(c, units.get(c, "")) for c in (*channels, time)}
+    labels.update({INPUT_CHANNELS[0]: "reference speed [m/s]", INPUT_CHANNELS[1]: "wind [m/s]"})
+    data = figure_data(traces, record, channels, time, labels)
+    batch_text = "; ".join(f"{_label(k, batch_units.get(k, ''))} in [{lo:g}, {hi:g}]"
+                           for k, (lo, hi) in record.get("batch", {}).items())
+    options = [(MEAN, f"batch mean ({record.get('n')} conditions)"),
+               ("nominal", "nominal: " + _condition_text(record.get("nominal", {}), batch_units))]
+    options += [(k, f"{k}: {_condition_text(v, batch_units)}") for k, v in (record.get("conditions") or {}).items()]
+    options = [(k, v) for k, v in options if k in data["traces"][data["designs"][0]]]
+    chooser = "<label>condition <select id='designs-condition'>" + "".join(
+        f"<option value='{_e(k)}'>{_e(v)}</option>" for k, v in options) + "</select></label>"
+    if len(data["channels"]) > 1:
+        chooser += " <label>channel <select id='designs-channel'>" + "".join(
+            f"<option value='{_e(c)}'>{_e(c)}</option>" for c in data["channels"]) + "</select></label>"
+    band = record.get("settle_band")
+    html_ = [
+        "<h2>Designs over the batch of conditions</h2>",
+        f"<p id='designs-about'>Each design run over the {record.get('n')} conditions of the objective's batch "
+        f"({_e(batch_text)}; seed {_e(record.get('seed'))}). Measures of "
+        f"{_e(record.get('channel', channels[0]))} after steady_after_s = {record.get('steady_after_s'):g} s, "
+        f"from its steady value (the mean of its last 20 % of samples): overshoot = largest deviation, residual "
+        f"swing = RMS deviation; settling time = the time (from t = 0) from which it stays within {band:g} "
+        f"{_e(record.get('unit', ''))} of it. Mean and worst over the batch; the figure below shows one condition "
+        f"or the batch's mean, the dotted line at steady_after_s.</p>" if band is not None else "",
+        design_table(table, record, loss_unit),
+        f"<div class='figctl'>{chooser}</div>",
+        "<div id='designs-figure' data-plot='designs' style='width:100%;min-height:420px'></div>",
+        "<div id='designs-note' class='muted'></div>",
+    ]
+    scripts = [f"<script type='application/json' id='designs-data'>{script_json(data)}</script>",
+               f"<script>{DESIGNS_JS}</script>"]
+    return "\n".join(h for h in html_ if h), "\n".join(scripts)
