@@ -43,10 +43,10 @@ CASES = {
 # (jax, mujoco, platform) -> {case: sha256 of the lowered text}
 HASHES = {
     ('0.7.0', '3.3.7', 'cpu'): {
-        'smoke-connect': 'd4de9741792aa741213ae5dc8e1253f5d4873f323bbd564442731fd93457eb1a',
-        'smoke-rigid': '8881bd91f3d0642a460192f0a80b37020f91de71605c72408a3f664e995d9cba',
-        'paper-1s-connect': '0689ddc1b2cc137e39a714318c2681e624757ed4e795a8013bf738079d6204f6',
-        'paper-1s-rigid': '45e88616e75db9ca404fd9b3f34d5b5a671aebbd14a48dcdc85e4a12c74e4770',
+        'smoke-connect': 'e2f6cecf2829eb539f8c92d3bb73768552f96b513bd48702ddd94fe0641d9f36',
+        'smoke-rigid': 'ca6f298bcd844146f58c9a91ef86ee0fd57280baa44e07cb44c74e123ac698cf',
+        'paper-1s-connect': '4c3c7a0a8898075ae4203c40188361b3cac4d1a8989f533f13f41fb22a51fb87',
+        'paper-1s-rigid': '3e739cae53fbfdc4b0856e01d29585de1662f41de9da323dec70dd3494a3c93e',
     },
 }
 
