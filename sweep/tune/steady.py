@@ -13,6 +13,8 @@ after a manoeuvre, robust over a batch of conditions sampled inside the objectiv
     seed = 0
     [tune.batch.ranges]         # traced parameters, or one element of an array parameter: name[i][j]
     wind_speed = [-7.0, -3.0]
+    gust_amplitude_m_per_s = [-2.0, 0.0]   # the tether's 1-cosine gust: its peak and onset per condition
+    gust_onset_s = [0.5, 3.0]
     "schedule[0][2]" = [-1.0, 0.0]
 
 Per condition c and channel y, with y_ss the mean of y over its last 20 % of samples and A the samples
