@@ -1,7 +1,9 @@
-"""The steady objective (sweep/tune/steady.py) on a tiny tether: its gradient against central finite
-differences on the speed-profile knots, the design table's measures, its bad inputs; the whole design run
-forward through `sweep run` (slow)."""
+"""The steady objective (sweep/tune/steady.py) on a tiny tether over a batch of headwinds with a 1-cosine gust
+each: its gradient against central finite differences on the speed-profile knots, the batch's draws, the
+design table's measures, its bad inputs; the whole design run forward through `sweep run` and its report
+(slow)."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -114,7 +116,8 @@ def test_design_metrics_of_a_known_trace():
     (("wind_speed = [-3.0, -1.0]", '"speed_profile[0]" = [0.0, 1.0]'), "both tuned and sampled"),
     (("wind_speed = [-3.0, -1.0]", "wind_speed = [-300.0, -1.0]"), "wind_speed"),
     (("gust_onset_s = [0.2, 0.5]", "gust_onset_s = [-0.2, 0.5]"), r"gust_onset_s = -0\.2: .*\[0\.0, 100000\.0\]"),
-    (("gust_duration_s = 0.4\n", "gust_duration_s = 0.0\n"), r"\[fixed\]: gust_duration_s = 0\.0: .*\(0\.0, 10000\.0\]"),
+    (("gust_duration_s = 0.4\n", "gust_duration_s = 0.0\n"),
+     r"\[fixed\]: gust_duration_s = 0\.0: .*\(0\.0, 10000\.0\]"),
     (("gust_amplitude_m_per_s = [-1.5, -0.5]", "gust_amplitude_m_per_s = [-80.0, -0.5]"),
      r"gust_amplitude_m_per_s = -80\.0: .*\[-50\.0, 50\.0\]"),
     (('channels = ["pitch_deg"]\n', 'channels = ["pitch_deg"]\nbaselines = ["zvdd"]\n'), "zvdd"),
@@ -184,6 +187,18 @@ def test_the_tuned_design_runs_forward_through_sweep_run_to_the_tuned_loss(tmp_p
     spec = parse_tune(load_study(path))
     got = forward_loss(sweep.load_traces(run_out), spec, "t_s")
     assert got == pytest.approx(best["best_loss"], rel=1e-4)
+    # the report of the tune: the design table's rows and the figure (pitch and speed profile per design,
+    # the condition's wind)
+    from browser import attributes, chromium, render_dom, rendered
+
+    page = (out / "report.html").read_text()
+    assert re.findall(r"<tr data-design='([^']+)'>", page) == ["step", "ramp", "tuned"]
+    if chromium() is not None:
+        dom = render_dom(out / "report.html", tmp_path / "profile")
+        drawn, total = rendered(dom)
+        assert drawn == total
+        (fig,) = attributes(dom, "data-plot")
+        assert fig["data-drawn"] == 1 and fig["data-traces"] == 2 * 3 + 1 and fig["data-non-finite"] == 0
 
 
 def test_the_manifest_of_a_vector_tune_names_its_elements_and_passes_the_tune_schema(tmp_path):

@@ -5,7 +5,8 @@ that runs the tuned design forward through `sweep run` (forward.toml).
     steady.csv      one row per design: loss (the objective's reduction) and its mean and worst, residual
                     swing, overshoot and settling time (mean and worst over the batch), unsettled conditions
     steady.json     the table, the baselines' measurements (the tether's free swing), the tuned loss at the
-                    batch of the run's seed and of the next SEED_CHECKS seeds
+                    batch of the run's seed and of the next SEED_CHECKS seeds, the batch (ranges, units, seed,
+                    each condition's values, the nominal one), the channel, its unit and the settling band
     steady_traces.parquet
                     every design's traces over the batch and at the nominal condition, long format: design,
                     condition ("nominal", "c000" ...), sample, the time channel, the objective's channels and
@@ -175,7 +176,7 @@ def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best
               "batch": {str(k): list(v) for k, v in steady.batch.ranges.items()}, "n": steady.batch.n,
               "seed": steady.batch.seed,
               "batch_units": {str(k): study.model.param(k.param).unit for k in steady.batch.ranges},
-              "channel": spec.channels[0], "unit": unit, "settle_band": SETTLE_BAND,
+              "time": time, "channel": spec.channels[0], "unit": unit, "settle_band": SETTLE_BAND,
               "nominal": {str(k): 0.5 * (lo + hi) for k, (lo, hi) in steady.batch.ranges.items()},
               "conditions": {condition_label(i): {str(k): float(v[i]) for k, v in steady.batch.draw().items()}
                              for i in range(steady.batch.n)}}

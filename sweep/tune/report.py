@@ -23,7 +23,8 @@ from .summary import open_tune, params_frame, restarts_frame, result_text, state
 CSS = """body{font-family:system-ui,sans-serif;margin:1.5em;max-width:1200px;color:#222}
 h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;margin-top:1.6em}
 table{border-collapse:collapse;font-size:.85em}td,th{border:1px solid #ddd;padding:2px 6px;text-align:right}
-th{background:#f4f4f4}td.never{text-align:center;color:#a33}.figctl{margin:.6em 0}.figs{display:flex;flex-wrap:wrap;gap:8px}.fig{border:1px solid #eee;padding:4px}
+th{background:#f4f4f4}td.never{text-align:center;color:#a33}.figctl{margin:.6em 0}
+.figs{display:flex;flex-wrap:wrap;gap:8px}.fig{border:1px solid #eee;padding:4px}
 .fig img{max-width:600px}.muted{color:#777}pre{background:#f7f7f7;padding:8px;overflow:auto;font-size:.8em}"""
 # records on <body> how many figures decoded, as the sweep report does (data-figures-rendered="drawn/total")
 # (images decoded, plotly figures drawn: their element's data-drawn, set once plotly drew it)

@@ -172,8 +172,7 @@ def design_section(out: Path, manifest: dict, loss_unit: str = "") -> tuple[str,
     units = dict(t.get("units", {}))
     batch_units = record.get("batch_units", {})
     channels = list(t["channels"])
-    time = next(c for c in traces.columns if c not in ("design", "condition", "sample", *channels,
-                                                       *INPUT_CHANNELS))
+    time = record["time"]
     labels = {c: _label(c, units.get(c, "")) for c in (*channels, time)}
     labels.update({INPUT_CHANNELS[0]: "reference speed [m/s]", INPUT_CHANNELS[1]: "wind [m/s]"})
     data = figure_data(traces, record, channels, time, labels)
