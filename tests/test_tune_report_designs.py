@@ -42,7 +42,9 @@ def steady_output(tmp_path):
     pd.DataFrame(rows).to_csv(tmp_path / "steady.csv", index=False)
     traces_table(batch, nominal, ["t_s", "pitch_deg", "flight_ref_m_s", "wind_m_s"]).to_parquet(tmp_path / TRACES)
     winds = [-6.5, -5.0, -3.5]
-    record = {"n": N, "seed": 0, "time": "t_s", "robust": "mean", "steady_after_s": 4.0, "channel": "pitch_deg", "unit": "deg",
+    record = {"n": N, "seed": 0, "time": "t_s", "command_trace": "flight_ref_m_s", "condition_trace": "wind_m_s",
+              "trace_units": {"t_s": "s", "pitch_deg": "deg", "flight_ref_m_s": "m/s", "wind_m_s": "m/s"},
+              "robust": "mean", "steady_after_s": 4.0, "channel": "pitch_deg", "unit": "deg",
               "settle_band": SETTLE_BAND, "batch": {"wind_speed": [-7.0, -3.0], "gust_amplitude_m_per_s": [-2.0, 0.0]},
               "batch_units": {"wind_speed": "m/s", "gust_amplitude_m_per_s": "m/s"},
               "nominal": {"wind_speed": -5.0, "gust_amplitude_m_per_s": -1.0},

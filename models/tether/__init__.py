@@ -270,6 +270,10 @@ class Tether(ModelBase):
         return "" if np.asarray(v, dtype=float).shape == (3,) else "ext_force_n must be [fx, fy, fz]"
 
     tune_baseline_names = ("step", "ramp", "zv", "zvd")   # shaping.NAMES, without importing it
+    # the steady objective's design outputs (sweep/tune/designs.py) store and draw, beside its channels, the
+    # trace of each design's command and the trace of the condition it meets
+    tune_command_trace = "flight_ref_m_s"
+    tune_condition_trace = "wind_m_s"
 
     def tune_baselines(self, names, traced, simulate, channel: str):
         """The baseline speed commands of the steady objective (shaping.py): ({label: traced values},

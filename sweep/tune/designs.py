@@ -10,8 +10,9 @@ that runs the tuned design forward through `sweep run` (forward.toml).
     steady_traces.parquet
                     every design's traces over the batch and at the nominal condition, long format: design,
                     condition ("nominal", "c000" ...), sample, the time channel, the objective's channels and
-                    the model's input channels where it has them (INPUT_CHANNELS: the tether's reference speed
-                    and wind); the report's design figure is drawn from it
+                    the model's command and condition traces where it names them (Model.tune_command_trace,
+                    tune_condition_trace: the tether's reference speed and wind); the report's figure of the
+                    designs is drawn from it
     forward.toml    [fixed] = the study's fixed values and the tuned ones, [[cases]] = the batch's conditions
 """
 from __future__ import annotations
@@ -31,7 +32,6 @@ from .spec import TuneSpec
 from .steady import SETTLE_BAND, Key, batched_traced, condition_loss, design_metrics, design_row, reduce
 
 SEED_CHECKS = 3
-INPUT_CHANNELS = ("flight_ref_m_s", "wind_m_s")   # stored beside the objective's channels where the model has them
 TRACES = "steady_traces.parquet"
 
 
@@ -154,6 +154,10 @@ def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best
                                                    lambda tr: host(one(tr)), spec.channels[0])
     designs = {**{k: {**start, **v} for k, v in designs.items()}, "tuned": tuned}
     unit = next((m.unit for m in study.model.traces if m.name == spec.channels[0]), "")
+    trace_units = {m.name: m.unit for m in study.model.traces}
+    inputs = {k: getattr(study.model, f"tune_{k}_trace", None) for k in ("command", "condition")}
+    inputs = {k: c if c in trace_units else None for k, c in inputs.items()}
+    stored = list(dict.fromkeys([time, *spec.channels, *(c for c in inputs.values() if c)]))
     rows, at_nominal, batch_traces = [], {}, {}
     for label, traced in designs.items():
         tr = host(over_batch(traced, steady.batch.draw()))
@@ -177,11 +181,11 @@ def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best
               "seed": steady.batch.seed,
               "batch_units": {str(k): study.model.param(k.param).unit for k in steady.batch.ranges},
               "time": time, "channel": spec.channels[0], "unit": unit, "settle_band": SETTLE_BAND,
+              **{f"{k}_trace": c for k, c in inputs.items()}, "trace_units": {c: trace_units[c] for c in stored},
               "nominal": {str(k): 0.5 * (lo + hi) for k, (lo, hi) in steady.batch.ranges.items()},
               "conditions": {condition_label(i): {str(k): float(v[i]) for k, v in steady.batch.draw().items()}
                              for i in range(steady.batch.n)}}
     write_json(out / "steady.json", record)     # strict JSON: a non-finite number is written as a string
-    stored = list(dict.fromkeys([time, *spec.channels, *(c for c in INPUT_CHANNELS if c in at_nominal["tuned"])]))
     atomic_write_parquet(out / TRACES, traces_table(batch_traces, at_nominal, stored))
     (out / "figures").mkdir(exist_ok=True)
     design_figure(out / "figures" / "steady.png", at_nominal, spec.channels[0], time, steady.after_s)

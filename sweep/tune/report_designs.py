@@ -7,8 +7,9 @@ the residual swing of the first channel, with their units; a design that does no
 says so in place of its settling times (they are NaN then: no number stands for "never").
 
 Figure (plotly.js, drawn in the browser, offline): the channel over time of every design at one condition of
-the batch, at the nominal one (the middle of every range) or the batch's mean; below, the reference speed
-of each design (its speed profile) and the condition's wind, where the model records them. A sample that is
+the batch, at the nominal one (the middle of every range) or the batch's mean; below, each design's command
+and the condition's trace where the model names them (Model.tune_command_trace, tune_condition_trace: the
+tether's reference speed, i.e. its speed profile, and its wind, the gust included). A sample that is
 not finite is drawn as a gap (JSON has no inf or NaN) and counted under the figure. The figure's element
 records what it drew (data-drawn, data-traces, data-condition, data-non-finite) for the page's tests.
 """
@@ -22,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from ..report import _script_json as script_json
-from .designs import INPUT_CHANNELS, TRACES
+from .designs import TRACES
 from .output import from_json_safe
 
 MEAN = "mean"          # the figure's key of the batch mean
@@ -39,27 +40,28 @@ var PAL=['#1f77b4','#d62728','#2ca02c','#ff7f0e','#9467bd','#8c564b','#e377c2','
 function colour(d,i){return d==='tuned'?'#000000':PAL[i%PAL.length];}
 function bad(ys){var n=0;for(var i=0;i<ys.length;i++)if(ys[i]===null)n++;return n;}
 function draw(){
-  var cond=sel.value,ch=chSel?chSel.value:D.channels[0],tr=[],nonFinite=0,rows=D.ref||D.wind?(D.ref&&D.wind?3:2):1;
+  var cond=sel.value,ch=chSel?chSel.value:D.channels[0],tr=[],nonFinite=0;
+  var rows=1+(D.command?1:0)+(D.condition?1:0);
   var h=rows===1?[0,1]:rows===2?[[0.42,1],[0,0.34]]:[[0.5,1],[0.24,0.44],[0,0.18]];
   D.designs.forEach(function(d,i){
     var c=D.traces[d][cond],line={color:colour(d,i),width:d==='tuned'?3:1.5};
     nonFinite+=bad(c[ch]);
     tr.push({type:'scatter',mode:'lines',x:D.t,y:c[ch],name:d,legendgroup:d,line:line,xaxis:'x',yaxis:'y'});
-    if(D.ref){nonFinite+=bad(c[D.ref]);
-      tr.push({type:'scatter',mode:'lines',x:D.t,y:c[D.ref],name:d,legendgroup:d,showlegend:false,line:line,
+    if(D.command){nonFinite+=bad(c[D.command]);
+      tr.push({type:'scatter',mode:'lines',x:D.t,y:c[D.command],name:d,legendgroup:d,showlegend:false,line:line,
                xaxis:'x',yaxis:'y2'});}
   });
-  if(D.wind){var w=D.traces[D.designs[0]][cond][D.wind];nonFinite+=bad(w);
-    tr.push({type:'scatter',mode:'lines',x:D.t,y:w,name:'wind',line:{color:'#777777',width:1.5},xaxis:'x',
-             yaxis:D.ref?'y3':'y2'});}
+  if(D.condition){var w=D.traces[D.designs[0]][cond][D.condition];nonFinite+=bad(w);
+    tr.push({type:'scatter',mode:'lines',x:D.t,y:w,name:D.condition,line:{color:'#777777',width:1.5},xaxis:'x',
+             yaxis:'y'+rows});}
   var layout={height:rows===1?420:620,margin:{l:70,r:20,t:30,b:50},legend:{orientation:'h',y:1.08},
-    xaxis:{title:{text:D.time_label},anchor:rows===1?'y':(D.ref&&D.wind?'y3':'y2'),exponentformat:'none'},
+    xaxis:{title:{text:D.time_label},anchor:rows===1?'y':'y'+rows,exponentformat:'none'},
     yaxis:{title:{text:D.labels[ch]},domain:rows===1?[0,1]:h[0],exponentformat:'none'},
     shapes:[{type:'line',xref:'x',yref:'paper',x0:D.after_s,x1:D.after_s,y0:0,y1:1,
              line:{color:'#999999',width:1,dash:'dot'}}]};
-  if(D.ref)layout.yaxis2={title:{text:D.labels[D.ref]},domain:h[1],anchor:'x',exponentformat:'none'};
-  if(D.wind){var k=D.ref?'yaxis3':'yaxis2';layout[k]={title:{text:D.labels[D.wind]},domain:D.ref?h[2]:h[1],
-             anchor:'x',exponentformat:'none'};}
+  if(D.command)layout.yaxis2={title:{text:D.labels[D.command]},domain:h[1],anchor:'x',exponentformat:'none'};
+  if(D.condition)layout['yaxis'+rows]={title:{text:D.labels[D.condition]},domain:h[rows-1],anchor:'x',
+                                         exponentformat:'none'};
   var note=document.getElementById('designs-note');
   note.textContent=nonFinite?nonFinite+' samples not finite: not drawn (gaps in the lines)':'';
   Plotly.react(el,tr,layout,{displaylogo:false,responsive:true}).then(function(){
@@ -130,9 +132,10 @@ def _condition_text(values: dict, units: dict) -> str:
 
 
 def figure_data(traces: pd.DataFrame, record: dict, channels: list[str], time: str, labels: dict) -> dict:
-    """The figure's data: per design and condition (the batch mean included) the time series of the channels
-    and the input channels."""
-    names = [c for c in (*channels, *INPUT_CHANNELS) if c in traces.columns]
+    """The figure's data: per design and condition (the batch mean included) the time series of the channels,
+    of the design's command and of the condition's trace (where the model names them)."""
+    command, condition = record.get("command_trace"), record.get("condition_trace")
+    names = [c for c in dict.fromkeys((*channels, command, condition)) if c and c in traces.columns]
     designs = list(dict.fromkeys(traces["design"]))
     out = {d: {} for d in designs}
     t = None
@@ -152,8 +155,8 @@ def figure_data(traces: pd.DataFrame, record: dict, channels: list[str], time: s
                 out[d][cond][c], bad = _series(v[c])
                 non_finite += bad
     return {"t": t, "designs": designs, "traces": out, "channels": [c for c in channels if c in traces.columns],
-            "ref": INPUT_CHANNELS[0] if INPUT_CHANNELS[0] in names else None,
-            "wind": INPUT_CHANNELS[1] if INPUT_CHANNELS[1] in names else None,
+            "command": command if command in names else None,
+            "condition": condition if condition in names else None,
             "after_s": float(record.get("steady_after_s", 0.0)), "labels": labels,
             "time_label": labels.get(time, time), "non_finite": non_finite}
 
@@ -169,12 +172,12 @@ def design_section(out: Path, manifest: dict, loss_unit: str = "") -> tuple[str,
     record = from_json_safe(json.loads((out / "steady.json").read_text()))
     traces = pd.read_parquet(out / TRACES)
     t = manifest["tune"]
-    units = dict(t.get("units", {}))
+    units = {**t.get("units", {}), **record.get("trace_units", {})}
     batch_units = record.get("batch_units", {})
     channels = list(t["channels"])
     time = record["time"]
-    labels = {c: _label(c, units.get(c, "")) for c in (*channels, time)}
-    labels.update({INPUT_CHANNELS[0]: "reference speed [m/s]", INPUT_CHANNELS[1]: "wind [m/s]"})
+    labels = {c: _label(c, units.get(c, "")) for c in
+              (*channels, time, *(record.get(k) for k in ("command_trace", "condition_trace") if record.get(k)))}
     data = figure_data(traces, record, channels, time, labels)
     batch_text = "; ".join(f"{_label(k, batch_units.get(k, ''))} in [{lo:g}, {hi:g}]"
                            for k, (lo, hi) in record.get("batch", {}).items())
