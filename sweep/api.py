@@ -11,6 +11,7 @@ import pandas as pd
 
 from . import devices as dev
 from . import runlog, signals
+from .batch import shared_program
 from .dryrun import study_warnings
 from .errors import InputError, Interrupted, RunError
 from .growth import grow_line
@@ -188,7 +189,7 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
         carried = Carried()
     compute = table[~table["config_id"].isin(carried.ids)] if carried.ids else table
     buckets = make_buckets(model, compute) if len(compute) else []
-    programs = [quiet_import(model.build, dict(b.static)) for b in buckets]
+    programs = [quiet_import(lambda b=b: shared_program(model, b.static, devices=devices)) for b in buckets]
     prev_sizes = {int(k): v for k, v in (previous or {}).get("chunk_sizes", {}).items()} if mode == "resume" else {}
     budget = dev.memory_budget_bytes(devices)
     if prev_sizes and chunk is not None and any(v != chunk for v in prev_sizes.values()):
@@ -196,7 +197,7 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
               f"not --chunk {chunk} (chunk boundaries must match the parts already written)", file=sys.stderr)
     for b, prog in zip(buckets, programs):
         b.chunk_size = prev_sizes.get(b.index) or choose_chunk_size(
-            len(b.rows), prog.bytes_per_config, budget, len(devices), chunk)
+            len(b.rows), prog.program.bytes_per_config, budget, len(devices), chunk)
     chunks, chunk_ids, repairs, delete = reconcile(store, buckets, table, traces, has_traces,
                                                    (previous or {}).get("chunks", {}) if mode == "resume" else {})
     # A grow replaces the earlier version's parts by carried ones: those files are expected, not damage.
@@ -449,7 +450,7 @@ def _compute(ctx: RunContext, progress: bool) -> None:
             for b, program in zip(ctx.buckets, ctx.programs):
                 todo = [c for bb, c in pending if bb is b]
                 if todo:
-                    runner = BucketRunner(ctx.study.model, b, ctx.devices, program=program)
+                    runner = BucketRunner(ctx.study.model, b, ctx.devices, batched=program)
                     _run_bucket(ctx, b, runner, todo, prog)
         finally:
             prog.close()
@@ -466,9 +467,13 @@ def _run_bucket(ctx: RunContext, b, runner, todo: list[int], prog: Progress) -> 
     # Pipelined: chunk c+1 is launched before chunk c is collected and written, so the device computes
     # while the host builds frames and writes parquet (JAX dispatch is asynchronous).
     pending, device_free_at = None, 0.0
+    # Every chunk of a bucket is padded to its chunk size: one executable, compiled before the first chunk
+    # runs unless this process compiled it earlier (shared_program).
+    if runner.is_compiled(ctx.table, b.chunk_rows(todo[0]), b.chunk_size):
+        prog.reusing(b)
+    else:
+        prog.compiling(b)
     for c in todo:
-        if not runner.batched.executables:
-            prog.compiling(b)
         launched = runner.launch_chunk(ctx.table, b.chunk_rows(c), b.chunk_size)
         if pending is not None:
             device_free_at = _store_chunk(ctx, b, runner, *pending, prog, device_free_at)

@@ -5,11 +5,15 @@ all evaluate through it.
                                          float / int width of the x64 setting)
     batched_program(model, static)       -> BatchedProgram: jit(vmap(evaluate)) of one static combination,
                                          with the shared/prepare step, the batch axis sharded over devices
+    shared_program(model, static)        the same, kept for the process: every run and evaluate_rows call of
+                                         this (model, static values, x64, devices) gets the one object, so a
+                                         shape it has compiled is neither traced nor compiled again
     evaluate_rows(model, rows, **fixed)  rows of any static mix -> Output of host arrays, in row order
     evaluate_one(program, traced)        one unbatched configuration (for jax.grad), prepare step included
     metrics_frame(output)                Output -> DataFrame of the metrics and the status code
 
-A BatchedProgram compiles once per (batch size, padded number of distinct shared combinations); `__call__`
+A BatchedProgram compiles once per (batch size, padded number of distinct shared combinations, shapes and
+dtypes of the traced inputs); `__call__`
 pads a batch to a given size (evaluate_rows: a power of two, at least 64 rows, so that calls of varying
 sizes reuse a few executables) and cuts the outputs back to the rows given.
 """
@@ -132,7 +136,8 @@ class BatchedProgram:
 
     @property
     def executables(self) -> dict:
-        """The compiled executables so far, by (kind, batch size[, distinct shared combinations])."""
+        """The compiled executables so far, by (kind, batch size[, distinct shared combinations], the inputs'
+        shapes and dtypes)."""
         return dict(self._compiled)
 
     def _function(self):
@@ -169,9 +174,21 @@ class BatchedProgram:
         of the distinct count, at most the batch size)."""
         import jax
 
+        key, shared_u, inv = self._key(traced, n_shared)
+        if shared_u is None:
+            return key, (jax.device_put(dict(traced), self.batch),), (self.batch,)
+        args = (jax.device_put(dict(traced), self.batch), jax.device_put(shared_u, self.replicated),
+                jax.device_put(inv, self.batch))
+        return key, args, (self.batch, self.replicated, self.batch)
+
+    def _key(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None):
+        """(cache key, the padded distinct shared combinations, each row's index into them) of a batch, on
+        the host; (key, None, None) without a prepare step. The key holds the shape and dtype of every input:
+        an array parameter's length may differ between calls of one static combination."""
         n = len(next(iter(traced.values()))) if traced else 1
+        signature = tuple((k, np.shape(v)[1:], np.asarray(v).dtype.str) for k, v in sorted(traced.items()))
         if self.program.prepare is None:
-            return ("plain", n), (jax.device_put(dict(traced), self.batch),), (self.batch,)
+            return ("plain", n, signature), None, None
         names = list(self.program.shared)
         shared_cols = np.stack([np.asarray(traced[k]) for k in names], axis=1)
         uniq, inv = np.unique(shared_cols, axis=0, return_inverse=True)
@@ -180,9 +197,11 @@ class BatchedProgram:
             raise ValueError(f"n_shared = {n_u}: the batch has {len(uniq)} distinct shared combinations")
         uniq = np.concatenate([uniq, np.repeat(uniq[-1:], n_u - len(uniq), axis=0)])
         shared_u = {k: uniq[:, j].astype(np.asarray(traced[k]).dtype) for j, k in enumerate(names)}
-        args = (jax.device_put(dict(traced), self.batch), jax.device_put(shared_u, self.replicated),
-                jax.device_put(inv.reshape(-1).astype(np.int32), self.batch))
-        return ("shared", n, n_u), args, (self.batch, self.replicated, self.batch)
+        return ("shared", n, n_u, signature), shared_u, inv.reshape(-1).astype(np.int32)
+
+    def is_compiled(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None) -> bool:
+        """Whether a batch like `traced` runs on an executable compiled before (no trace, no compile)."""
+        return self._key(traced, n_shared)[0] in self._compiled
 
     def _executable(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None):
         """(compiled program, device arguments); compiles on the first use of a shape."""
@@ -263,9 +282,31 @@ def batched_program(model, static: Mapping[str, Any], *, devices=None) -> Batche
     return BatchedProgram(model, program, list(devices) if devices is not None else list(jax.local_devices()))
 
 
-@lru_cache(maxsize=64)
+PROGRAMS_KEPT = 32  # shared_program keeps the most recently used programs (and their executables)
+
+
+def shared_program(model, static: Mapping[str, Any], *, devices=None) -> BatchedProgram:
+    """The process's BatchedProgram of one static combination (missing names take their defaults): one
+    object per (model, static values, x64 setting, devices), so that runs and evaluate_rows calls of the same
+    structure in one process (a study script calling sweep.run in a loop, a test session) trace and compile
+    each shape once. A shape compiled before runs at once; its compile time is 0 s, as the run records.
+    The PROGRAMS_KEPT most recently used are kept; forget_programs() drops them all."""
+    import jax
+
+    devs = tuple(devices) if devices is not None else tuple(jax.local_devices())
+    values = static_values(model, static)
+    return _cached(model, json.dumps(values, sort_keys=True), bool(jax.config.jax_enable_x64), devs)
+
+
+@lru_cache(maxsize=PROGRAMS_KEPT)
 def _cached(model, static_json: str, x64: bool, devices: tuple) -> BatchedProgram:
     return batched_program(model, json.loads(static_json), devices=devices)
+
+
+def forget_programs() -> None:
+    """Drop every program shared_program keeps: the next run of each structure traces and compiles again
+    (from the persistent compilation cache where it holds the executable)."""
+    _cached.cache_clear()
 
 
 def evaluate_rows(model, rows, /, *, devices=None, check_table: bool = True, **fixed) -> Output:
@@ -276,7 +317,7 @@ def evaluate_rows(model, rows, /, *, devices=None, check_table: bool = True, **f
 
     Every value is checked by its Param and (unless check_table=False, to exercise a program's own guards
     on rows the engine refuses) the table by `model.check`, as the engine does. Rows are grouped by their
-    static values (the engine's buckets), one cached BatchedProgram each; a group is padded to a power of
+    static values (the engine's buckets), one shared_program each; a group is padded to a power of
     two of at least 64 rows, and its shared step to the same size, so one executable serves each size."""
     import jax
 
@@ -298,11 +339,9 @@ def evaluate_rows(model, rows, /, *, devices=None, check_table: bool = True, **f
     if check_table:
         model.check(table)
     table.insert(0, "row", np.arange(n))
-    devs = tuple(devices) if devices is not None else tuple(jax.local_devices())
-    x64 = bool(jax.config.jax_enable_x64)
     order, parts = [], []
     for b in make_buckets(model, table):
-        prog = _cached(model, json.dumps(b.static, sort_keys=True), x64, devs)
+        prog = shared_program(model, b.static, devices=devices)
         size = prog.chunk_size(len(b.rows), MIN_ROWS_PADDED)
         parts.append(jax.device_get(prog(stack_traced(model, table.iloc[b.rows]), size=size, n_shared=size)))
         order.append(b.rows)

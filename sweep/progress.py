@@ -111,6 +111,12 @@ class Progress:
         if not self.plain:
             self.bar.set_postfix_str(f"compiling bucket {b.index + 1}/{len(self.buckets)}")
 
+    def reusing(self, b) -> None:
+        """The bucket's program was traced and compiled earlier in this process: its compile time is 0 s."""
+        if self.enabled:
+            self._say(f"bucket {b.index + 1}/{len(self.buckets)}: its program was compiled earlier in this "
+                      f"process (compile 0 s)")
+
     def chunk_done(self, b, n_rows: int, compile_s: float, run_s: float) -> None:
         self.rows_run += n_rows
         self.run_s += run_s

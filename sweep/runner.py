@@ -1,12 +1,16 @@
 """Execute buckets: build the program once, compile its BatchedProgram once per bucket, feed chunks.
 
+A run passes the process's shared BatchedProgram of each bucket (sweep/batch.py shared_program), so a
+structure run before in the same process is neither traced nor compiled again; without one, a fresh
+BatchedProgram is made (the benchmarks time compiles so).
+
 The batch axis of every chunk is sharded over the selected local devices (sweep/batch.py).
 """
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import jax
 import numpy as np
@@ -38,15 +42,20 @@ class PendingChunk:
 @dataclass
 class BucketRunner:
     """One bucket's BatchedProgram (sweep/batch.py) fed chunk by chunk: chunks padded to the bucket's chunk
-    size, timed, and turned into metrics / traces frames with status labels."""
+    size, timed, and turned into metrics / traces frames with status labels. `batched`: a BatchedProgram of
+    the bucket's static combination to use (the run's shared one); else one is built from `program` (or
+    from the bucket's static values)."""
 
     model: object
     bucket: Bucket
     devices: list
     program: object = None
-    batched: BatchedProgram = field(init=False)
+    batched: BatchedProgram = None
 
     def __post_init__(self):
+        if self.batched is not None:
+            self.program = self.batched.program
+            return
         if self.program is None:
             self.program = self.model.build(dict(self.bucket.static))
         self.batched = BatchedProgram(self.model, self.program, self.devices)
@@ -54,6 +63,10 @@ class BucketRunner:
     @property
     def compile_s(self) -> float:
         return self.batched.compile_s
+
+    def is_compiled(self, table: pd.DataFrame, rows: np.ndarray, chunk_size: int) -> bool:
+        """Whether the chunk of `rows` (padded to chunk_size) runs on an executable compiled before."""
+        return self.batched.is_compiled(stack_traced(self.model, table.iloc[self._padded(rows, chunk_size)]))
 
     def compile(self, traced: dict[str, np.ndarray]) -> float:
         """Compile the program for a chunk like `traced` without running it; returns the seconds spent."""
@@ -70,9 +83,13 @@ class BucketRunner:
 
     def launch_chunk(self, table: pd.DataFrame, rows: np.ndarray, chunk_size: int) -> PendingChunk:
         """Start one chunk (padded to chunk_size) on the device and return at once."""
-        n = len(rows)
-        padded = np.concatenate([rows, np.repeat(rows[-1:], chunk_size - n)]) if n < chunk_size else rows
+        padded = self._padded(rows, chunk_size)
         return PendingChunk(rows, self.batched.launch(stack_traced(self.model, table.iloc[padded])))
+
+    @staticmethod
+    def _padded(rows: np.ndarray, chunk_size: int) -> np.ndarray:
+        n = len(rows)
+        return np.concatenate([rows, np.repeat(rows[-1:], chunk_size - n)]) if n < chunk_size else rows
 
     def collect(self, pending: PendingChunk, table: pd.DataFrame, trace_rows: TracedRows | None,
                 device_free_at: float = 0.0) -> ChunkResult:

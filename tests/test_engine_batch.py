@@ -89,9 +89,9 @@ def test_batched_program_pads_and_cuts_back():
     assert out.metrics["y"].shape == (5,) and out.status.shape == (5,)
     np.testing.assert_allclose(np.asarray(out.metrics["y"]), expected(rows), rtol=1e-6)
     bp(stack_traced(MODEL, rows[:3]), size=8)               # same size, two distinct a: 2 shared, not 4
-    assert list(bp.executables) == [("shared", 8, 4), ("shared", 8, 2)]
+    assert [k[:3] for k in bp.executables] == [("shared", 8, 4), ("shared", 8, 2)]  # then the inputs' shapes
     bp(stack_traced(MODEL, rows[:3]), size=8, n_shared=8)   # n_shared fixed: one executable for any mix
-    assert ("shared", 8, 8) in bp.executables
+    assert ("shared", 8, 8) in [k[:3] for k in bp.executables]
     with pytest.raises(ValueError, match="size = 4"):
         bp(stack_traced(MODEL, rows), size=4)
     with pytest.raises(KeyError, match="not static"):
@@ -107,3 +107,12 @@ def test_evaluate_one_runs_the_prepare_step():
     assert y == pytest.approx(float(expected([dict(a=0.3, b=2.0, scale=1.5)])[0]), rel=1e-6)
     g = jax.grad(lambda a: evaluate_one(prog, {**traced, "a": a}).metrics["y"])(jnp.float32(0.3))
     assert float(g) == pytest.approx(1.5 * (np.sin(0.6) + 1.0) * 2.0, rel=1e-5)   # d/da (sin^2 a + a) = sin 2a + 1
+
+
+def test_one_static_combination_compiles_again_for_other_input_shapes():
+    """An array parameter's length is not static but shapes the program's inputs: rows of one static
+    combination with vectors of two lengths (two buckets, one shared program) get an executable each, and
+    a later call with a third length too (one executable served them all before, and failed on the second)."""
+    out = evaluate_rows(MODEL, [{"v": [1.0, 2.0]}, {"v": [1.0, 2.0, 3.0]}, {"v": [0.5, 0.5]}])
+    assert out.metrics["vs"].tolist() == [3.0, 6.0, 1.0]
+    assert evaluate_rows(MODEL, [{"v": [4.0]}]).metrics["vs"].tolist() == [4.0]

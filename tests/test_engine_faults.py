@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cli_run import cli
 import store_faults
 import sweep
 from sweep.cli import main
@@ -54,12 +55,6 @@ def same_as_reference(out: Path, reference) -> None:
     assert not leftovers, leftovers
     assert sorted(p.name for p in (out / "metrics").iterdir()) == sorted(
         f"part-{n}.parquet" for n in m["chunks"])
-
-
-def run_cli(capsys, *args):
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
 
 
 def kill_at(monkeypatch, when):
@@ -124,14 +119,14 @@ def test_a_second_run_on_a_locked_folder_is_refused_and_a_dead_holder_is_taken_o
                               cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
-        rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+        rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
         assert rc == 2 and "Traceback" not in err and err.count("\n") == 1
         assert f"in use by another sweep run (PID {holder.pid}, started 20" in err
         assert sorted(p.name for p in out.iterdir()) == [".lock"], "nothing written by the refused run"
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
     assert rc == 0, err
     same_as_reference(out, reference)
 
@@ -170,7 +165,7 @@ def test_damaged_parts_are_reported_by_show_and_recomputed_by_run(reference, tmp
     path, out = finished_run(reference, tmp_path)
     expected = damage(out)
     capsys.readouterr()
-    rc, shown, err = run_cli(capsys, "show", out)
+    rc, shown, err = cli(capsys, "show", out)
     assert rc == 0 and "Traceback" not in err
     if "no chunk of this plan" in expected:
         assert "rows 12 of 12 (verified)" in shown  # a part the manifest does not list is never read
@@ -178,7 +173,7 @@ def test_damaged_parts_are_reported_by_show_and_recomputed_by_run(reference, tmp
         chunk = expected.split(":")[0]
         assert "damaged   1 chunks fail verification" in shown and chunk in shown
         assert "rows 12 of 12" not in shown or "traces" in expected
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
     assert rc == 0, err
     assert f"sweep: repaired {expected}" in err, err
     same_as_reference(out, reference)
@@ -212,7 +207,7 @@ def test_damaged_manifest_is_a_clear_error_even_with_force(reference, tmp_path, 
     capsys.readouterr()
     for args in (("run", path, "--out", out, "--no-progress"), ("run", path, "--out", out, "--force"),
                  ("show", out)):
-        rc, _, err = run_cli(capsys, *args)
+        rc, _, err = cli(capsys, *args)
         assert rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
         assert f"{str(out / 'manifest.json')!r} is not a manifest this engine can read" in err, err
         assert "--force" not in err and "choose another --out" in err, err
@@ -272,14 +267,14 @@ def test_disk_full_mid_run_keeps_the_saved_rows_and_resumes_once_space_is_back(r
                 len(list((out / "metrics").iterdir())) == 2:
             filled.append(fill(disk))
     store_faults.install(monkeypatch.setattr, hook)
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
     store_faults.install(monkeypatch.setattr, None)
     assert filled and rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
     assert "the disk is full" in err and "4 of 12 rows are saved" in err and "rerun the same command" in err
     assert not [p for p in out.rglob("*") if "sweep-tmp-" in p.name]
     assert len(sweep.load(out)) == 4
     filled[0].unlink()
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
     assert rc == 0, err
     same_as_reference(out, reference)
 
@@ -289,11 +284,11 @@ def test_disk_full_at_the_first_manifest_write_leaves_nothing_and_a_rerun_starts
     disk = tmpfs(tmp_path / "disk", "12m")
     path, out = copy_study(reference, tmp_path), disk / "results" / "out"
     filler = fill(disk, leave_pages=1)  # room for the lock file's page, not for the manifest
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
     assert rc == 2 and "the disk is full" in err and "manifest.json" in err and "Traceback" not in err, err
     assert sorted(p.name for p in disk.iterdir()) == ["filler"], "no folder, lock or temporary file left"
     filler.unlink()
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
     assert rc == 0, err
     same_as_reference(out, reference)
 
@@ -301,19 +296,19 @@ def test_disk_full_at_the_first_manifest_write_leaves_nothing_and_a_rerun_starts
 def test_read_only_output_folder_and_parent(reference, tmp_path, tmpfs, capsys):
     path = copy_study(reference, tmp_path)
     ro_out = tmpfs(tmp_path / "parent" / "out", "1m", ro=True)  # a read-only folder in a writable parent
-    rc, _, err = run_cli(capsys, "run", path, "--out", ro_out, "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", ro_out, "--no-progress")
     assert rc == 2 and "is not writable" in err and "Traceback" not in err and err.count("\n") == 1, err
     ro_parent = tmpfs(tmp_path / "roparent", "1m", ro=True)
-    rc, _, err = run_cli(capsys, "run", path, "--out", ro_parent / "new", "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", ro_parent / "new", "--no-progress")
     assert rc == 2 and "is not writable" in err and "Traceback" not in err, err
     # a finished run on a file system remounted read-only: show still reads it, a rerun says why it cannot
     disk = tmpfs(tmp_path / "disk", "12m")
     sweep.run(path, out=disk / "out", chunk=2, progress=False)
     subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)
     capsys.readouterr()
-    rc, shown, err = run_cli(capsys, "show", disk / "out")
+    rc, shown, err = cli(capsys, "show", disk / "out")
     assert rc == 0 and "rows 12 of 12 (verified)" in shown, err
-    rc, _, err = run_cli(capsys, "run", path, "--out", disk / "out", "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", disk / "out", "--no-progress")
     assert rc == 2 and "is not writable" in err, err
     pd.testing.assert_frame_equal(sweep.load(disk / "out"), reference[1])
 
@@ -360,7 +355,7 @@ def test_a_change_to_the_engines_compute_code_refuses_the_resume(reference, tmp_
         (edited / f.name).write_text(text)
         files.append(edited / f.name)
     monkeypatch.setattr(prov, "ENGINE_FILES", tuple(files))
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
     assert rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
     assert "rows computed under other code" in err and "the engine's compute code (sweep/model.py, " \
         "sweep/batch.py, sweep/runner.py, sweep/plan.py, sweep/devices.py" in err, err
@@ -384,12 +379,12 @@ def test_show_and_load_refuse_a_part_copied_in_with_its_manifest_entry_from_anot
     m["chunks"][name] = theirs["chunks"][name]
     (out / "manifest.json").write_text(json.dumps(m))
     capsys.readouterr()
-    rc, shown, err = run_cli(capsys, "show", out)
+    rc, shown, err = cli(capsys, "show", out)
     assert rc == 0 and "damaged   1 chunks fail verification" in shown and name in shown, shown
     assert "foreign rows" in shown and "rows 10 of 12" in shown, shown
     with pytest.warns(UserWarning, match=f"{name}: metrics part holds other configurations"):
         assert 0.6 not in sweep.load(out)["zeta"].tolist()
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
     assert rc == 0 and f"repaired {name}" in err, err
     same_as_reference(out, reference)
 
@@ -411,15 +406,15 @@ def test_figures_and_report_a_stopped_or_failed_run_left_undone_are_drawn_by_the
     def full_disk(fig, p, **kw):
         raise OSError(errno.ENOSPC, "No space left on device", str(p))
     monkeypatch.setattr(figstyle, "save", full_disk)
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress")
     assert rc == 2 and "the disk is full" in err and "12 of 12 rows are saved" in err, err
     assert "rerun the same command to make the figures and the report" in err and err.count("\n") == 1, err
     monkeypatch.setattr(figstyle, "save", real_save)
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
     assert rc == 0 and "made the figures and the report, which an earlier run left undone" in err, err
     assert (out / "figures" / "response.png").stat().st_size > 5000 and (out / "report.html").is_file()
     same_as_reference(out, reference)
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--no-progress")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
     assert rc == 0 and "nothing to compute" in err, err
 
 
@@ -446,6 +441,8 @@ def _signal_at(monkeypatch, phase: str, sig: int) -> None:
             return real(*a, **kw)
         monkeypatch.setattr(obj, name, wrapper)
 
+    if phase == "compile":
+        batch.forget_programs()  # a program kept from an earlier run would not compile: nothing to stop
     if phase == "compute":
         store_faults.install(monkeypatch.setattr, lambda p, n: send() if (p, n) == ("manifest", "b000-c00001")
                              else None)
@@ -492,12 +489,12 @@ def test_a_signal_in_every_phase_ends_with_one_truthful_line_and_the_next_run_co
         out = tmp_path / f"out{rep}"
         with monkeypatch.context() as mp:
             _signal_at(mp, phase, sig)
-            rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", *opts)
+            rc, _, err = cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", *opts)
         store_faults.install(monkeypatch.setattr, None)
         assert rc == code and err.count("\n") == 1 and "Traceback" not in err, err
         assert err.startswith(f"sweep: stopped by {word}") and SAVED[phase] in err, err
         assert LEFT.get(phase, "rerun the same command to") in err, err
-        rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", *opts)
+        rc, _, err = cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", *opts)
         assert rc == 0, err
         same_as_reference(out, reference)
         if drawn:
@@ -529,7 +526,7 @@ def test_a_signal_swallowed_by_a_garbage_collector_callback_still_stops_the_run(
             gc.collect()
             gc.callbacks.remove(callback)
     store_faults.install(monkeypatch.setattr, hook)
-    rc, _, err = run_cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", "--no-report")
+    rc, _, err = cli(capsys, "run", path, "--out", out, "--chunk", "2", "--no-progress", "--no-report")
     store_faults.install(monkeypatch.setattr, None)
     assert len(fired) == 2, "the signal was handled inside the callback"
     assert rc == 130 and err.count("\n") == 1 and "Exception ignored" not in err, err

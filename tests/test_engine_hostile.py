@@ -12,17 +12,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from cli_run import cli
 import sweep
-from sweep.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = 'model = "oscillator"\n[fixed]\nduration_s = 1.0\nn_steps = 20\n[grid]\nzeta = [0.1, 0.2]\n'
-
-
-def cli(capsys, *args):
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
 
 
 def assert_one_paragraph(rc, err, *must):

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cli_run import cli
 import store_faults
 import sweep
 from browser import browser_flags, chromium, render_dom
@@ -33,12 +34,6 @@ n_steps = [40, 50]
 [output]
 traces = 4
 """
-
-
-def cli(capsys, *args):
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +123,8 @@ def test_plan_warns_of_traps(capsys, write_study):
 
 
 # ---- 1. progress, clean output ----
-def test_progress_prints_the_structure_once_and_labels_buckets_by_what_differs(write_study, tmp_path, capsys):
+def test_progress_prints_the_structure_once_and_labels_buckets_by_what_differs(write_study, tmp_path, capsys,
+                                                                           fresh_programs):
     sweep.run(write_study(STUDY), out=tmp_path / "o", progress=True)
     err = capsys.readouterr().err
     assert err.count("shared structure: tag=a") == 1

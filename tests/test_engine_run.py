@@ -163,4 +163,36 @@ def test_shared_prepare_matches_per_row_evaluation():
     a = shared.run_chunk(table, rows, 64, None).metrics
     b = plain.run_chunk(table, rows, 64, None).metrics
     np.testing.assert_allclose(a["y"], b["y"], rtol=1e-6)
-    assert list(shared.batched.executables) == [("shared", 64, 4)]  # 3 distinct values padded to 4, not 64
+    # 3 distinct values padded to 4, not 64 (the key goes on with the inputs' shapes and dtypes)
+    assert [k[:3] for k in shared.batched.executables] == [("shared", 64, 4)]
+
+
+def test_a_structure_run_again_in_the_process_is_not_traced_or_compiled_again(write_study, tmp_path, capsys,
+                                                                               monkeypatch, fresh_programs):
+    """sweep.run of a structure this process ran before reuses its program (sweep.batch.shared_program):
+    no trace, no compile, 0 s of compile recorded and said; the rows are those of a fresh program. A
+    structure not run before (another n_steps) is compiled."""
+    from sweep.batch import BatchedProgram, forget_programs
+
+    lowered = []
+    real = BatchedProgram._lower
+    monkeypatch.setattr(BatchedProgram, "_lower", lambda self, *a: lowered.append(1) or real(self, *a))
+    path = write_study(STUDY)
+    sweep.run(path, out=tmp_path / "a", chunk=8, progress=False)
+    assert len(lowered) == 2, "two buckets (n_steps 400, 800), one program each"
+    capsys.readouterr()
+    other = write_study(STUDY.replace("x0_m = 0.5", "x0_m = 0.25"), "other")
+    again = sweep.run(other, out=tmp_path / "b", chunk=8, progress=True)
+    err = capsys.readouterr().err
+    assert len(lowered) == 2, "the second run traced a program again"
+    chunks = json.loads((tmp_path / "b" / "manifest.json").read_text())["chunks"]
+    assert chunks and all(c["compile_s"] == 0.0 for c in chunks.values())
+    assert "bucket 1/2: its program was compiled earlier in this process (compile 0 s)" in err
+    assert "compiling bucket" not in err and "compile 0.0 s" in err
+    forget_programs()
+    fresh = sweep.run(other, out=tmp_path / "c", chunk=8, progress=False)
+    assert len(lowered) == 4
+    pd.testing.assert_frame_equal(again, fresh)
+    sweep.run(write_study(STUDY.replace("n_steps = [400, 800]", "n_steps = [400, 600]"), "grown"),
+              out=tmp_path / "d", chunk=8, progress=False)
+    assert len(lowered) == 5, "n_steps = 600 is a new structure: compiled; 400 is reused"

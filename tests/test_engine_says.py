@@ -11,9 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cli_run import cli
 import store_faults
 import sweep
-from sweep.cli import join_dash_values, main
+from sweep.cli import join_dash_values
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = """
@@ -28,12 +29,6 @@ n_steps = [40, 50]
 [output]
 traces = 4
 """
-
-
-def cli(capsys, *args):
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +142,7 @@ def test_a_grow_says_one_line_that_plan_and_run_agree_on(capsys, write_study, tm
 
 # ---- timings of a resumed run ----
 def test_the_timings_of_a_resumed_run_say_which_parts_are_earlier_runs(capsys, write_study, tmp_path,
-                                                                       monkeypatch):
+                                                                       monkeypatch, fresh_programs):
     path = write_study(STUDY)
     out = tmp_path / "o"
     store_faults.install(monkeypatch.setattr, lambda p, n: (_ for _ in ()).throw(KeyboardInterrupt())
@@ -179,7 +174,7 @@ def test_the_timings_of_a_resumed_run_say_which_parts_are_earlier_runs(capsys, w
 ESCAPE = re.compile(r"\x1b\[|\r")
 
 
-def test_progress_off_a_terminal_is_plain_lines(capsys, write_study, tmp_path):
+def test_progress_off_a_terminal_is_plain_lines(capsys, write_study, tmp_path, fresh_programs):
     sweep.run(write_study(STUDY), out=tmp_path / "o", chunk=2, progress=True)
     err = capsys.readouterr().err
     assert not ESCAPE.search(err), repr(err[:500])
@@ -195,7 +190,7 @@ class _Terminal(io.StringIO):
         return True
 
 
-def test_bars_on_a_terminal_stay_off_the_log(write_study, tmp_path, monkeypatch):
+def test_bars_on_a_terminal_stay_off_the_log(write_study, tmp_path, monkeypatch, fresh_programs):
     term = _Terminal()
     monkeypatch.setattr(sys, "stderr", term)
     sweep.run(write_study(STUDY), out=tmp_path / "o", chunk=2, progress=True)

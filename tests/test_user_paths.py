@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from browser import NO_CHROMIUM, chromium, figures_on_page, render_dom, rendered
+from cli_run import cli
 from sweep.cli import EPILOG_RUN, main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -92,12 +93,6 @@ def test_every_shipped_study_is_run_or_skipped_by_name():
         assert "[tune]" in (ROOT / "studies" / f"{name}.toml").read_text(), f"{name}: skipped as a tune study"
 
 
-def run_cli(capsys, *args) -> tuple[int, str, str]:
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
 def assert_report_drawn(out: Path, profile: Path) -> None:
     """The run's report page renders in headless Chromium with every figure drawn (plotly's and the model's
     PNGs); skips, saying so, without Chromium."""
@@ -127,7 +122,7 @@ def test_every_shipped_study_runs_end_to_end_with_its_report(name, tmp_path, cap
         (rc, err), out = runs[RUN_BY_README[name]], work / "results" / name
     else:
         out = tmp_path / "out"
-        rc, _, err = run_cli(capsys, "run", ROOT / "studies" / f"{name}.toml", *overrides, "--out", out)
+        rc, _, err = cli(capsys, "run", ROOT / "studies" / f"{name}.toml", *overrides, "--out", out)
     assert_ran(rc, err, out)
     manifest = json.loads((out / "manifest.json").read_text())
     if manifest["study"]["effective"].get("figures"):
@@ -254,7 +249,7 @@ def test_readme_commands_run_in_a_fresh_folder(readme_setup, capsys, tmp_path, m
             continue  # ray: needs a cluster (README: "Many machines"); tested in tests/test_engine_ray.py
         extra = next((v for k, v in README_CPU.items() if cmd.startswith(k)), [])
         argv = _sweep_argv(README_CONCRETE.get(cmd, cmd)) + list(extra)
-        rc, _, err = run_cli(capsys, *argv)
+        rc, _, err = cli(capsys, *argv)
         if cmd in README_REFUSED:
             assert rc == README_REFUSED[cmd] and "Traceback" not in err and err.count("\n\n") == 0, f"{cmd}: {err}"
             continue
@@ -303,7 +298,7 @@ def test_readme_synopsis_commands_work_as_written(fresh_folder, capsys):
     order = ["run", "plan", "show", "ls", "compare", "report", "export", "info"]
     for sub in order:
         for argv in concrete[sub]:
-            rc, out, err = run_cli(capsys, *argv)
+            rc, out, err = cli(capsys, *argv)
             assert rc == 0, f"sweep {' '.join(argv)}: {err[-2000:]}"
             assert "Traceback" not in err
             if argv[:2] == ["show", "results/demo"] and argv[3].startswith("-"):
@@ -319,6 +314,6 @@ def test_run_help_override_examples_are_valid(capsys, tmp_path):
         tokens = [t for t in line.split() if "=" in t or t.startswith("~")]
         tokens = [t for t in tokens if re.match(r"~?[a-z_.]+(=|$)", t)]
         assert tokens, line
-        rc, _, err = run_cli(capsys, "plan", ROOT / "studies" / "damping_sweep.toml", *tokens,
+        rc, _, err = cli(capsys, "plan", ROOT / "studies" / "damping_sweep.toml", *tokens,
                              "--out", tmp_path / "o")
         assert rc == 0, f"{line!r} -> {tokens}: {err}"
