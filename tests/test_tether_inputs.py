@@ -137,6 +137,10 @@ def test_plan_warns_of_a_final_window_longer_than_the_run_and_a_softened_bridle(
     w = MODEL.plan_warnings(pd.DataFrame({"duration_s": [60.0], "dt_s": [0.005], "bridle": ["connect"]}))
     assert len(w) == 1 and "eq_timeconst_s" in w[0]
     assert MODEL.plan_warnings(pd.DataFrame({"duration_s": [60.0], "dt_s": [0.005], "bridle": ["rigid"]})) == []
+    gusts = pd.DataFrame({"duration_s": [60.0, 60.0, 60.0], "dt_s": [0.001] * 3, "gust_onset_s": [10.0, 60.0, 70.0],
+                          "gust_amplitude_m_per_s": [-2.0, -2.0, 0.0]})
+    (w,) = MODEL.plan_warnings(gusts)        # the gust after the run (row 1); none where its amplitude is 0
+    assert w.startswith("1 rows have a gust") and "row 1" in w and "gust_onset_s = 60.0 s" in w
 
 
 def test_the_param_declarations_are_the_only_defaults_of_the_structure():

@@ -252,6 +252,11 @@ class Tether(ModelBase):
             i = soft.idxmax()
             out.append(f"{int(soft.sum())} connect-bridle rows have dt_s > eq_timeconst_s / 2 (row {i}: dt_s = {dt[i]}): "
                        "MuJoCo clamps the connect time constant to 2 dt_s, so the bridle is softer than asked")
+        late = (col("gust_amplitude_m_per_s").astype(float) != 0) & (col("gust_onset_s").astype(float) >= dur)
+        if late.any():
+            i = late.idxmax()
+            out.append(f"{int(late.sum())} rows have a gust that starts at or after the end of the run (row {i}: "
+                       f"gust_onset_s = {col('gust_onset_s')[i]} s >= duration_s = {dur[i]} s): they run without it")
         return out
 
     @staticmethod
