@@ -33,7 +33,10 @@ batch's first condition.
 
 Reported per design and condition (`design_table`): the residual swing (RMS of y - y_ss over A, the first
 channel), the overshoot (largest |y - y_ss| over A) and the settling time (the first sample from which
-|y - y_ss| stays within SETTLE_BAND, from t = 0; NaN where the last sample is outside).
+|y - y_ss| stays within SETTLE_BAND, from t = 0; NaN where the last sample is outside). A model offers its
+baseline designs (`tune_baseline_names`, `tune_baselines`) and may name the traces of a design's command and
+of the condition it meets (`tune_command_trace`, `tune_condition_trace`: the tether's reference speed and
+wind), stored and drawn beside the channels (sweep/tune/designs.py; the report: sweep/tune/report_designs.py).
 """
 from __future__ import annotations
 
