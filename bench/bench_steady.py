@@ -26,6 +26,16 @@ def cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def rss_bytes() -> tuple[int, int]:
+    """(resident memory now, the process's peak so far), bytes (Linux /proc and getrusage)."""
+    now = 0
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                now = int(line.split()[1]) * 1024
+    return now, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def study_text(a) -> str:
     knots = [round(-5.0 * (1 - i / a.knots), 4) for i in range(a.knots)]
     return f"""
@@ -60,6 +70,22 @@ speed_profile = {{ init = {knots}, low = -10.0, high = 5.0 }}
 """
 
 
+def count_eqns(jaxpr) -> int:
+    """Equations of a jaxpr, those of its sub-jaxprs (scan and checkpoint bodies) included."""
+    import jax
+
+    n = 0
+    for e in jaxpr.eqns:
+        n += 1
+        for v in e.params.values():
+            for j in (v if isinstance(v, (tuple, list)) else [v]):
+                if isinstance(j, jax.core.ClosedJaxpr):
+                    n += count_eqns(j.jaxpr)
+                elif isinstance(j, jax.core.Jaxpr):
+                    n += count_eqns(j)
+    return n
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--links", type=int, default=4, help="main tether links")
@@ -73,6 +99,9 @@ def main(argv=None) -> int:
     ap.add_argument("--winds", type=int, default=16)
     ap.add_argument("--knots", type=int, default=8)
     ap.add_argument("--run", action="store_true", help="also evaluate the gradient once (timed)")
+    ap.add_argument("--gradient", choices=("reverse", "forward"), default="reverse",
+                    help="reverse mode (jax.value_and_grad) or forward mode (one jvp per tuned number)")
+    ap.add_argument("--jaxpr", action="store_true", help="also count the gradient's jaxpr equations (one more trace)")
     a = ap.parse_args(argv)
 
     import jax
@@ -88,19 +117,37 @@ def main(argv=None) -> int:
     spec = parse_tune(study)
     obj = make_objective(study, spec, expand(study))
     u = jnp.asarray(spec.init, jnp.float32)
+    rss = {"objective": rss_bytes()}
+    if a.gradient == "forward":
+        from sweep.tune.optimise import forward_value_and_grad
+
+        fvg = forward_value_and_grad(obj.value)
+
+        def gradient(u):
+            (loss, _), g = fvg(u, obj.inputs)
+            return loss, g
+    else:
+        gradient = jax.value_and_grad(obj.loss)
+    if a.jaxpr:
+        rss["jaxpr_eqns"] = count_eqns(jax.make_jaxpr(gradient)(u).jaxpr)
     t, c = time.perf_counter(), cpu_s()
-    lowered = jax.jit(jax.value_and_grad(obj.loss)).lower(u)
+    lowered = jax.jit(gradient).lower(u)
     lower_s, lower_cpu = time.perf_counter() - t, cpu_s() - c
+    rss["lowered"] = rss_bytes()
+    rss["stablehlo_chars"] = len(lowered.as_text())
     t, c = time.perf_counter(), cpu_s()
     compiled = lowered.compile()
     compile_s, compile_cpu = time.perf_counter() - t, cpu_s() - c
+    rss["compiled"] = rss_bytes()
+    rss["optimized_hlo_lines"] = len((compiled.as_text() or "").splitlines())
     mem = compiled.memory_analysis()
-    out = {"links": a.links, "branch_links": a.branch_links, "branches": a.branches, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots,
+    out = {"links": a.links, "branch_links": a.branch_links, "branches": a.branches, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots, "gradient": a.gradient,
            "env_steps": int(round(a.duration / a.dt)) * a.winds, "trace_s": round(lower_s, 1),
            "trace_cpu_s": round(lower_cpu, 1), "compile_s": round(compile_s, 1), "compile_cpu_s": round(compile_cpu, 1),
            "temp_bytes": getattr(mem, "temp_size_in_bytes", None),
            "argument_bytes": getattr(mem, "argument_size_in_bytes", None),
            "output_bytes": getattr(mem, "output_size_in_bytes", None),
+           "rss_now_peak_bytes": rss,
            "versions": dev.versions(), "device": dev.describe(jax.devices())}
     if a.run:
         t, c = time.perf_counter(), cpu_s()

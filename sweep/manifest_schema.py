@@ -63,7 +63,7 @@ TUNE_MANIFEST_SPEC = Rec(
     {"format": INT, "kind": str, "study": STUDY, "state": str, "files": MapOf(TUNE_FILE),
      "tune": Rec({"objective": str, "channels": ListOf(str), "params": ListOf(TUNE_PARAM)},
                  {"time": (str, None), "optimizer": str, "learning_rate": NUM, "steps": INT, "restarts": INT,
-                  "seed": INT, "target": (dict, str, None), "units": MapOf((str, None))})},
+                  "seed": INT, "gradient": str, "target": (dict, str, None), "units": MapOf((str, None))})},
     {"model": str, "steps_done": INT, "started_at": (str, None), "finished_at": (str, None),
      "figures": ListOf(str), "result": (dict, None), "timing": dict, "xla_messages": ListOf(str),
      "versions": MapOf((str, None)), "fingerprint": FINGERPRINT, "git_commit": (str, None), "device": dict,

@@ -69,6 +69,41 @@ def test_gradient_matches_central_difference(write_study):
     assert np.all(np.abs(g) > 1e-3)
 
 
+THREE = TUNE.replace("[tune.params]\nzeta", "[tune.params]\nomega_rad_s = { init = 1.7, low = 0.5, high = 5.0 }\n"
+                     "x0_m = { init = 0.8, low = 0.1, high = 3.0 }\nzeta").replace("omega_rad_s = 2.0\n", "")
+
+
+@pytest.mark.parametrize("tuned", [1, 3])
+def test_forward_and_reverse_gradients_agree(write_study, tuned):
+    """The tune's step in forward mode (a jvp per tuned number, one primal) and in reverse mode give the same
+    loss, gradient and traces, for one tuned number (one jvp) and three (vmapped jvps); "auto" is forward
+    for up to FORWARD_MAX_NUMBERS tuned numbers and reverse above."""
+    from sweep.tune.optimise import Search
+    from sweep.tune.objective import make_objective
+    from sweep.tune.spec import FORWARD_MAX_NUMBERS
+
+    text = TUNE if tuned == 1 else THREE
+    outs = {}
+    for mode in ("forward", "reverse", "auto"):
+        study = load_study(write_study(text), [f"tune.gradient={mode}"])
+        spec = parse_tune(study)
+        assert len(spec.names) == tuned and spec.gradient == mode
+        search = Search(spec, make_objective(study, spec, expand(study)))
+        assert search.gradient == (mode if mode != "auto" else
+                                   "forward" if tuned <= FORWARD_MAX_NUMBERS else "reverse")
+        # the target at other parameters than the start, so that the loss and the gradient are not zero
+        search.obj = search.obj.with_data(target={"x_m": search.at(search.u0 + 0.2).traces["x_m"][0]},
+                                          mask=np.ones_like(search.obj.inputs.data["mask"]))
+        outs[mode] = search.at(search.u0)
+    fwd, rev = outs["forward"], outs["reverse"]
+    assert np.all(np.abs(np.asarray(rev.grad)) > 1e-3)
+    np.testing.assert_allclose(np.asarray(fwd.loss), np.asarray(rev.loss), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(fwd.grad), np.asarray(rev.grad), rtol=1e-5)  # measured 4.5e-7 (one), 2.1e-6 (three)
+    np.testing.assert_array_equal(np.asarray(fwd.traces["x_m"]), np.asarray(rev.traces["x_m"]))
+    np.testing.assert_array_equal(np.asarray(outs["auto"].grad),
+                                  np.asarray(outs["forward" if tuned <= FORWARD_MAX_NUMBERS else "reverse"].grad))
+
+
 def test_target_file(write_study, tmp_path):
     """The target is the closed form at zeta 0.4 on 121 samples; the model is RK4 on 301 samples."""
     from sweep_models.oscillator import exact_position
@@ -94,6 +129,7 @@ def test_target_file(write_study, tmp_path):
     (('learning_rate = 0.1', 'optimizer = "newton"'), ["optimizer", "newton"]),
     (('steps = 60', 'steps = 0'), ["steps = 0", "> 0"]),
     (('steps = 60', 'stepz = 60'), ["unknown key 'stepz'", "did you mean 'steps'"]),
+    (('steps = 60', 'steps = 60\ngradient = "backward"'), ["gradient = 'backward'", "['auto', 'forward', 'reverse']"]),
 ])
 def test_bad_tune_input(capsys, write_study, tmp_path, change, message):
     text = TUNE.replace(*change)

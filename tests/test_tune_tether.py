@@ -72,12 +72,13 @@ def test_fit_recovers_damping_20_from_5(search):
 
 def test_solver_iterations_above_one_is_a_clear_error(capsys, tmp_path):
     """Reverse mode cannot go through MJX's solver while loop (solver_iterations > 1): exit 2 naming the
-    parameter, not a traceback."""
+    parameter and forward mode (which goes through it: the default for this one tuned number), not a
+    traceback."""
     from sweep.cli import main
 
     path = tmp_path / "t.toml"
     path.write_text(STUDY.replace("solver_iterations = 1", "solver_iterations = 4"))
-    rc = main(["tune", str(path), "--out", str(tmp_path / "o"), "--no-progress"])
+    rc = main(["tune", str(path), "tune.gradient=reverse", "--out", str(tmp_path / "o"), "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 2 and "Traceback" not in err, err
-    assert "solver_iterations = 4" in err and "fixed.solver_iterations=1" in err
+    assert "solver_iterations = 4" in err and "fixed.solver_iterations=1" in err and "tune.gradient=forward" in err

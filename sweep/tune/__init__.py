@@ -16,6 +16,8 @@ The study's [fixed] table gives the one configuration; [tune] names what to tune
     # target = { damping = 20.0 }  which simulates the target trace with the model itself
     penalty_weight = 0.0        # settle: weight of sum((p / high)^2), see `settle_loss`
     settle_to = 0.0             # settle: the value the channel should settle to (default: its final mean)
+    gradient = "auto"           # "forward" (one jvp per tuned number), "reverse", or "auto": forward for
+                                #   up to two tuned numbers, reverse above (spec.FORWARD_MAX_NUMBERS)
     [tune.params]
     damping = { init = 5.0, low = 0.5, high = 100.0, log = true }
     # a vector parameter: { init = [...], low = . or [...], high = . or [...] }, tuned element by element
@@ -24,6 +26,11 @@ Parameters are optimised in log space where log = true (the default for positive
 back into [low, high] after every step (optax.projections.projection_box). A non-finite loss or gradient
 skips that restart's update (optax.apply_if_finite: its parameters and optimiser state are kept, the
 history row says `skipped`) instead of corrupting the state.
+
+The gradient is forward mode (`jax.jvp`, one per tuned number, vmapped) for a few tuned numbers: no
+linearisation, residuals or transpose of the rollout's scans, so a program a third the size of reverse
+mode's to trace and compile (bench/NOTES.md, "Tune compile time"); reverse mode (`jax.value_and_grad`) for
+more, where one backward pass beats a jvp per number.
 
 The whole tune is one compiled program (loss, gradient, traces and the optax update of every restart),
 called once per step; the target trace and the figures' traces come out of it too. Every number (the

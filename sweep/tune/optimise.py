@@ -47,13 +47,37 @@ def make_optimizer(spec: TuneSpec):
     return optax.apply_if_finite(inner, max_consecutive_errors=MAX_SKIPS)
 
 
-def make_step(obj: Objective, opt) -> Callable:
-    """step(u, state, inputs) -> Step, jitted, for a batch of restarts (u: [restarts, P])."""
+def forward_value_and_grad(value: Callable) -> Callable:
+    """value_and_grad(value, has_aux=True) in forward mode: one jax.jvp per tuned number (vmapped over the
+    basis vectors; the primal is computed once). No linearisation, residuals or transpose of the rollout's
+    scans: a smaller program to trace and compile than reverse mode, and for a few tuned numbers no more work
+    per gradient (bench/NOTES.md, "Tune compile time")."""
+    import jax
+    import jax.numpy as jnp
+
+    def value_and_grad(u, inputs):
+        f = lambda u: value(u, inputs)  # noqa: E731
+        basis = jnp.eye(u.shape[0], dtype=u.dtype)
+        if u.shape[0] == 1:
+            loss, dloss, aux = jax.jvp(f, (u,), (basis[0],), has_aux=True)
+            return (loss, aux), dloss[None]
+        loss, dloss, aux = jax.vmap(lambda t: jax.jvp(f, (u,), (t,), has_aux=True),
+                                    out_axes=(None, 0, None))(basis)
+        return (loss, aux), dloss
+
+    return value_and_grad
+
+
+def make_step(obj: Objective, opt, gradient: str = "reverse") -> Callable:
+    """step(u, state, inputs) -> Step, jitted, for a batch of restarts (u: [restarts, P]); gradient: "reverse"
+    (jax.value_and_grad) or "forward" (forward_value_and_grad)."""
     import jax
     import jax.numpy as jnp
     import optax
 
-    value_and_grad = jax.vmap(jax.value_and_grad(obj.value, has_aux=True), in_axes=(0, None))
+    one = (forward_value_and_grad(obj.value) if gradient == "forward"
+           else jax.value_and_grad(obj.value, has_aux=True))
+    value_and_grad = jax.vmap(one, in_axes=(0, None))
 
     def update(g, state, u, u_low, u_high):
         updates, state = opt.update(g, state, u)
@@ -82,7 +106,8 @@ class Search:
         self.opt = make_optimizer(spec)
         self.u0 = jnp.asarray(initial_u(spec, obj), dtypes()[0])
         self.state0 = jax.vmap(self.opt.init)(self.u0)
-        self.step = make_step(obj, self.opt)
+        self.gradient = spec.gradient_mode()
+        self.step = make_step(obj, self.opt, self.gradient)
         self.trace_s = self.compile_s = 0.0
 
     def compile(self, compile_log: Callable | None = None) -> None:

@@ -98,7 +98,7 @@ def first_manifest(study: Study, spec: TuneSpec, devices) -> dict:
                   "overrides": list(study.overrides), "effective": study.raw},
         "tune": {"objective": spec.objective, "channels": list(spec.channels), "time": model.time_trace,
                  "optimizer": spec.optimizer, "learning_rate": spec.learning_rate, "steps": spec.steps,
-                 "restarts": spec.restarts, "seed": spec.seed,
+                 "restarts": spec.restarts, "seed": spec.seed, "gradient": spec.gradient_mode(),
                  "target": spec.target if isinstance(spec.target, (dict, str)) else None,
                  "params": params, "units": {c.name: c.unit for c in model.traces}},
         "state": "running", "steps_done": 0, "started_at": now(), "finished_at": None,
@@ -144,7 +144,9 @@ def reverse_mode_problem(study: Study) -> str:
     example = f" (e.g. fixed.{documented[0].name}=1)" if documented else ""
     return (f"model {model.name!r} at this configuration runs a loop that reverse-mode gradients cannot go through "
             f"(a lax.while_loop)" + (f"; its parameters say: {hint}; change them in [fixed]{example}" if hint else
-                                     "; the model must use lax.scan (a fixed trip count) where gradients flow"))
+                                     "; the model must use lax.scan (a fixed trip count) where gradients flow")
+            + "; or differentiate in forward mode, which goes through it: tune.gradient=forward (one jvp per "
+              "tuned number)")
 
 
 def best_row(hist: pd.DataFrame) -> pd.Series | None:

@@ -11,7 +11,12 @@ from ..study import Study, check_keys, coerce_value, did_you_mean
 from .objectives import OBJECTIVES
 from .steady import check_no_steady_keys
 
-COMMON_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "params"}
+COMMON_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "params",
+               "gradient"}
+GRADIENTS = ("auto", "forward", "reverse")
+# gradient = "auto" is forward mode up to this many tuned numbers: one jvp per number, a program about a
+# third the size of reverse mode's, and no slower per step for so few (bench/NOTES.md, "Tune compile time")
+FORWARD_MAX_NUMBERS = 2
 PARAM_KEYS = {"init", "low", "high", "log"}
 
 
@@ -58,6 +63,13 @@ class TuneSpec:
     elements: tuple[tuple[str, int | None], ...] = ()  # per entry of names: (parameter, element index or
                                                        # None for a float parameter); () = names are floats
     extra: Mapping | None = None  # the validated keys of an objective defined outside this module
+    gradient: str = "auto"        # "forward", "reverse" or "auto" (see `gradient_mode`)
+
+    def gradient_mode(self) -> str:
+        """The differentiation mode of the tune's program: "forward" (a jvp per tuned number) or "reverse"."""
+        if self.gradient != "auto":
+            return self.gradient
+        return "forward" if len(self.names) <= FORWARD_MAX_NUMBERS else "reverse"
 
     def element_of(self, i: int) -> tuple[str, int | None]:
         """(model parameter, element index or None) that tuned number i sets."""
@@ -206,6 +218,12 @@ def parse_optimizer(optimizer, src: str) -> str:
     return optimizer
 
 
+def parse_gradient(gradient, src: str) -> str:
+    if gradient not in GRADIENTS:
+        raise InputError(f"{src}: gradient = {gradient!r} must be one of {list(GRADIENTS)}")
+    return gradient
+
+
 def parse_objective(model, raw: Mapping, src: str) -> str:
     objective = raw.get("objective", "fit_trace")
     if not isinstance(objective, str) or objective not in OBJECTIVES:
@@ -243,4 +261,5 @@ def parse_tune(study: Study) -> TuneSpec:
         seed=int(number(raw.get("seed", 0), f"{src}: seed", integer=True)), objective=objective,
         channels=channels, target=target,
         penalty_weight=float(number(raw.get("penalty_weight", 0.0), f"{src}: penalty_weight")),
-        settle_to=None if settle_to is None else float(number(settle_to, f"{src}: settle_to")), extra=extra)
+        settle_to=None if settle_to is None else float(number(settle_to, f"{src}: settle_to")), extra=extra,
+        gradient=parse_gradient(raw.get("gradient", "auto"), src))
