@@ -36,6 +36,18 @@ def rss_bytes() -> tuple[int, int]:
     return now, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
+def malloc_trimmed_rss() -> tuple[int, int]:
+    """rss_bytes() after glibc's malloc_trim(0) hands the heap's free pages back: what of the resident memory
+    is live (the compiled program, the arrays) and what is freed memory malloc kept (the compiler's)."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except OSError:
+        pass
+    return rss_bytes()
+
+
 def study_text(a) -> str:
     knots = [round(-5.0 * (1 - i / a.knots), 4) for i in range(a.knots)]
     return f"""
@@ -54,6 +66,7 @@ final_window_s = 2.0
 init_pitch_deg = 0.0
 solver_iterations = 1
 ls_iterations = 1
+remat_steps = {str(a.remat_steps).lower()}
 flight_speed = 5.0
 profile_duration_s = 4.7
 [tune]
@@ -72,16 +85,16 @@ speed_profile = {{ init = {knots}, low = -10.0, high = 5.0 }}
 
 def count_eqns(jaxpr) -> int:
     """Equations of a jaxpr, those of its sub-jaxprs (scan and checkpoint bodies) included."""
-    import jax
+    from jax.extend.core import ClosedJaxpr, Jaxpr
 
     n = 0
     for e in jaxpr.eqns:
         n += 1
         for v in e.params.values():
             for j in (v if isinstance(v, (tuple, list)) else [v]):
-                if isinstance(j, jax.core.ClosedJaxpr):
+                if isinstance(j, ClosedJaxpr):
                     n += count_eqns(j.jaxpr)
-                elif isinstance(j, jax.core.Jaxpr):
+                elif isinstance(j, Jaxpr):
                     n += count_eqns(j)
     return n
 
@@ -101,6 +114,9 @@ def main(argv=None) -> int:
     ap.add_argument("--run", action="store_true", help="also evaluate the gradient once (timed)")
     ap.add_argument("--gradient", choices=("reverse", "forward"), default="reverse",
                     help="reverse mode (jax.value_and_grad) or forward mode (one jvp per tuned number)")
+    ap.add_argument("--remat-steps", action="store_true", help="the tether's remat_steps = true (jax.checkpoint "
+                    "of each MuJoCo step inside each sample's)")
+    ap.add_argument("--xla", action="append", default=[], help="XLA compile option NAME=VALUE (repeatable)")
     ap.add_argument("--jaxpr", action="store_true", help="also count the gradient's jaxpr equations (one more trace)")
     a = ap.parse_args(argv)
 
@@ -136,12 +152,18 @@ def main(argv=None) -> int:
     rss["lowered"] = rss_bytes()
     rss["stablehlo_chars"] = len(lowered.as_text())
     t, c = time.perf_counter(), cpu_s()
-    compiled = lowered.compile()
+    xla = {}
+    for kv in a.xla:
+        k, _, v = kv.partition("=")
+        xla[k] = int(v) if v.lstrip("-").isdigit() else {"true": True, "false": False}.get(v, v)
+    compiled = lowered.compile(compiler_options=xla or None)
     compile_s, compile_cpu = time.perf_counter() - t, cpu_s() - c
     rss["compiled"] = rss_bytes()
+    rss["compiled_after_malloc_trim"] = malloc_trimmed_rss()
     rss["optimized_hlo_lines"] = len((compiled.as_text() or "").splitlines())
     mem = compiled.memory_analysis()
     out = {"links": a.links, "branch_links": a.branch_links, "branches": a.branches, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots, "gradient": a.gradient,
+           "remat_steps": a.remat_steps, "xla": xla,
            "env_steps": int(round(a.duration / a.dt)) * a.winds, "trace_s": round(lower_s, 1),
            "trace_cpu_s": round(lower_cpu, 1), "compile_s": round(compile_s, 1), "compile_cpu_s": round(compile_cpu, 1),
            "temp_bytes": getattr(mem, "temp_size_in_bytes", None),
