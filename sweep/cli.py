@@ -21,6 +21,7 @@ Ctrl-C / SIGTERM stop with every finished chunk saved (exit 130 / 143); rerun th
 EPILOG_TUNE = """overrides (as `sweep run` takes them; the manifest stores the effective study):
   tune.steps=5  tune.learning_rate=0.1  tune.restarts=1     the search
   tune.params.damping.init=10  tune.target.damping=25       one field of a tuned parameter / the target
+  tune.batch.n=8  tune.batch.ranges.wind_speed=[-7,-3]      the steady objective's conditions
   fixed.duration_s=2                                        the configuration
 
 writes <out>/manifest.json, history.parquet (step, restart, parameters, loss, grad_norm, skipped),

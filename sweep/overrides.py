@@ -1,8 +1,9 @@
 """Command-line overrides of a study, Hydra-like: `grid.damping=1,5,20 fixed.duration_s=10 sample.n=512`.
 
     section.key=value     set a value; section is fixed, grid, sample, sample.ranges, output, tune,
-                          tune.params, tune.params.<name> or tune.target, or none for the top-level keys
-                          (name, description, precision, figures)
+                          tune.params, tune.params.<name>, tune.target, tune.batch or tune.batch.ranges
+                          (the steady objective's conditions), or none for the top-level keys (name,
+                          description, precision, figures)
     grid.key=a,b,c        a comma list is the list of grid values (or write it as TOML: [a, b, c])
     ~section.key          remove a key (e.g. ~grid.wind_speed to fall back to the model default)
 
@@ -21,7 +22,7 @@ from .errors import InputError
 PARAM_SECTIONS = ("fixed", "grid", "sample.ranges")
 SHOWN_CHARS = 120  # an override echoed in an error is cut to this length
 SECTIONS = ("fixed", "grid", "sample", "sample.ranges", "output", "tune", "tune.params", "tune.params.<name>",
-            "tune.target")
+            "tune.target", "tune.batch", "tune.batch.ranges")
 
 
 def _known_section(section: str) -> bool:

@@ -519,6 +519,17 @@ def test_overrides_reach_a_tuned_parameter_and_the_target(write_study):
         parse_tune(load_study(write_study(CLI_TUNE), ["tune.params.zetta.init=0.2"]))
 
 
+def test_overrides_reach_the_steady_objectives_batch(write_study):
+    from sweep.tune.steady import Key
+
+    study = load_study(write_study(STEADY_OSC), ["tune.batch.n=5", "tune.batch.seed=3",
+                                                 "tune.batch.ranges.omega_rad_s=[1.8, 2.2]"])
+    batch = parse_tune(study).extra.batch
+    assert batch.n == 5 and batch.seed == 3 and batch.ranges == {Key("omega_rad_s"): (1.8, 2.2)}
+    with pytest.raises(InputError, match="omega_rad_s"):
+        parse_tune(load_study(write_study(STEADY_OSC), ["tune.batch.ranges.omega_rad_s=[2.5, 1.5]"]))
+
+
 @pytest.mark.parametrize("name", ["tune_damping", "tune_settle"])
 def test_shipped_tune_studies_are_valid_with_the_issue_overrides(name):
     """The shipped tune studies parse, with the overrides a CPU-sized try uses (their compile is measured in
