@@ -6,6 +6,11 @@ seconds of each.
     python bench/bench_steady.py                       # 4 links, 20 s at dt 2 ms, 16 winds: compile + memory
     python bench/bench_steady.py --run                 # ... and one value_and_grad
     python bench/bench_steady.py --duration 10 --winds 4 --run   # the steady_profile study's size
+    python bench/bench_steady.py --duration 2 --jaxpr --remat-steps --xla xla_cpu_parallel_codegen_split_count=1
+
+Resident memory (now, peak) is reported after the objective is built, after the lowering and after the
+compile, then again after glibc's malloc_trim (what stays live once the compiler's freed memory is handed
+back); --gradient forward differentiates by one jvp per knot instead (sweep/tune/optimise.py).
 
 The gradient is reverse mode through the whole rollout (lax.scan of recorded samples, each a
 jax.checkpoint of its decim MuJoCo steps: models/tether/rollout.py), vmapped over the winds.
