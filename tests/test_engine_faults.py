@@ -484,6 +484,8 @@ def test_a_signal_in_every_phase_ends_with_one_truthful_line_and_the_next_run_co
     path.write_text(FIG_STUDY)
     code, word = SIGNALS[sig]
     drawn = phase in LEFT
+    handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)  # the default, or SIG_IGN
+    # where the test process was started in the background by a shell without job control
     opts = [] if drawn else ["--no-figures", "--no-report"]
     for rep in range(reps):
         out = tmp_path / f"out{rep}"
@@ -501,7 +503,8 @@ def test_a_signal_in_every_phase_ends_with_one_truthful_line_and_the_next_run_co
             assert (out / "figures" / "response.png").is_file() and (out / "report.html").is_file()
         if phase in ("figures", "report"):
             assert "which an earlier run left undone" in err, err
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "the handlers are given back"
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == handlers, \
+        "the handlers are given back"
 
 
 def test_a_signal_swallowed_by_a_garbage_collector_callback_still_stops_the_run(reference, tmp_path,
