@@ -288,7 +288,7 @@ PROGRAMS_KEPT = 32  # shared_program keeps the most recently used programs (and 
 def shared_program(model, static: Mapping[str, Any], *, devices=None) -> BatchedProgram:
     """The process's BatchedProgram of one static combination (missing names take their defaults): one
     object per (model, static values, x64 setting, devices), so that runs and evaluate_rows calls of the same
-    structure in one process (a study script calling sweep.run in a loop, a test session) trace and compile
+    structure in one process (a study script calling sweep.run in a loop, a pytest process) trace and compile
     each shape once. A shape compiled before runs at once; its compile time is 0 s, as the run records.
     The PROGRAMS_KEPT most recently used are kept; forget_programs() drops them all."""
     import jax
