@@ -487,27 +487,33 @@ def test_xla_alarm_is_kept_off_the_terminal(capfd):
     assert len(x.alarms) == 2 and "Very slow compile" in x.alarms[0] and "3m2.3s" in x.alarms[1]
 
 
-def test_a_stopped_tune_keeps_its_steps_and_says_so(capsys, write_study, tmp_path, monkeypatch):
+@pytest.mark.parametrize("stop, at, rc, word", [("ctrl-c", 4, 130, "Ctrl-C"), ("sigterm", 3, 143, "SIGTERM")])
+def test_a_stopped_tune_keeps_its_steps_and_says_so(capsys, write_study, tmp_path, monkeypatch, stop, at, rc, word):
+    """Ctrl-C (a KeyboardInterrupt) or SIGTERM (signals.Stopped(15), as sweep/signals.py raises it) during the
+    steps ends a tune with 130 / 143, saying how many steps are saved; show reads the stopped tune."""
+    import signal
+
+    from sweep import signals
     from sweep.tune import progress
 
     calls = {"n": 0}
     update = progress.LossBar.update
 
-    def stop_at_4(self, losses):
+    def stop_at(self, losses):
         calls["n"] += 1
-        if calls["n"] == 4:
-            raise KeyboardInterrupt
+        if calls["n"] == at:
+            raise KeyboardInterrupt if stop == "ctrl-c" else signals.Stopped(signal.SIGTERM)
         update(self, losses)
 
-    monkeypatch.setattr(progress.LossBar, "update", stop_at_4)
-    rc = main(["tune", str(write_study(CLI_TUNE)), "--out", str(tmp_path / "o"), "--no-progress"])
+    monkeypatch.setattr(progress.LossBar, "update", stop_at)
+    code = main(["tune", str(write_study(CLI_TUNE)), "--out", str(tmp_path / "o"), "--no-progress"])
     err = capsys.readouterr().err
-    assert rc == 130 and "stopped by Ctrl-C; 4 of 31 steps are saved" in err and "Traceback" not in err
+    assert code == rc and f"stopped by {word}; {at} of 31 steps are saved" in err and "Traceback" not in err
     m = json.loads((tmp_path / "o" / "manifest.json").read_text())
-    assert m["state"] == "stopped" and m["steps_done"] == 4
-    assert len(pd.read_parquet(tmp_path / "o" / "history.parquet")) == 4 * 2
+    assert m["state"] == "stopped" and m["steps_done"] == at
+    assert len(pd.read_parquet(tmp_path / "o" / "history.parquet")) == at * 2
     assert main(["show", str(tmp_path / "o")]) == 0
-    assert "stopped after 4 of 31 steps" in capsys.readouterr().out
+    assert f"stopped after {at} of 31 steps" in capsys.readouterr().out
 
 
 def test_overrides_reach_a_tuned_parameter_and_the_target(write_study):
@@ -646,26 +652,3 @@ def test_a_tune_manifest_is_read_against_the_tune_schema(tuned):
     (bad / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(InputError, match="state is 'halfway'"):
         read_tune_manifest(bad)
-
-
-def test_sigterm_stops_a_tune_through_the_signals_module(capsys, write_study, tmp_path, monkeypatch):
-    """A SIGTERM (signals.Stopped(15), as sweep/signals.py raises it) ends a tune with 143 and says so."""
-    import signal
-
-    from sweep import signals
-    from sweep.tune import progress
-
-    calls = {"n": 0}
-    update = progress.LossBar.update
-
-    def term_at_3(self, losses):
-        calls["n"] += 1
-        if calls["n"] == 3:
-            raise signals.Stopped(signal.SIGTERM)
-        update(self, losses)
-
-    monkeypatch.setattr(progress.LossBar, "update", term_at_3)
-    rc = main(["tune", str(write_study(CLI_TUNE)), "--out", str(tmp_path / "o"), "--no-progress"])
-    err = capsys.readouterr().err
-    assert rc == 143 and "stopped by SIGTERM; 3 of 31 steps are saved" in err and "Traceback" not in err
-    assert json.loads((tmp_path / "o" / "manifest.json").read_text())["state"] == "stopped"
