@@ -132,28 +132,51 @@ def traces_table(over_batch: Mapping[str, dict], at_nominal: Mapping[str, dict],
     return pd.concat(parts, ignore_index=True)
 
 
-def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best_p: np.ndarray) -> pd.DataFrame:
-    """Evaluate the tuned design and the baselines over the batch; write steady.csv, steady.json,
-    steady_traces.parquet, figures/steady.png and forward.toml. Returns the table."""
-    import jax
-    import jax.numpy as jnp
+def host(traces: Mapping) -> dict:
+    return {k: np.asarray(v) for k, v in traces.items()}
 
-    sim, steady, time = obj.sim, spec.extra, study.model.time_trace
+
+def design_programs(sim):
+    """(one, over_batch): jitted traces of one configuration, and of a configuration over a batch of
+    conditions {Key: [n]} (the design table's forward programs)."""
+    import jax
+
     one = jax.jit(lambda tr: sim.evaluate(tr).traces)
     over_batch = jax.jit(lambda tr, vals: jax.vmap(lambda c: sim.evaluate(c).traces)(batched_traced(tr, vals)))
+    return one, over_batch
 
-    def host(traces):
-        return {k: np.asarray(v) for k, v in traces.items()}
 
-    base = obj.inputs.base
-    tuned = {k: np.asarray(v) for k, v in sim.traced(base, jnp.asarray(best_p)).items()}
-    start = {k: np.asarray(v) for k, v in sim.traced(base, jnp.asarray(spec.init)).items()}
+def design_set(study: Study, spec: TuneSpec, obj: Objective, tuned: Mapping[str, np.ndarray], one):
+    """({label: traced values}, the baselines' measurements, the start's traced values): the model's
+    baselines (designed at the batch's nominal condition from the start), then each tuned design
+    {label: tuned numbers in the spec's order}."""
+    import jax.numpy as jnp
+
+    sim, steady, base = obj.sim, spec.extra, obj.inputs.base
+    start = host(sim.traced(base, jnp.asarray(spec.init)))
     designs, info = {}, {}
     if steady.baselines:
         designs, info = study.model.tune_baselines(steady.baselines, nominal(start, steady.batch.ranges),
                                                    lambda tr: host(one(tr)), spec.channels[0])
-    designs = {**{k: {**start, **v} for k, v in designs.items()}, "tuned": tuned}
-    unit = next((m.unit for m in study.model.traces if m.name == spec.channels[0]), "")
+    designs = {**{k: {**start, **v} for k, v in designs.items()},
+               **{label: host(sim.traced(base, jnp.asarray(p))) for label, p in tuned.items()}}
+    return designs, info, start
+
+
+def channel_unit(study: Study, spec: TuneSpec) -> str:
+    return next((m.unit for m in study.model.traces if m.name == spec.channels[0]), "")
+
+
+def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best_p: np.ndarray) -> pd.DataFrame:
+    """Evaluate the tuned design and the baselines over the batch; write steady.csv, steady.json,
+    steady_traces.parquet, figures/steady.png and forward.toml. Returns the table."""
+    import jax.numpy as jnp
+
+    steady, time = spec.extra, study.model.time_trace
+    one, over_batch = design_programs(obj.sim)
+    designs, info, start = design_set(study, spec, obj, {"tuned": best_p}, one)
+    tuned = designs["tuned"]
+    unit = channel_unit(study, spec)
     trace_units = {m.name: m.unit for m in study.model.traces}
     inputs = {k: getattr(study.model, f"tune_{k}_trace", None) for k in ("command", "condition")}
     inputs = {k: c if c in trace_units else None for k, c in inputs.items()}
