@@ -14,7 +14,8 @@ batch of its difference from the designs' mean gust part, relative to that mean'
 of the gust's part (sqrt of the mean over the conditions of the mean square of its deviation from the
 batch's mean gust part). With a linear response and a manoeuvre part the same in every condition, the mean
 over the batch of RMS^2 (manoeuvre + gust) is smallest when the manoeuvre part cancels the batch's mean gust
-part, and then equals spread^2: what one open-loop profile cannot remove. Ratios to the baseline
+part, and then equals spread^2: what one open-loop profile cannot remove (compare it with the quadratic
+mean over the batch of the residual swing with the gust, "rms"). Ratios to the baseline
 `--reference` (zvd) of the residual swing with and without the gust.
 
 The first output names the study (structure, batch ranges, baselines); every other one must share its
@@ -54,7 +55,8 @@ def load_tune(out: Path):
 
 
 def stats(x: np.ndarray) -> dict:
-    return {"mean": float(np.mean(x)), "worst": float(np.max(x))}
+    """Over the batch: the mean, the largest and the quadratic mean (compare with the batch spread)."""
+    return {"mean": float(np.mean(x)), "worst": float(np.max(x)), "rms": float(np.sqrt(np.mean(np.square(x))))}
 
 
 def gust_floor(study, spec, obj, tuned: dict, values: dict, without: str = GUST,
@@ -98,14 +100,15 @@ def gust_floor(study, spec, obj, tuned: dict, values: dict, without: str = GUST,
 
 def table(result: dict, unit: str, reference: str) -> str:
     head = (f"| design | with gust mean / worst ({unit}) | without gust | gust's part | gust part vs designs "
-            f"(rel.) | gust part batch spread ({unit}) | /{reference} with | /{reference} without |")
-    lines = [head, "|" + "---|" * 8]
+            f"(rel.) | with gust, RMS over the batch ({unit}) | gust part batch spread ({unit}) | /{reference} with "
+            f"| /{reference} without |")
+    lines = [head, "|" + "---|" * 9]
     for label, m in result.items():
         r = m.get(f"ratio_to_{reference}", {})
         pair = lambda d: f"{d['mean']:.3f} / {d['worst']:.3f}"    # noqa: E731
         ratio = lambda p: (f"{r[p + '_mean']:.2f}x / {r[p + '_worst']:.2f}x" if r else "")   # noqa: E731
         lines.append(f"| {label} | {pair(m['with_gust'])} | {pair(m['without_gust'])} | {pair(m['gust_part'])} | "
-                     f"{m['gust_part_vs_designs']:.3f} | {m['gust_part_batch_spread']:.3f} | {ratio('with_gust')} | "
+                     f"{m['gust_part_vs_designs']:.3f} | {m['with_gust']['rms']:.3f} | {m['gust_part_batch_spread']:.3f} | {ratio('with_gust')} | "
                      f"{ratio('without_gust')} |")
     return "\n".join(lines)
 

@@ -42,7 +42,8 @@ def test_the_gust_part_is_zero_without_a_gust_and_the_parts_add_up(floor):
         assert c["gust_part"][1] > 1e-3 and c["with_gust"][1] != c["without_gust"][1]
         # pitch = manoeuvre + gust part sample by sample: the RMS of the sum is at most the sum of the RMS
         assert c["with_gust"][1] <= c["without_gust"][1] + c["gust_part"][1] + 1e-6
-        assert m["gust_part"] == {"mean": np.mean(c["gust_part"]), "worst": max(c["gust_part"])}
+        assert m["gust_part"] == pytest.approx({"mean": np.mean(c["gust_part"]), "worst": max(c["gust_part"]),
+                                                "rms": np.sqrt(np.mean(np.square(c["gust_part"])))}, rel=1e-12)
         assert 0 <= m["gust_part_vs_designs"] < 1 and m["gust_part_batch_spread"] > 0
     assert floor["step"]["ratio_to_step"] == {k: 1.0 for k in floor["ramp"]["ratio_to_step"]}
     ramp = floor["ramp"]
