@@ -5,7 +5,7 @@ seconds of each.
 
     python bench/bench_steady.py                       # 4 links, 20 s at dt 2 ms, 16 winds: compile + memory
     python bench/bench_steady.py --run                 # ... and one value_and_grad
-    python bench/bench_steady.py --duration 10 --winds 4 --run   # the steady_profile study's size
+    python bench/bench_steady.py --links 3 --duration 9 --winds 16 --run   # the steady_profile study's size
     python bench/bench_steady.py --duration 2 --jaxpr --remat-steps --xla xla_cpu_parallel_codegen_split_count=1
 
 Resident memory (now, peak) is reported after the objective is built, after the lowering and after the
