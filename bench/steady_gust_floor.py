@@ -146,7 +146,9 @@ def main(argv=None) -> int:
     import jax
 
     obj = make_objective(study, spec, expand(study))
-    labels = ["tuned"] if len(tunes) == 1 else [f"tuned {p.name}" for p in a.outputs]
+    names = [p.name for p in a.outputs]
+    names = names if len(set(names)) == len(names) else [str(p) for p in a.outputs]
+    labels = ["tuned"] if len(tunes) == 1 else [f"tuned {n}" for n in names]
     values = batch.draw()
     try:
         result = gust_floor(study, spec, obj, {lab: t[2] for lab, t in zip(labels, tunes)}, values, a.without,
