@@ -103,13 +103,18 @@ def table(result: dict, unit: str, reference: str) -> str:
             f"(rel.) | with gust, RMS over the batch ({unit}) | gust part batch spread ({unit}) | /{reference} with "
             f"| /{reference} without |")
     lines = [head, "|" + "---|" * 9]
+
+    def pair(d: dict) -> str:
+        return f"{d['mean']:.3f} / {d['worst']:.3f}"
+
     for label, m in result.items():
-        r = m.get(f"ratio_to_{reference}", {})
-        pair = lambda d: f"{d['mean']:.3f} / {d['worst']:.3f}"    # noqa: E731
-        ratio = lambda p: (f"{r[p + '_mean']:.2f}x / {r[p + '_worst']:.2f}x" if r else "")   # noqa: E731
-        lines.append(f"| {label} | {pair(m['with_gust'])} | {pair(m['without_gust'])} | {pair(m['gust_part'])} | "
-                     f"{m['gust_part_vs_designs']:.3f} | {m['with_gust']['rms']:.3f} | {m['gust_part_batch_spread']:.3f} | {ratio('with_gust')} | "
-                     f"{ratio('without_gust')} |")
+        r = m.get(f"ratio_to_{reference}")
+        ratios = [f"{r[p + '_mean']:.2f}x / {r[p + '_worst']:.2f}x" if r else ""
+                  for p in ("with_gust", "without_gust")]
+        cells = [label, pair(m["with_gust"]), pair(m["without_gust"]), pair(m["gust_part"]),
+                 f"{m['gust_part_vs_designs']:.3f}", f"{m['with_gust']['rms']:.3f}",
+                 f"{m['gust_part_batch_spread']:.3f}", *ratios]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
