@@ -55,7 +55,7 @@ def test_bad_inputs_name_the_field(write_study, text, field):
 
 
 @pytest.mark.slow
-def test_robot_posture_equals_its_matrices(tmp_path, write_study):
+def test_robot_posture_equals_its_matrices(tmp_path, write_study, x64_restored):
     """structure = kr500 (a tcp posture, feed at 30 deg from the workpiece x axis) against structure = matrix
     with that posture's K, M, C rotated into the cutting frame here (chatter model's posture_tcp, the branch
     nearest home, R^T X R), both in float64: same rho and the same critical depth to the bisection bracket.

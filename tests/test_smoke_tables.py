@@ -45,19 +45,8 @@ def assert_same_table(got: pd.DataFrame, want: pd.DataFrame, what: str) -> None:
             assert [str(x) for x in a] == [str(x) for x in b], f"{what}.{c}: values differ"
 
 
-@pytest.fixture(autouse=True)
-def float32_afterwards():
-    """A float64 run leaves JAX in x64 mode (a process-wide setting); the tests after these expect the
-    default."""
-    import jax
-
-    before = bool(jax.config.jax_enable_x64)
-    yield
-    jax.config.update("jax_enable_x64", before)
-
-
 @pytest.mark.parametrize("name", STUDIES)
-def test_smoke_study_tables_unchanged(name, tmp_path):
+def test_smoke_study_tables_unchanged(name, tmp_path, x64_restored):
     import sweep
 
     out = tmp_path / name

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from jax.experimental import enable_x64
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -56,12 +57,15 @@ def versions() -> tuple[str, str, str]:
 
 
 def lowered_text(static_over: dict) -> str:
-    s = {p.name: p.default for p in MODEL.params if p.static}
-    s.update(static_over)
-    prog = MODEL.build(s)
-    base = {p.name: p.default for p in MODEL.params if not p.static}
-    batch = {k: jnp.asarray(np.stack([np.asarray(v, np.float32)] * 2)) for k, v in base.items()}
-    text = jax.jit(jax.vmap(lambda t: prog.evaluate(t, None))).lower(batch).as_text(debug_info=False)
+    """The recorded programs are float32 (the default precision): built and lowered with x64 off here, whatever
+    the process-wide setting (a float64 run earlier in the process turns it on for the process)."""
+    with enable_x64(False):
+        s = {p.name: p.default for p in MODEL.params if p.static}
+        s.update(static_over)
+        prog = MODEL.build(s)
+        base = {p.name: p.default for p in MODEL.params if not p.static}
+        batch = {k: jnp.asarray(np.stack([np.asarray(v, np.float32)] * 2)) for k, v in base.items()}
+        text = jax.jit(jax.vmap(lambda t: prog.evaluate(t, None))).lower(batch).as_text(debug_info=False)
     return re.sub(r"^module @\S+", "module", text, count=1, flags=re.M)
 
 
