@@ -244,6 +244,19 @@ SLOW = STUDY.replace("[40, 50]", "[100000]").replace("zeta = [0.0, 0.1, 0.5]",
                                                      "zeta = [" + ", ".join(f"{0.01 * i:.2f}" for i in range(20)) + "]")
 
 
+def chunks_done(out: Path) -> int:
+    """Chunks the manifest records as done (written atomically: a reader sees the old one or the new one).
+    Not the part files: a chunk's metrics part is renamed into place before the manifest records the chunk
+    (its write and fsync), so a signal sent on seeing two metrics parts can land in between, and the run then
+    rightly says that one chunk (2 rows) is saved (the next run adopts the other's parts). On a loaded machine
+    (two test workers on two cores) that window is hit often enough to fail the test now and then."""
+    try:
+        chunks = json.loads((out / "manifest.json").read_text())["chunks"]
+    except (OSError, ValueError, KeyError):
+        return 0
+    return sum(c.get("state") == "done" for c in chunks.values())
+
+
 @pytest.mark.parametrize("sig, code, word", [(signal.SIGINT, 130, "Ctrl-C"), (signal.SIGTERM, 143, "SIGTERM")])
 def test_ctrl_c_and_sigterm_end_with_one_line_and_nothing_lost(write_study, tmp_path, sig, code, word):
     path, out = write_study(SLOW), tmp_path / "o"
@@ -251,7 +264,7 @@ def test_ctrl_c_and_sigterm_end_with_one_line_and_nothing_lost(write_study, tmp_
                           "--no-progress", "--no-report"], cwd=ROOT, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 240
-    while time.time() < deadline and len(list((out / "metrics").glob("part-*.parquet"))) < 2:
+    while time.time() < deadline and chunks_done(out) < 2:
         time.sleep(0.05)
     p.send_signal(sig)
     _, err = p.communicate(timeout=120)
