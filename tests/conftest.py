@@ -80,3 +80,68 @@ def jax_settings_unchanged_by_the_file(request):
     yield
     _restore_and_fail_if_changed(before, f"{request.node.nodeid} (its module-scoped fixtures)")
 
+
+# ---- the suite in parallel (pytest-xdist) ----
+# `python -m pytest` runs the tests in one worker process per core (at most MAX_WORKERS), a test file to a
+# worker: its module-scoped fixtures hold compiled programs (an MJX trace and compile is 10-70 s on a 2-core
+# CPU), which a file split over workers would trace once per worker. A file that is long for another reason
+# splits itself into groups of tests that share nothing (`pytest.mark.xdist_group`, test_user_paths.py).
+# The longest groups start first (EXPECTED_S), so that no long file is left to run alone at the end.
+# One test file (or one test) named on the command line runs in this process, paying no worker start.
+# Set here, not in `addopts`, so that `-p no:xdist` still works (addopts' `-n` would be an unknown option);
+# `-n 0` runs everything in this process, `-n N` / `--dist ...` given on the command line are kept.
+MAX_WORKERS = 4  # each worker traces and holds its own programs, and an XLA compile already uses several cores
+# seconds of the longest groups alone on a 2-core CPU (bench/NOTES.md, "The test suite's time"); a group
+# missing here starts after these, in file order (a stale number costs balance, never a result)
+EXPECTED_S = {
+    "tests/test_user_paths.py:tether": 200,
+    "tests/test_user_paths.py:others": 190,
+    "tests/test_tune_tether.py": 160,
+    "tests/test_tune_steady.py": 120,
+    "tests/test_tether_physics.py": 105,
+    "tests/test_tether_precision.py": 60,
+    "tests/test_smoke_tables.py": 60,
+    "tests/test_bench_accuracy.py": 55,
+}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config):
+    opt = config.option
+    if not config.pluginmanager.hasplugin("xdist") or hasattr(config, "workerinput"):
+        return  # no xdist, or this is a worker
+    if opt.numprocesses is not None or opt.tx:
+        return
+    if opt.dist != "no" or config.getoption("usepdb") or opt.collectonly:
+        return
+    targets = {str(a).split("::")[0] for a in config.args}
+    if len(targets) == 1 and targets.pop().endswith(".py"):
+        return
+    n = min(os.cpu_count() or 1, MAX_WORKERS)
+    if n > 1:
+        opt.numprocesses, opt.dist, opt.loadscopereorder = n, "loadgroup", False
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """A worker parses the command line again, where the dist mode set above is not: tell it."""
+    node.workerinput["dist"] = node.config.option.dist
+
+
+def _group(item) -> str:
+    mark = item.get_closest_marker("xdist_group")
+    return mark.args[0] if mark and mark.args else item.nodeid.split("::")[0]
+
+
+def pytest_collection_modifyitems(config, items):
+    if not hasattr(config, "workerinput"):
+        return  # not a worker: the plain order
+    if config.workerinput.get("dist") == "loadgroup":
+        config.option.loadgroup = True  # the worker sends each test's group (at its collection's end)
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(_group(item)))
+    first = {}
+    for i, item in enumerate(items):
+        first.setdefault(_group(item), i)
+    items.sort(key=lambda it: (-EXPECTED_S.get(_group(it), 0.0), first[_group(it)]))

@@ -76,14 +76,24 @@ SKIPPED = {
 }
 
 
+# Two groups for parallel workers (tests/conftest.py), of about the same time, that share no program: the
+# tether studies and the README's commands (one smoke-structure program, the README's set-up run of the
+# smoke study), and the rest (chatter, lobes, oscillator).
+TETHER_GROUP = pytest.mark.xdist_group("tests/test_user_paths.py:tether")
+OTHERS_GROUP = pytest.mark.xdist_group("tests/test_user_paths.py:others")
+TETHER_STUDIES = {"smoke", "paper_tests", "damping_sweep", "link_count", "bending", "step_sequence"}
+
+
 def _study_params():
     out = []
     for name in sorted(STUDIES):
-        out.append(pytest.param(name, id=name))
+        out.append(pytest.param(name, id=name, marks=TETHER_GROUP if name in TETHER_STUDIES else OTHERS_GROUP))
     return out
 
 
+@OTHERS_GROUP
 def test_every_shipped_study_is_run_or_skipped_by_name():
+    assert TETHER_STUDIES == {n for n in STUDIES if _model_of(n) == "tether"}, "TETHER_GROUP: the tether studies"
     shipped = {p.stem for p in (ROOT / "studies").glob("*.toml")}
     assert shipped == set(STUDIES) | set(SKIPPED), \
         f"new or removed studies: {sorted(shipped ^ (set(STUDIES) | set(SKIPPED)))}; add each to STUDIES (with " \
@@ -91,6 +101,10 @@ def test_every_shipped_study_is_run_or_skipped_by_name():
     assert not set(STUDIES) & set(SKIPPED)
     for name, why in SKIPPED.items():
         assert "[tune]" in (ROOT / "studies" / f"{name}.toml").read_text(), f"{name}: skipped as a tune study"
+
+
+def _model_of(name: str) -> str:
+    return re.search(r'^model *= *"([a-z_]+)"', (ROOT / "studies" / f"{name}.toml").read_text(), re.M).group(1)
 
 
 def assert_report_drawn(out: Path, profile: Path) -> None:
@@ -234,6 +248,7 @@ def readme_setup(tmp_path_factory):
     return work, runs
 
 
+@TETHER_GROUP
 def test_readme_commands_run_in_a_fresh_folder(readme_setup, capsys, tmp_path, monkeypatch):
     text = README.read_text()
     work, runs = readme_setup
@@ -260,6 +275,7 @@ def test_readme_commands_run_in_a_fresh_folder(readme_setup, capsys, tmp_path, m
         "an example named here left the README"
 
 
+@OTHERS_GROUP
 def test_readme_synopsis_commands_work_as_written(fresh_folder, capsys):
     """Each line of the README's command synopsis, with its placeholders filled in: a run of a small study,
     then every reading command on it, the `[-]METRIC` of `--sort` included."""
@@ -306,6 +322,7 @@ def test_readme_synopsis_commands_work_as_written(fresh_folder, capsys):
     assert (fresh_folder / "demo.csv").read_text().startswith("config_id,row,")
 
 
+@OTHERS_GROUP
 def test_run_help_override_examples_are_valid(capsys, tmp_path):
     """Each line of `sweep run --help`'s override examples, given to `sweep plan` on the damping study."""
     lines = [line for line in EPILOG_RUN.split("\n\n")[0].splitlines()[1:] if line.strip()]
