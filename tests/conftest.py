@@ -91,17 +91,22 @@ def jax_settings_unchanged_by_the_file(request):
 # Set here, not in `addopts`, so that `-p no:xdist` still works (addopts' `-n` would be an unknown option);
 # `-n 0` runs everything in this process, `-n N` / `--dist ...` given on the command line are kept.
 MAX_WORKERS = 4  # each worker traces and holds its own programs, and an XLA compile already uses several cores
-# seconds of the longest groups alone on a 2-core CPU (bench/NOTES.md, "The test suite's time"); a group
-# missing here starts after these, in file order (a stale number costs balance, never a result)
+# seconds of the longest groups in one process on the 2-core CPU with nothing else running (bench/NOTES.md,
+# "The test suite's time"); a group missing here starts after these, in file order (a stale number costs
+# balance, never a result)
 EXPECTED_S = {
-    "tests/test_user_paths.py:tether": 200,
-    "tests/test_user_paths.py:others": 190,
-    "tests/test_tune_tether.py": 160,
-    "tests/test_tune_steady.py": 120,
-    "tests/test_tether_physics.py": 105,
-    "tests/test_tether_precision.py": 60,
-    "tests/test_smoke_tables.py": 60,
-    "tests/test_bench_accuracy.py": 55,
+    "tests/test_user_paths.py:tether": 134,
+    "tests/test_user_paths.py:others": 122,
+    "tests/test_tether_physics.py": 77,
+    "tests/test_tune_steady.py": 69,
+    "tests/test_tune_tether.py": 61,
+    "tests/test_tether_precision.py": 50,
+    "tests/test_report.py": 45,
+    "tests/test_engine_ray.py": 39,
+    "tests/test_smoke_tables.py": 36,
+    "tests/test_tune.py": 30,
+    "tests/test_chatter_ik.py": 27,
+    "tests/test_bench_accuracy.py": 26,
 }
 
 
