@@ -45,8 +45,6 @@ def fresh_programs():
     forget_programs()
 
 
-
-
 def _jax_settings() -> dict:
     """Every process-wide JAX setting (jax.config) as it reads now."""
     return dict(jax.config.values)
