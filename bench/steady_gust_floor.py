@@ -25,7 +25,6 @@ otherwise.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -39,19 +38,20 @@ def load_tune(out: Path):
     """(study, spec, best tuned numbers in the spec's order) of a finished steady tune's output folder."""
     from sweep.errors import InputError
     from sweep.study import parse_study
-    from sweep.tune import output
+    from sweep.tune.output import read_tune_manifest
     from sweep.tune.spec import parse_tune
 
-    m = json.loads((out / "manifest.json").read_text()) if (out / "manifest.json").is_file() else None
-    if m is None or m.get("kind") != output.KIND or not (out / output.BEST).is_file():
-        raise InputError(f"{out}: not a finished tune output (manifest.json of kind {output.KIND!r} and "
-                         f"{output.BEST})")
+    try:
+        m = read_tune_manifest(out)
+    except InputError as e:
+        raise InputError(f"{out}: not a finished tune output ({e})") from None
+    if m["state"] != "finished" or not m.get("result"):
+        raise InputError(f"{out}: not a finished tune output (its state is {m['state']!r})")
     study = parse_study(m["study"]["text"], Path(m["study"]["path"]), m["study"]["overrides"])
     spec = parse_tune(study)
     if spec.objective != "steady":
         raise InputError(f"{out}: objective = {spec.objective!r}; this script reads steady tunes")
-    best = json.loads((out / output.BEST).read_text())["best"]
-    return study, spec, np.array([best[n] for n in spec.names], float)
+    return study, spec, np.array([m["result"]["best"][n] for n in spec.names], float)
 
 
 def stats(x: np.ndarray) -> dict:
