@@ -47,24 +47,33 @@ def worker(spec: dict) -> None:
     buckets = make_buckets(model, table)
     if len(buckets) != 1:
         raise SystemExit(f"job {spec['name']}: {len(buckets)} buckets, expected one structure")
+    if spec.get("no_cache"):
+        jax.config.update("jax_enable_compilation_cache", False)
     t0 = time.perf_counter()
     runner = BucketRunner(model, buckets[0], jax.local_devices())
     traced = stack_traced(model, table)
     build_s = time.perf_counter() - t0
-    compile_s = runner.compile(traced)
+    trace_s, xla_s = runner.batched.compile_split(traced)
+    compile_s = trace_s + xla_s
     info = dict(runner.program.info or {})
     info.pop("xml", None)
-    ready = {"build_s": build_s, "compile_s": compile_s}
+    ready = {"build_s": build_s, "compile_s": compile_s, "trace_lower_s": trace_s, "xla_compile_s": xla_s}
     if spec.get("warmup"):
         ready["warmup_s"] = runner.evaluate(traced)[2]
     print("READY " + json.dumps(ready), flush=True)
     if sys.stdin.readline().strip() != "GO":
         return
     out, _, run_s = runner.evaluate(traced)
+    runs = [run_s]
+    for _ in range(int(spec.get("repeats", 1)) - 1):
+        runs.append(runner.evaluate(traced)[2])
+    run_s = min(runs)
+    profile = None
     if spec.get("profile"):
         jax.block_until_ready(runner.evaluate(traced)[0])
         with jax.profiler.trace(spec["profile"], create_perfetto_trace=True):
             jax.block_until_ready(runner.evaluate(traced)[0])
+        profile = _profile_figures(spec["profile"], int(info.get("n_samples", 0)) * int(info.get("decim", 0)))
     host = jax.device_get((out.metrics, out.status))
     metrics = {k: np.asarray(v) for k, v in host[0].items()}
     np.savez(spec["out"], status=np.asarray(host[1]), **metrics,
@@ -82,7 +91,33 @@ def worker(spec: dict) -> None:
                                                                for c in np.unique(status)},
         "device": str(jax.devices()[0].device_kind), "platform": jax.devices()[0].platform,
         "bytes_per_config": mem / len(table) if mem else None, "nv": info.get("nv"), "neq": info.get("neq"),
-        "steps": int(info.get("n_samples", 0)) * int(info.get("decim", 0))}), flush=True)
+        "steps": int(info.get("n_samples", 0)) * int(info.get("decim", 0)), "runs_s": runs,
+        "trace_lower_s": trace_s, "xla_compile_s": xla_s, "profile": profile}), flush=True)
+
+
+def _profile_figures(folder: str, steps: int) -> dict | None:
+    """Kernels and device time per MuJoCo step of the profiled run, and its costliest kernels."""
+    import glob
+
+    from profile_summary import device_events, load
+
+    found = glob.glob(str(Path(folder) / "**" / "perfetto_trace.json.gz"), recursive=True)
+    if not found or not steps:
+        return None
+    ev = device_events(load(found[0]))
+    if not ev:
+        return None
+    busy = sum(float(e["dur"]) for e in ev)
+    wall = max(float(e["ts"]) + float(e["dur"]) for e in ev) - min(float(e["ts"]) for e in ev)
+    by: dict = {}
+    for e in ev:
+        n, d = by.get(e["name"], (0, 0.0))
+        by[e["name"]] = (n + 1, d + float(e["dur"]))
+    top = sorted(by.items(), key=lambda kv: -kv[1][1])[:12]
+    return {"kernels_per_step": len(ev) / steps, "device_busy_us_per_step": busy / steps,
+            "device_wall_us_per_step": wall / steps, "mean_kernel_us": busy / len(ev),
+            "distinct_kernels": len(by),
+            "top": [{"name": k[:90], "per_step": n / steps, "us_per_step": d / steps} for k, (n, d) in top]}
 
 
 class _Job:
@@ -126,9 +161,11 @@ class _Job:
 
 
 def run_jobs(specs: list[dict], log_dir: Path, deadline_s: float, max_parallel: int = 4,
-             echo=print) -> list[dict]:
+             echo=print, on_result=None, start_if_left_s: float = 0.0) -> list[dict]:
     """Compile every job concurrently (at most max_parallel processes at once), then run the `together`
-    jobs at once and the others one by one. Jobs past the deadline are stopped and reported with an error."""
+    jobs at once and the others one by one. Jobs past the deadline are stopped and reported with an error.
+    on_result(result) is called for each `alone` job the moment it has finished; no job is started with
+    less than start_if_left_s of the deadline left (it is reported as not started)."""
     t_end = time.monotonic() + deadline_s
     log_dir.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false", "PYTHONUNBUFFERED": "1"}
@@ -138,7 +175,7 @@ def run_jobs(specs: list[dict], log_dir: Path, deadline_s: float, max_parallel: 
         return max(0.0, t_end - time.monotonic())
 
     def start_more():
-        while pending and sum(not j.ready.is_set() for j in jobs) < max_parallel:
+        while pending and sum(not j.ready.is_set() for j in jobs) < max_parallel and left() > start_if_left_s:
             jobs.append(_Job(pending.pop(0), log_dir, env))
 
     together_started = False
@@ -161,8 +198,10 @@ def run_jobs(specs: list[dict], log_dir: Path, deadline_s: float, max_parallel: 
                 alone_done.add(nxt.name)
                 if "run_s" in nxt.result:
                     echo(f"  ran {nxt.name}: {nxt.result['run_s']:.2f} s")
+                if on_result is not None and nxt.done.is_set():
+                    on_result(nxt.result)
                 continue
-        if not pending and all(j.done.is_set() for j in jobs):
+        if all(j.done.is_set() for j in jobs) and (not pending or left() <= start_if_left_s):
             break
         time.sleep(0.5)
     for j in jobs:

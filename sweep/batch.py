@@ -214,6 +214,20 @@ class BatchedProgram:
         _, args, shardings = self._arguments(traced)
         return self._lower(args, shardings)
 
+    def compile_split(self, traced: Mapping[str, np.ndarray]) -> tuple[float, float]:
+        """Compile for a batch like `traced`, as compile() does; returns (seconds tracing and lowering to
+        StableHLO, seconds in XLA's compiler): (0, 0) when compiled before."""
+        key, args, shardings = self._arguments(traced)
+        if key in self._compiled:
+            return 0.0, 0.0
+        t0 = time.perf_counter()
+        lowered = self._lower(args, shardings)
+        t1 = time.perf_counter()
+        self._compiled[key] = lowered.compile()
+        t2 = time.perf_counter()
+        self.compile_s += t2 - t0
+        return t1 - t0, t2 - t1
+
     def compile(self, traced: Mapping[str, np.ndarray]) -> float:
         """Compile for a batch like `traced` (its size a multiple of the device count) without running it;
         returns the seconds spent."""
