@@ -14,6 +14,14 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", os.environ.g
 
 import jax  # noqa: E402  (after the environment above, which JAX reads when it is imported)
 
+from sweep_models.tether import backend as _tether_backend  # noqa: E402
+from sweep_models.tether.options import Backend as _Backend  # noqa: E402
+
+# MJX loads MuJoCo Warp or not once per process (the first tether build decides: models/tether/backend.py);
+# each test process loads it where warp-lang is installed, so the Warp backend's tests run in any worker
+if not _tether_backend.problem(_Backend.WARP):
+    _tether_backend.import_mjx(_Backend.WARP)
+
 
 @pytest.fixture
 def write_study(tmp_path):

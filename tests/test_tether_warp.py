@@ -1,9 +1,8 @@
 """backend = "warp" (MuJoCo Warp through MJX) against backend = "jax", and its refusals.
 
-The comparison needs the GPU stack (mujoco-mjx >= 3.17 with warp-lang: requirements-gpu.txt); where Warp is not
-importable (the pinned CPU stack) it is skipped with that reason, and the test that runs instead checks that
-asking for Warp there fails before compute with the versions it needs. Warp's kernels run on the CPU as well
-as on CUDA, so the comparison runs on either.
+The comparison needs warp-lang (the `warp` and `test` extras); where Warp is not importable it is skipped with
+that reason. The refusal where Warp cannot run (an older MJX, no warp-lang) is checked in any environment, with
+what is missing simulated. Warp's kernels run on the CPU as well as on CUDA, so the comparison runs on either.
 
 Measured (2-core Intel Xeon CPU, jax 0.11.2, mujoco 4.0.1, mujoco-mjx 3.17.0, warp-lang 1.18.0, float32) on
 the rows below: largest |warp - jax| over the traces pitch 1.3e-5 deg, roll 6.5e-5 deg, drone speed 9.5e-6
@@ -58,12 +57,21 @@ def run(backend: str):
     return jax.device_get(program(stack_traced(MODEL, t)))
 
 
-@pytest.mark.skipif(not WARP_PROBLEM, reason="warp is importable here: the refusal is for stacks without it")
-def test_warp_refused_before_compute_naming_the_versions_it_needs():
+@pytest.mark.parametrize("missing", ["old mjx", "no warp-lang"])
+def test_warp_refused_before_compute_naming_the_versions_it_needs(monkeypatch, missing):
+    """An environment without what Warp needs (simulated here: an MJX older than 3.17, or no warp-lang)."""
+    if missing == "old mjx":
+        real = tether_backend._version
+        monkeypatch.setattr(tether_backend, "_version", lambda d: "3.3.7" if d == "mujoco-mjx" else real(d))
+    else:
+        real_find = tether_backend.importlib.util.find_spec
+        monkeypatch.setattr(tether_backend.importlib.util, "find_spec",
+                            lambda name, *a: None if name == "warp" else real_find(name, *a))
     with pytest.raises(ParamError) as e:
         MODEL.check(table("warp", ROWS[:1]))
     assert e.value.field_name == "backend" and e.value.value == "warp"
     assert "mujoco-mjx >= 3.17" in str(e.value) and "warp-lang" in str(e.value)
+    assert ("3.3.7" if missing == "old mjx" else "not importable") in str(e.value)
     MODEL.check(table("jax", ROWS[:1]))
 
 
@@ -112,3 +120,17 @@ def test_warp_refuses_reverse_mode_gradients_naming_the_backend():
     with pytest.raises(ParamError, match="no reverse-mode gradient") as e:
         jax.grad(loss)(jnp.float32(20.0))
     assert e.value.field_name == "backend"
+
+
+@needs_warp
+def test_warp_above_nv_60_uses_the_sparse_jacobian_and_the_plan_says_so():
+    from sweep.batch import static_values
+
+    paper = {"backend": "warp", "duration_s": 0.05}           # 28 + 4x2 links: nv 112
+    rows = pd.DataFrame([{**{p.name: p.default for p in MODEL.params}, **paper}])
+    warnings = MODEL.plan_warnings(rows)
+    assert any("nv = 112 > 60" in w and "sparse" in w for w in warnings), warnings
+    assert not any("nv =" in w for w in MODEL.plan_warnings(table("warp", ROWS[:1]))), "nv 16: dense is kept"
+    assert not any("nv =" in w for w in MODEL.plan_warnings(rows.assign(backend="jax")))
+    program = MODEL.build(static_values(MODEL, paper))
+    assert program.info["nv"] == 112 and program.info["jacobian"] == "sparse"

@@ -147,7 +147,7 @@ def test_every_shipped_study_runs_end_to_end_with_its_report(name, tmp_path, cap
 
 # ---- the README's commands, in a fresh folder ----
 SETUP_SKIPPED = {
-    "python3 -m venv .venv": "the test runs inside this installed environment (CI makes it with this command)",
+    "python3.12 -m venv .venv": "the test runs inside this installed environment (CI makes it with a Python >= 3.12)",
     ".venv/bin/pip install -e \".[test]\"": "the test runs inside this installed environment (CI installs it so)",
     ".venv/bin/python -m pytest": "the test suite itself (CI runs it)",
 }

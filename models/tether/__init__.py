@@ -5,6 +5,7 @@ See models/tether/README.md for the geometry, the parameters, the metrics and th
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -252,6 +253,21 @@ class Tether(ModelBase):
             i = soft.idxmax()
             out.append(f"{int(soft.sum())} connect-bridle rows have dt_s > eq_timeconst_s / 2 (row {i}: dt_s = {dt[i]}): "
                        "MuJoCo clamps the connect time constant to 2 dt_s, so the bridle is softer than asked")
+        warp = col("backend") == Backend.WARP.value
+        if warp.any():
+            from . import backend
+            from .build import build
+
+            structures = {}
+            for i in np.flatnonzero(warp.to_numpy()):
+                static = {k: col(k).iloc[i] for k in STATIC_GEOM}
+                structures.setdefault(json.dumps(static, sort_keys=True, default=str), static)
+            for static in list(structures.values())[:16]:     # nv depends on the link counts and bridle only
+                g = geometry(static)
+                note = backend.warp_jacobian_note(build(g).mj.nv, g.jacobian.value)
+                if note:
+                    out.append(f"{int(warp.sum())} rows: {note}")
+                    break
         late = (col("gust_amplitude_m_per_s").astype(float) != 0) & (col("gust_onset_s").astype(float) >= dur)
         if late.any():
             i = late.idxmax()
@@ -291,17 +307,24 @@ class Tether(ModelBase):
         import jax                 # imported here: importing the model (to plan or check a study) stays cheap
 
         from . import backend
-        from .build import build
-        from .rollout import RolloutConfig, float_dtype, make_rollout
 
         static = {**{p.name: p.default for p in self.params if p.static}, **dict(static)}
         g = geometry(static)       # raises ParamError for a structure that cannot be built
         step_impl = option(Backend, "backend", static["backend"])
+        backend.import_mjx(step_impl)
+        from .build import build
+        from .rollout import RolloutConfig, float_dtype, make_rollout
+
         if step_impl is Backend.WARP and float_dtype() == jax.numpy.float64:
             raise ParamError("backend", step_impl.value, backend.FLOAT64)
         if backend.problem(step_impl):
             raise ParamError("backend", step_impl.value, backend.problem(step_impl))
         b = build(g)
+        if step_impl is Backend.WARP and backend.warp_jacobian_note(b.mj.nv, g.jacobian.value):
+            import mujoco
+
+            b.mj.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
+            b.info["jacobian"] = Jacobian.SPARSE.value
         n_samples, decim = steps(static)
         config = RolloutConfig(
             dt_s=float(g.dt_s), decim=decim, n_samples=n_samples, unroll=int(static["steps_per_iteration"]),

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import importlib.metadata
 import importlib.util
+import sys
 
 from .options import Backend
 
 MJX_MIN = (3, 17)     # mujoco-mjx that vendors MuJoCo Warp and offers put_model(impl="warp")
 NEEDS = ("backend = 'warp' needs mujoco-mjx >= 3.17 with warp-lang (tested: jax 0.11.2, mujoco 4.0.1, "
-         "mujoco-mjx 3.17.0, warp-lang 1.18.0, as in requirements-gpu.txt)")
+         "mujoco-mjx 3.17.0, warp-lang 1.18.0: pip install -e '.[warp]')")
+LOADED_WITHOUT = ("backend = 'warp': MJX was imported without MuJoCo Warp in this process (a JAX-backend run came "
+                  "first, and MJX decides once per process); run the Warp study in a process of its own, e.g. its "
+                  "own `sweep run`")
 FLOAT64 = "backend = 'warp' runs float32 only (MuJoCo Warp is single precision): precision = 'float64' needs " \
           "backend = 'jax'"
 NO_GRADIENT = ("backend = 'warp' has no reverse-mode gradient (MJX's FFI call into MuJoCo Warp cannot be "
@@ -49,7 +53,40 @@ def problem(backend: Backend) -> str:
         return f"{NEEDS}; this environment has mujoco-mjx {mjx or 'not installed'}"
     if importlib.util.find_spec("warp") is None:
         return f"{NEEDS}; warp-lang is not importable here (mujoco-mjx {mjx})"
+    mjxw = sys.modules.get("mujoco.mjx.warp")
+    if mjxw is not None and not getattr(mjxw, "WARP_INSTALLED", True):
+        return LOADED_WITHOUT
     return ""
+
+
+WARP_DENSE_NV_MAX = 60   # MuJoCo Warp refuses opt.jacobian = dense above this nv (its Newton solver's tiles)
+
+
+def warp_jacobian_note(nv: int, jacobian: str) -> str:
+    """What the Warp backend does with a dense Jacobian it cannot take ("" where it can)."""
+    if jacobian != "dense" or nv <= WARP_DENSE_NV_MAX:
+        return ""
+    return (f"backend = 'warp' with nv = {nv} > {WARP_DENSE_NV_MAX}: MuJoCo Warp has no dense Jacobian above "
+            f"nv {WARP_DENSE_NV_MAX}, so its sparse one is used (jacobian = 'sparse'; the results are the same "
+            "physics, the mass matrix factored in another layout)")
+
+
+def import_mjx(backend: Backend):
+    """Import MJX for a run of `backend`. MJX imports MuJoCo Warp whenever warp-lang is installed, and that
+    import defines every Warp kernel (5-12 s of CPU per process); a JAX-backend run does not need it, so MJX is
+    then imported with warp-lang hidden (the first import in a process decides; `problem` says so to a Warp
+    run that comes later in the same process). warp-lang itself stays importable for other code."""
+    if "mujoco.mjx" in sys.modules:
+        return
+    if backend is Backend.WARP or "warp" in sys.modules:
+        import mujoco.mjx  # noqa: F401
+        return
+    sys.modules["warp"] = None          # makes `import warp` fail inside MJX's import only
+    try:
+        import mujoco.mjx  # noqa: F401
+    finally:
+        if sys.modules.get("warp", False) is None:
+            del sys.modules["warp"]
 
 
 def put_model(mj, backend: Backend):

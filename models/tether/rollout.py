@@ -295,8 +295,25 @@ def initial_state(cfg: RolloutConfig, tab: Tables, m, p) -> SampleState:
     # fields of make_data, so its aero forces are masked to zero (step 0), and its momentum is zero.
     d = backend.make_data(b.mj, m, cfg.backend).replace(qpos=qpos0)
     zeros = jnp.zeros(tab.n_slide, dtype=cfg.fdt)
-    return SampleState(StepState(d, zeros, zeros, jnp.int32(0)), jnp.zeros(3, cfg.fdt),
-                       jnp.int32(Status.OK), jnp.array(jnp.nan, cfg.fdt), jnp.zeros((), cfg.fdt))
+    s = tied_to(SampleState(StepState(None, zeros, zeros, jnp.int32(0)), jnp.zeros(3, cfg.fdt),
+                            jnp.int32(Status.OK), jnp.array(jnp.nan, cfg.fdt), jnp.zeros((), cfg.fdt)),
+                p["damping"])
+    # MuJoCo Warp's Data keeps some arrays (its contact buffer) unbatched by design: left as it is
+    data = d if cfg.backend is Backend.WARP else tied_to(d, p["damping"])
+    return s._replace(inner=s.inner._replace(data=data))
+
+
+def tied_to(tree, x):
+    """`tree` with every leaf made to depend on the traced scalar x, its values unchanged bit for bit.
+
+    Under vmap a scan's carry is batched only where its initial value depends on a batched input; vmap finds
+    the rest by tracing the body again until the batched set stops growing, at every level of the rollout's
+    nested scans. Tied to a per-configuration parameter, the whole initial state is batched from the start, so
+    the batched body is traced once per level instead of twice at each (4x fewer passes over the MuJoCo step:
+    bench/NOTES.md, "Tracing the batched rollout")."""
+    keep = x == x                  # the two branches are the same value: the choice never matters
+    # lax.select, not jnp.where: jnp.where returns an empty array as it is, unbatched
+    return jax.tree.map(lambda leaf: jax.lax.select(jnp.broadcast_to(keep, jnp.shape(leaf)), leaf, leaf), tree)
 
 
 def final_shape(cfg: RolloutConfig, tab: Tables, d):
