@@ -32,12 +32,12 @@ def bare(raw: dict, runners_cache: dict) -> tuple[float, int]:
     """Seconds of pure compute for every chunk of the study (programs compiled beforehand)."""
     import jax
 
-    from sweep import devices as dev
-    from sweep.plan import choose_chunk_size, make_buckets
-    from sweep.batch import stack_traced
-    from sweep.runner import BucketRunner
-    from sweep.space import expand
-    from sweep.study import as_study
+    from sweep.compute import devices as dev
+    from sweep.compute.plan import choose_chunk_size, make_buckets
+    from sweep.compute.batch import stack_traced
+    from sweep.compute.runner import BucketRunner
+    from sweep.input.space import expand
+    from sweep.input.study import as_study
 
     s = as_study(raw)
     table = expand(s)
@@ -62,7 +62,7 @@ def sequential_run_bucket(ctx, b, runner, todo, prog) -> None:
     """The engine's chunk loop without pipelining (each chunk computed, then collected and written, before
     the next is launched): the baseline of the pipelined loop in sweep/api.py."""
     from sweep import api
-    from sweep import devices as dev
+    from sweep.compute import devices as dev
 
     prog.start_bucket(b, len(b.rows) - sum(len(b.chunk_rows(c)) for c in todo))
     key = dev.program_key(ctx.study.model.name, b.static, b.chunk_size, ctx.devices,
@@ -112,7 +112,7 @@ def main() -> None:
     global CPU
     CPU = a.cpu_time
     raw = study(a.rows, a.steps)
-    from sweep import devices as dev
+    from sweep.compute import devices as dev
 
     dev.configure(None)
     cache: dict = {}

@@ -128,9 +128,9 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from sweep import devices as dev
-    from sweep.space import expand
-    from sweep.study import parse_study
+    from sweep.compute import devices as dev
+    from sweep.input.space import expand
+    from sweep.input.study import parse_study
     from sweep.tune.objective import make_objective
     from sweep.tune.spec import parse_tune
 

@@ -99,8 +99,8 @@ def variant_specs(names: list[str], work: Path, small: bool = False) -> list[dic
 
 def make_table(spec: dict):
     """(model, table) of a variant: random damping and wind rows on the paper structure."""
-    from sweep.space import expand
-    from sweep.study import parse_study
+    from sweep.input.space import expand
+    from sweep.input.study import parse_study
 
     extra = "\n".join(f"{k} = {json.dumps(v)}" for k, v in spec["fixed"].items() if k != "duration_s")
     study = parse_study(study_text(spec["n"], spec["duration"], spec.get("n_links", 28), extra))
@@ -111,11 +111,11 @@ def bench_one(n: int, duration: float, n_links: int, extra: str, repeat_if_under
     import jax
     import numpy as np
 
-    from sweep.plan import make_buckets
-    from sweep.batch import stack_traced
-    from sweep.runner import BucketRunner
-    from sweep.space import expand
-    from sweep.study import parse_study
+    from sweep.compute.plan import make_buckets
+    from sweep.compute.batch import stack_traced
+    from sweep.compute.runner import BucketRunner
+    from sweep.input.space import expand
+    from sweep.input.study import parse_study
 
     study = parse_study(study_text(n, duration, n_links, extra))
     table = expand(study)
@@ -193,7 +193,7 @@ def main() -> None:
             Path(args.out).write_text(json.dumps(res, indent=1, default=float))
         return
 
-    from sweep import devices as dev
+    from sweep.compute import devices as dev
 
     dev.configure(None)
     import jax

@@ -24,8 +24,8 @@ def measure(study: str, overrides: list[str], xla: dict) -> dict:
     jax.config.update("jax_enable_compilation_cache", False)
     import numpy as np
 
-    from sweep.space import expand
-    from sweep.study import load_study
+    from sweep.input.space import expand
+    from sweep.input.study import load_study
     from sweep.tune.objective import make_objective
     from sweep.tune.optimise import Search
     from sweep.tune.spec import parse_tune

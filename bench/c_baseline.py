@@ -140,11 +140,11 @@ def check_against_mjx(static: dict, damping: float, wind: float, duration: float
     """Final antenna pitch of one configuration: this numpy/C port against the MJX rollout (engine path)."""
     import jax
 
-    from sweep.plan import make_buckets
-    from sweep.batch import stack_traced
-    from sweep.runner import BucketRunner
-    from sweep.space import expand
-    from sweep.study import parse_study
+    from sweep.compute.plan import make_buckets
+    from sweep.compute.batch import stack_traced
+    from sweep.compute.runner import BucketRunner
+    from sweep.input.space import expand
+    from sweep.input.study import parse_study
 
     fixed = {**static, "duration_s": duration, "record_dt_s": static["dt_s"], "damping": damping,
              "wind_speed": wind}

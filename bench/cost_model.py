@@ -228,8 +228,8 @@ def analyse(text: str) -> dict:
 
 
 def table_for(fixed: dict, batch: int, duration: float):
-    from sweep.space import expand
-    from sweep.study import parse_study
+    from sweep.input.space import expand
+    from sweep.input.study import parse_study
 
     lines = "\n".join(f"{k} = {json.dumps(v)}" for k, v in {"duration_s": duration, "record_dt_s": 0.05,
                                                              **fixed}.items())
@@ -241,8 +241,8 @@ def table_for(fixed: dict, batch: int, duration: float):
 def measure(name: str, fixed: dict, batch: int, duration: float) -> dict:
     import jax
 
-    from sweep.batch import batched_program, stack_traced
-    from sweep.plan import make_buckets
+    from sweep.compute.batch import batched_program, stack_traced
+    from sweep.compute.plan import make_buckets
 
     model, table = table_for(fixed, batch, duration)
     bucket = make_buckets(model, table)[0]
@@ -321,7 +321,7 @@ def main(argv=None) -> int:
         for k, v in VARIANTS.items():
             print(f"{k:>12}: {v or 'defaults'}")
         return 0
-    from sweep import devices as dev
+    from sweep.compute import devices as dev
 
     dev.configure(None)
     results = []

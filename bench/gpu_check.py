@@ -57,8 +57,8 @@ TOLERANCES = {
 
 def make_table(spec: dict):
     """(model, configuration table) of a set, or its first `rows` rows."""
-    from sweep.space import expand
-    from sweep.study import parse_study
+    from sweep.input.space import expand
+    from sweep.input.study import parse_study
 
     s = SETS[spec["set"]]
     if spec.get("small"):
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
                                       f"not ok {r['not_ok']} {r['status_counts']}" if "run_s" in r
                                       else f"ERROR {r.get('error')}"), flush=True)
     if args.reference:
-        from sweep import devices as dev
+        from sweep.compute import devices as dev
 
         ref = {"versions": dev.versions(), "platform": by_name[sp[0]["name"]].get("platform"),
                "device": by_name[sp[0]["name"]].get("device"), "sets": {}}

@@ -34,14 +34,14 @@ def worker(spec: dict) -> None:
 
     make_table = importlib.import_module(spec["table"]).make_table
 
-    from sweep import devices as dev
+    from sweep.compute import devices as dev
 
     dev.configure(None, spec.get("precision", "float32"))
     import jax
 
-    from sweep.plan import make_buckets
-    from sweep.batch import stack_traced
-    from sweep.runner import BucketRunner
+    from sweep.compute.plan import make_buckets
+    from sweep.compute.batch import stack_traced
+    from sweep.compute.runner import BucketRunner
 
     model, table = make_table(spec)
     buckets = make_buckets(model, table)

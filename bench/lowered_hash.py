@@ -36,11 +36,11 @@ def chunk(model, static: dict, n: int = 16) -> pd.DataFrame:
 def study_hashes(path: str) -> None:
     import jax
 
-    from sweep.batch import stack_traced
-    from sweep.plan import make_buckets
-    from sweep.runner import BucketRunner
-    from sweep.space import expand
-    from sweep.study import load_study
+    from sweep.compute.batch import stack_traced
+    from sweep.compute.plan import make_buckets
+    from sweep.compute.runner import BucketRunner
+    from sweep.input.space import expand
+    from sweep.input.study import load_study
 
     study = load_study(path)
     table = expand(study)
@@ -55,10 +55,10 @@ def study_hashes(path: str) -> None:
 def main():
     import jax
 
-    from sweep.batch import stack_traced
-    from sweep.plan import make_buckets
+    from sweep.compute.batch import stack_traced
+    from sweep.compute.plan import make_buckets
     from sweep.registry import get_model
-    from sweep.runner import BucketRunner
+    from sweep.compute.runner import BucketRunner
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

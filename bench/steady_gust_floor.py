@@ -37,7 +37,7 @@ GUST = "gust_amplitude_m_per_s"
 def load_tune(out: Path):
     """(study, spec, best tuned numbers in the spec's order) of a finished steady tune's output folder."""
     from sweep.errors import InputError
-    from sweep.study import parse_study
+    from sweep.input.study import parse_study
     from sweep.tune.output import read_tune_manifest
     from sweep.tune.spec import parse_tune
 
@@ -128,9 +128,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="write the result here")
     a = ap.parse_args(argv)
 
-    from sweep import devices as dev
+    from sweep.compute import devices as dev
     from sweep.errors import InputError
-    from sweep.space import expand
+    from sweep.input.space import expand
     from sweep.tune.designs import channel_unit
     from sweep.tune.objective import make_objective
     from sweep.tune.output import write_json

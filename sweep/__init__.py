@@ -7,7 +7,7 @@ from __future__ import annotations
 import importlib
 
 _NAMES = {"load": "api", "load_traces": "api", "run": "api", "InputError": "errors", "Interrupted": "errors",
-          "RunError": "errors", "Study": "study", "as_study": "study"}
+          "RunError": "errors", "Study": "input.study", "as_study": "input.study"}
 
 __all__ = ["InputError", "Interrupted", "RunError", "Study", "as_study", "load", "load_traces", "run"]
 

@@ -9,21 +9,21 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import devices as dev
-from . import runlog, signals
-from .batch import shared_program
-from .dryrun import study_warnings
+from .compute import devices as dev
+from .execute import runlog, signals
+from .compute.batch import shared_program
+from .execute.plan import study_warnings
 from .errors import InputError, Interrupted, RunError
-from .growth import grow_line
+from .store.growth import grow_line
 from .model import DIVERGED, ParamError
-from .plan import TracedRows, chunk_name, choose_chunk_size, make_buckets
-from .progress import Progress
-from .provenance import code_fingerprint
-from .resume import Carried, carry_over, mode_of, reconcile, verify_carried
-from .space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS, expand, table_size
-from .store import (FORMAT, MANIFEST, REPORT, Store, check_out_path, git_commit, now,
+from .compute.plan import TracedRows, chunk_name, choose_chunk_size, make_buckets
+from .execute.progress import Progress
+from .store.provenance import code_fingerprint
+from .store.resume import Carried, carry_over, mode_of, reconcile, verify_carried
+from .input.space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS, expand, table_size
+from .store.folder import (FORMAT, MANIFEST, REPORT, Store, check_out_path, git_commit, now,
                     only_leftovers, read_manifest, refuse_links, suggest_output, table_hash, write_failed)
-from .study import Study, as_study, quiet_import
+from .input.study import Study, as_study, quiet_import
 
 
 def default_out(study: Study) -> Path:
@@ -319,7 +319,7 @@ def finish(ctx: RunContext, figures: bool = True, report: bool = False) -> pd.Da
                 failed = make_figures(ctx.study, ctx.store, df)
                 steps["figures"] = "failed" if failed else "done"
             else:
-                from .report import write_report
+                from .report.page import write_report
 
                 write_report(ctx.store, df)
                 m["report"] = REPORT
@@ -440,7 +440,7 @@ def _out_of(ctx, study, out, overrides) -> Path | None:
 def _compute(ctx: RunContext, progress: bool) -> None:
     """Every pending chunk, bucket by bucket; a stop or failure leaves every finished chunk saved."""
     try:
-        from .runner import BucketRunner  # imports jax: after configure()
+        from .compute.runner import BucketRunner  # imports jax: after configure()
 
         pending = ctx.pending()
         todo_rows = {b.index: sum(len(b.chunk_rows(c)) for bb, c in pending if bb is b) for b in ctx.buckets}

@@ -7,7 +7,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import signals  # the standard library only: installed before anything heavy is imported
+from .execute import signals  # the standard library only: installed before anything heavy is imported
 
 EPILOG_RUN = """overrides (Hydra-like, validated like the file; the manifest stores the effective study):
   grid.damping=1,5,20        a grid (comma list or TOML [1, 5, 20]); moves the parameter out of [fixed]
@@ -185,7 +185,7 @@ def _main(argv) -> int:
 def _dispatch(args) -> int:
     if args.cmd in ("run", "plan"):
         if args.cmd == "plan" or args.dry_run:
-            from .dryrun import plan_text
+            from .execute.plan import plan_text
 
             print(plan_text(args.study, args.out, overrides=args.overrides, chunk=args.chunk, device=args.device,
                             max_rows=args.max_rows, force=getattr(args, "force", False),
@@ -195,11 +195,11 @@ def _dispatch(args) -> int:
                           chunk=args.chunk, max_rows=args.max_rows, progress=not args.no_progress,
                           figures=not args.no_figures, report=not args.no_report,
                           allow_changed_code=args.allow_changed_code)
-            from . import runlog
+            from .execute import runlog
 
             with runlog.capture():  # <out>/run.log: what this command shows, once the run's manifest is written
                 if args.backend == "ray":
-                    from .ray_backend import run_ray
+                    from .execute.ray_backend import run_ray
 
                     run_ray(args.study, args.out, address=args.address, **common)
                 else:
@@ -209,36 +209,36 @@ def _dispatch(args) -> int:
     elif args.cmd in ("show", "report", "compare") and _tune_outputs(args):
         _dispatch_tune_output(args)
     elif args.cmd == "show":
-        from .summary import show
+        from .report.summary import show
 
         print(show(Path(args.out), sort=args.sort, top=args.top, columns=args.columns), flush=True)
     elif args.cmd == "ls":
-        from .summary import ls
+        from .report.summary import ls
 
         print(ls(Path(args.folder)), flush=True)
     elif args.cmd == "compare":
-        from .summary import compare
+        from .report.summary import compare
 
         print(compare(Path(args.a), Path(args.b), metrics=args.metrics), flush=True)
         if args.report is not None:
-            from .compare_report import write_compare_report
+            from .report.compare_page import write_compare_report
 
             page = Path(args.report or f"compare_{Path(args.a).name}_{Path(args.b).name}.html")
             print(write_compare_report(Path(args.a), Path(args.b), page, metrics=args.metrics), flush=True)
     elif args.cmd == "report":
         from .api import open_run
-        from .report import write_report
+        from .report.page import write_report
 
         print(write_report(open_run(Path(args.out)), sort=args.sort, top=args.top), flush=True)
     elif args.cmd == "export":
-        from .export import export_csv
+        from .report.export import export_csv
 
         said = export_csv(Path(args.out), args.csv, traces=args.traces)
         if said:
             print(said, flush=True)
     elif args.cmd == "info":
         if args.model:
-            from .modelinfo import model_info
+            from .report.model_info import model_info
             from .registry import get_model
 
             print(model_info(get_model(args.model)), flush=True)
@@ -286,7 +286,7 @@ def _dispatch_tune_output(args) -> None:
 def info() -> str:
     import jax
 
-    from . import devices as dev
+    from .compute import devices as dev
 
     from . import registry
 

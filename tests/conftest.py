@@ -30,7 +30,7 @@ def write_study(tmp_path):
 @pytest.fixture
 def x64_restored():
     """For a test that runs a float64 study in this process: a float64 run turns x64 on for the whole
-    process (sweep.devices.configure), and the tests after it expect the setting they found."""
+    process (sweep.compute.devices.configure), and the tests after it expect the setting they found."""
     before = bool(jax.config.jax_enable_x64)
     yield
     jax.config.update("jax_enable_x64", before)
@@ -38,9 +38,9 @@ def x64_restored():
 
 @pytest.fixture
 def fresh_programs():
-    """No program kept from earlier tests (sweep.batch.shared_program): for tests of what a run says and
+    """No program kept from earlier tests (sweep.compute.batch.shared_program): for tests of what a run says and
     records while it compiles."""
-    from sweep.batch import forget_programs
+    from sweep.compute.batch import forget_programs
 
     forget_programs()
 

@@ -1,11 +1,11 @@
 """Fault injection into the output store, from the tests' side (the product has no hook for it).
 
-`install(setattr_, hook)` makes sweep.store call hook(point, name) at each step of a write:
+`install(setattr_, hook)` makes sweep.store.folder call hook(point, name) at each step of a write:
   "tmp-written"  a file is written to its dot-file and fsynced, not yet renamed into place,
   "renamed"      it is renamed into place,
   "manifest"     a chunk's parts are written, its manifest entry is not yet updated,
 where name is "metrics/part-....parquet", "traces/part-....parquet", "manifest.json" or the chunk's name.
-It wraps what the store calls (`os.replace` as sweep.store sees it, and `Store.mark_done`); setattr_ is a
+It wraps what the store calls (`os.replace` as sweep.store.folder sees it, and `Store.mark_done`); setattr_ is a
 pytest monkeypatch's setattr (undone after the test) or the builtin setattr; hook=None stops the faults.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import sweep.store as store_mod
+import sweep.store.folder as store_mod
 
 _MARK_DONE = store_mod.Store.mark_done
 
@@ -23,7 +23,7 @@ def _label(path: Path) -> str:
 
 
 class _StoreOs:
-    """The os module for sweep.store, with replace() reporting the steps around the rename."""
+    """The os module for sweep.store.folder, with replace() reporting the steps around the rename."""
 
     def __init__(self, hook):
         self._hook = hook

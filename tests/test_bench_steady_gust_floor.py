@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sweep.space import expand
-from sweep.study import parse_study
+from sweep.input.space import expand
+from sweep.input.study import parse_study
 from sweep.tune.spec import parse_tune
 from test_tune_steady import TINY
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sweep_models.chatter import criterion, exact
-from sweep.batch import evaluate_rows, metrics_frame
+from sweep.compute.batch import evaluate_rows, metrics_frame
 from sweep.registry import get_model
 
 MODEL = get_model("chatter")

@@ -1,10 +1,10 @@
-"""The direct grid path (benchmark hot path) equals the engine's batched path (sweep.batch)."""
+"""The direct grid path (benchmark hot path) equals the engine's batched path (sweep.compute.batch)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from sweep_models.chatter import grid, robot
-from sweep.batch import evaluate_rows, metrics_frame
+from sweep.compute.batch import evaluate_rows, metrics_frame
 from sweep.registry import get_model
 
 MODEL = get_model("chatter")

@@ -3,7 +3,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sweep.batch import batched_program, evaluate_rows, metrics_frame
+from sweep.compute.batch import batched_program, evaluate_rows, metrics_frame
 from sweep.model import ParamError
 from sweep.registry import get_model
 

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sweep_models.chatter import ik, robot as rb
-from sweep.batch import evaluate_rows, metrics_frame
+from sweep.compute.batch import evaluate_rows, metrics_frame
 from sweep.registry import get_model
 
 MODEL = get_model("chatter")

@@ -27,7 +27,7 @@ def test_smoke_study_through_the_engine(tmp_path):
 
 @pytest.mark.parametrize("name", STUDIES)
 def test_study_files_parse(name):
-    from sweep import space, study
+    from sweep.input import space, study
 
     s = study.load_study(ROOT / "studies" / f"{name}.toml")
     table = space.expand(s)

@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sweep.batch import (BatchedProgram, batched_program, evaluate_one, evaluate_rows, metrics_frame,
+from sweep.compute.batch import (BatchedProgram, batched_program, evaluate_one, evaluate_rows, metrics_frame,
                          stack_traced)
 from sweep.model import Metric, ModelBase, Output, Param, ParamError, Program
 

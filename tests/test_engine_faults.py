@@ -114,7 +114,7 @@ def test_kill_at_random_points_twice_then_resume(reference, tmp_path, monkeypatc
 def test_a_second_run_on_a_locked_folder_is_refused_and_a_dead_holder_is_taken_over(reference, tmp_path,
                                                                                     capsys):
     path, out = copy_study(reference, tmp_path), tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from sweep.store import Store; "
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from sweep.store.folder import Store; "
                                f"Store({str(out)!r}).lock(); print('locked', flush=True); time.sleep(600)"],
                               cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
@@ -338,7 +338,7 @@ def test_sigkill_of_a_real_process_mid_write_resumes(reference, tmp_path):
 def test_a_change_to_the_engines_compute_code_refuses_the_resume(reference, tmp_path, monkeypatch, capsys):
     """A partial run, then an edit of the runner's arithmetic: the resume is refused (exit 2, naming the
     engine's compute code), so no table mixes rows of two computations."""
-    import sweep.provenance as prov
+    import sweep.store.provenance as prov
 
     path, out = copy_study(reference, tmp_path), tmp_path / "out"
     kill_at(monkeypatch, lambda p, n, k: p == "manifest" and n == "b000-c00001")
@@ -422,9 +422,9 @@ def test_figures_and_report_a_stopped_or_failed_run_left_undone_are_drawn_by_the
 def _signal_at(monkeypatch, phase: str, sig: int) -> None:
     """Send sig to this process at the first moment of `phase`; Python runs the CLI's handler right after."""
     import sweep.api as api
-    import sweep.batch as batch
+    import sweep.compute.batch as batch
     import sweep.figstyle as figstyle
-    import sweep.report as report
+    import sweep.report.page as report
 
     sent = []
 

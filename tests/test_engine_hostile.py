@@ -183,7 +183,7 @@ def test_a_folder_of_another_config_id_scheme_is_refused_before_any_compute(caps
 def test_the_fingerprint_follows_the_models_source(tmp_path, monkeypatch):
     import importlib
 
-    from sweep.provenance import code_fingerprint, differences
+    from sweep.store.provenance import code_fingerprint, differences
 
     pkg = tmp_path / "fpmodels" / "toy"
     pkg.mkdir(parents=True)
@@ -330,7 +330,7 @@ def test_no_write_through_links_inside_the_output_folder(capsys, write_study, tm
 def test_a_run_losing_the_race_for_the_parent_folders_never_removes_a_held_lock(tmp_path, monkeypatch):
     """Run A creates the first missing parent and pauses; run B creates the rest and takes the lock; A must
     then be refused by B's lock (not remove it: a third run would then hold the folder beside B)."""
-    from sweep.store import Store
+    from sweep.store.folder import Store
 
     out = tmp_path / "a" / "b" / "out"
     real_mkdir, held = Path.mkdir, []

@@ -136,8 +136,8 @@ def test_progress_prints_the_structure_once_and_labels_buckets_by_what_differs(w
 
 
 def test_bucket_labels_of_many_static_parameters_stay_short():
-    from sweep.plan import Bucket
-    from sweep.progress import bucket_label, differing_static, shared_static
+    from sweep.compute.plan import Bucket
+    from sweep.execute.progress import bucket_label, differing_static, shared_static
 
     common = {f"p{i}": i * 1.5 for i in range(25)}
     bs = [Bucket(i, {**common, "n_links": n}, np.arange(3)) for i, n in enumerate((3, 8))]
@@ -148,7 +148,7 @@ def test_bucket_labels_of_many_static_parameters_stay_short():
 
 
 def test_third_party_import_notices_are_filtered():
-    from sweep.study import quiet_import
+    from sweep.input.study import quiet_import
 
     def noisy():
         print("Failed to import warp: No module named 'warp'")

@@ -44,7 +44,7 @@ def test_ray_backend_matches_local_and_survives_a_killed_worker(write_study, tmp
     path = write_study(STUDY)
     local = sweep.run(path, out=tmp_path / "local", chunk=4, progress=False)
     marker = tmp_path / "worker-died"
-    script = (f"import sweep.ray_backend as r, ray; ray.init(num_cpus=2, include_dashboard=False, "
+    script = (f"import sweep.execute.ray_backend as r, ray; ray.init(num_cpus=2, include_dashboard=False, "
               f"log_to_driver=False, runtime_env={{'env_vars': {{{ext.DIE_ONCE_ENV!r}: {str(marker)!r}}}}}); "
               f"r.run_ray({str(path)!r}, {str(tmp_path / 'ray')!r}, chunk=4, progress=False)")
     # the driver and the workers it starts import this checkout's sweep and find the test's model package

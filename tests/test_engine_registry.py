@@ -11,7 +11,7 @@ import external_model as ext
 import sweep
 from sweep import registry
 from sweep.cli import info, main
-from sweep.dryrun import plan_text
+from sweep.execute.plan import plan_text
 from sweep.model import MODEL_MEMBERS, ModelBase, missing_members
 
 STUDY = {"model": ext.NAME, "name": "ext", "fixed": {"duration_s": 3.0},

@@ -136,8 +136,8 @@ def test_shared_prepare_matches_per_row_evaluation():
     """Program.shared/prepare: work done once per distinct combination gives the same rows."""
     import jax.numpy as jnp
     from sweep.model import Metric, ModelBase, Output, Param, Program
-    from sweep.plan import make_buckets
-    from sweep.runner import BucketRunner
+    from sweep.compute.plan import make_buckets
+    from sweep.compute.runner import BucketRunner
 
     class Toy(ModelBase):
         name = "toy"
@@ -169,10 +169,10 @@ def test_shared_prepare_matches_per_row_evaluation():
 
 def test_a_structure_run_again_in_the_process_is_not_traced_or_compiled_again(write_study, tmp_path, capsys,
                                                                                monkeypatch, fresh_programs):
-    """sweep.run of a structure this process ran before reuses its program (sweep.batch.shared_program):
+    """sweep.run of a structure this process ran before reuses its program (sweep.compute.batch.shared_program):
     no trace, no compile, 0 s of compile recorded and said; the rows are those of a fresh program. A
     structure not run before (another n_steps) is compiled."""
-    from sweep.batch import BatchedProgram, forget_programs
+    from sweep.compute.batch import BatchedProgram, forget_programs
 
     lowered = []
     real = BatchedProgram._lower

@@ -42,7 +42,7 @@ def finished(tmp_path_factory):
 # ---- sweep info MODEL ----
 @pytest.mark.parametrize("name", ["oscillator", "chatter"])
 def test_info_lists_a_models_parameters_metrics_and_statuses(capsys, name):
-    from sweep.modelinfo import bounds_text
+    from sweep.report.model_info import bounds_text
     from sweep.registry import get_model
 
     model = get_model(name)
@@ -65,7 +65,7 @@ def test_info_lists_a_models_parameters_metrics_and_statuses(capsys, name):
 
 def test_bounds_read_as_intervals():
     from sweep.model import Param
-    from sweep.modelinfo import bounds_text
+    from sweep.report.model_info import bounds_text
 
     assert bounds_text(Param("a", "m", 1.0, low=0.0, high=5.0, low_open=True)) == "(0, 5]"
     assert bounds_text(Param("b", "-", 1, kind="int", low=1)) == "[1, inf)"
@@ -254,7 +254,7 @@ def test_export_csv_to_stdout_and_to_a_file(capsys, finished, tmp_path):
 
 
 def test_export_writes_infinite_values_as_inf(tmp_path, capsys):
-    from sweep.export import export_csv
+    from sweep.report.export import export_csv
 
     sweep.run({"model": "oscillator", "name": "grows", "fixed": {"duration_s": 2000.0, "n_steps": 2000},
                "grid": {"zeta": [-1.0, 0.1]}, "output": {"traces": False}}, out=tmp_path / "o", progress=False)

@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sweep.plan import choose_chunk_size, make_buckets
-from sweep.space import config_ids, expand, unit_sample
-from sweep.study import parse_study
+from sweep.compute.plan import choose_chunk_size, make_buckets
+from sweep.input.space import config_ids, expand, unit_sample
+from sweep.input.study import parse_study
 
 
 def study(text):
@@ -91,7 +91,7 @@ def test_config_id_is_stable_and_distinct():
 
 
 def reference_id(model: str, row: dict) -> str:
-    """config_id scheme 2 for one configuration, written out in Python integers (sweep.space.config_ids)."""
+    """config_id scheme 2 for one configuration, written out in Python integers (sweep.input.space.config_ids)."""
     mask = 2**64 - 1
 
     def sha64(text):
@@ -185,7 +185,7 @@ def test_config_id_is_the_same_however_a_value_is_reached():
 
 def test_config_id_scheme_known_value():
     """A fixed configuration's id under scheme 2: a change of the scheme must fail here (and then bump
-    sweep.space.CONFIG_ID_SCHEME, so that folders of the old ids are refused instead of mixed)."""
+    sweep.input.space.CONFIG_ID_SCHEME, so that folders of the old ids are refused instead of mixed)."""
     t = expand(study("[fixed]\nzeta = 0.25\ntag = 'b'\n"))
     row = {"omega_rad_s": 2.0, "zeta": 0.25, "x0_m": 1.0, "duration_s": 10.0, "n_steps": 200, "tag": "b"}
     assert {c: t[c][0] for c in row} == row

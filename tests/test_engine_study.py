@@ -61,8 +61,8 @@ def test_grid_too_large_is_refused_unless_confirmed(capsys, write_study, tmp_pat
     assert rc == 2 and "1,010,000 rows" in err and "--max-rows 1010000" in err
     assert not out.exists()
     # the same check is what --max-rows relaxes (expansion only: running a million rows is not a unit test)
-    from sweep.space import expand
-    from sweep.study import load_study
+    from sweep.input.space import expand
+    from sweep.input.study import load_study
     assert len(expand(load_study(tmp_path / "s.toml"), max_rows=1_010_000)) == 1_010_000
 
 

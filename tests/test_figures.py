@@ -341,7 +341,7 @@ def test_oscillator_response(drawn, tmp_path):
 
 # ---- the engine's report: compile and run time per bucket ----
 def test_report_bucket_times():
-    from sweep.report import bucket_times
+    from sweep.report.page import bucket_times
 
     man = {"columns": {"params": [{"name": "n_links", "unit": "-"}, {"name": "dt_s", "unit": "s"}]},
            "buckets": [{"index": 0, "static": {"n_links": 2, "dt_s": 0.001}, "rows": 3, "chunks": 2},

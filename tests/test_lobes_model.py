@@ -47,7 +47,7 @@ def test_zoa_through_the_engine(write_study, tmp_path):
     ('structure = "kr600"', "structure"),                          # no such robot
 ])
 def test_bad_inputs_name_the_field(write_study, text, field):
-    from sweep import space, study
+    from sweep.input import space, study
     from sweep.errors import InputError
 
     with pytest.raises(InputError, match=field):    # at load (bounds) or at expand (the model's check)

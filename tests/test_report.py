@@ -16,9 +16,9 @@ import pytest
 
 from browser import attributes, body_attributes, chromium, overlaps, render_dom
 from sweep.figstyle import distinct_labels, fmt_sig
-from sweep.report import build_html, displayable, provenance_rows, swept_params
-from sweep.report_figures import default_view
-from sweep.store import Store
+from sweep.report.page import build_html, displayable, provenance_rows, swept_params
+from sweep.report.opening_view import default_view
+from sweep.store.folder import Store
 
 ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / ".pytest_cache" / "report-screenshots"
@@ -232,7 +232,7 @@ def test_a_131072_row_page_draws_its_heat_map(tmp_path):
     page = tmp_path / "big.html"
     text = build_html(store, df)
     page.write_text(text)
-    from sweep.report import plotly_js
+    from sweep.report.page import plotly_js
 
     data_bytes = len(text) - len(plotly_js())
     assert data_bytes < 1.4 * 4 * len(df) * (2 + len(osc.MODEL.metrics)) + len(df) * 1.4 + 200_000

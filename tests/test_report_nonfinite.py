@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from browser import attributes, body_attributes, chromium, render_dom
-from sweep.report import build_html
-from sweep.store import Store
+from sweep.report.page import build_html
+from sweep.store.folder import Store
 
 MEANS = {"inf": "stable up to the search limit"}
 MANIFEST = {"study": {"name": "nonfinite"}, "model": "synthetic", "n_rows": 0,
@@ -78,8 +78,8 @@ FRAGMENTS = {  # (kind, the trace types drawn, colour)
 
 def views_page(tmp_path, df) -> Path:
     """One page with a view per entry of FRAGMENTS (the page's own pieces, one browser load for all)."""
-    from sweep.report import page, view_html
-    from sweep.report_data import dataset
+    from sweep.report.page import page, view_html
+    from sweep.report.data import dataset
 
     swept = ["a_m", "b_s", "c"]
     base = {"kind": None, "metric": None, "x": None, "y": None, "group": None, "facet": None, "colour": None,
@@ -143,7 +143,7 @@ def run_manifest(n: int) -> dict:
 
 def test_show_and_compare_count_and_explain_non_finite_values(monkeypatch):
     import sweep.api
-    from sweep.summary import compare, show
+    from sweep.report.summary import compare, show
 
     a = grid_table()
     b = a.copy()
@@ -166,7 +166,7 @@ def test_parquet_tables_keep_non_finite_values(tmp_path):
     """The engine's part writer (sweep/store.py) and a plain parquet reader see the same inf, -inf, NaN."""
     import io
 
-    from sweep.store import atomic_write_parquet, parquet_bytes
+    from sweep.store.folder import atomic_write_parquet, parquet_bytes
 
     df = grid_table()
     back = pd.read_parquet(io.BytesIO(parquet_bytes(df)))

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from sweep_models.tether import MODEL, geometry
-from sweep.batch import batched_program, evaluate_one, stack_traced
+from sweep.compute.batch import batched_program, evaluate_one, stack_traced
 from sweep_models.tether.build import Geometry, build
 
 TILT_MAX_DEG = 0.05     # the bound the model promises for any feasible bridle at rest

@@ -10,7 +10,7 @@ import dataclasses
 from sweep_models.tether import MODEL, STATIC_GEOM, geometry
 from sweep_models.tether.build import Geometry, build
 from sweep_models.tether.options import Bridle, Integrator
-from sweep.batch import batched_program
+from sweep.compute.batch import batched_program
 from sweep.model import ParamError
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from sweep_models.tether import MODEL, geometry
 from sweep_models.tether.build import G, Geometry
-from sweep.batch import batched_program, stack_traced, static_values
+from sweep.compute.batch import batched_program, stack_traced, static_values
 
 # dt 2 ms (CPU time) with the softer bridle closure: MuJoCo clamps the connect time constant to 2 dt = 4 ms, where
 # the default solimp 0.999 is stable only to joint damping ~40 and TRAIL uses 60 (README, "Bridle closure")

@@ -11,7 +11,7 @@ import pytest
 
 from sweep_models.tether import MODEL
 from sweep_models.tether.status import LABELS, Status
-from sweep.batch import batched_program, stack_traced
+from sweep.compute.batch import batched_program, stack_traced
 
 SMALL = dict(n_links=3, branch_links=1, n_branches=3, dt_s=0.002, duration_s=0.4, record_dt_s=0.02,
              final_window_s=0.2)

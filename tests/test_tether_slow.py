@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sweep_models.tether import MODEL
-from sweep.batch import batched_program, evaluate_one, stack_traced
+from sweep.compute.batch import batched_program, evaluate_one, stack_traced
 
 pytestmark = pytest.mark.slow
 

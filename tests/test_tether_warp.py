@@ -50,7 +50,7 @@ def table(backend: str, rows=ROWS) -> pd.DataFrame:
 def run(backend: str):
     import jax
 
-    from sweep.batch import batched_program, stack_traced
+    from sweep.compute.batch import batched_program, stack_traced
 
     t = table(backend)
     MODEL.check(t)
@@ -71,7 +71,7 @@ def test_warp_refuses_float64():
     import jax
     import jax.experimental
 
-    from sweep.batch import static_values
+    from sweep.compute.batch import static_values
 
     enable_x64 = jax.enable_x64 if hasattr(jax, "enable_x64") else jax.experimental.enable_x64   # moved in later jax
     with enable_x64(True), pytest.raises(ParamError, match="float32 only"):
@@ -103,7 +103,7 @@ def test_warp_refuses_reverse_mode_gradients_naming_the_backend():
     import jax
     import jax.numpy as jnp
 
-    from sweep.batch import batched_program, evaluate_one, stack_traced
+    from sweep.compute.batch import batched_program, evaluate_one, stack_traced
 
     t = table("warp", ROWS[:1])
     program = batched_program(MODEL, {k: t[k].iloc[0] for k in MODEL.static_names}).program

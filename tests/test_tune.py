@@ -15,8 +15,8 @@ from browser import attributes, chromium, render_dom, rendered
 from sweep.cli import main
 from sweep.errors import InputError
 from sweep.model import Metric, ModelBase, Param
-from sweep.space import expand
-from sweep.study import Study, load_study, parse_study
+from sweep.input.space import expand
+from sweep.input.study import Study, load_study, parse_study
 from sweep.tune import OBJECTIVES, Objective, StepInputs, TuneSpec, parse_tune, tune
 from sweep.tune.optimise import make_optimizer, make_step
 from sweep.tune.run import prepare
@@ -493,7 +493,7 @@ def test_a_stopped_tune_keeps_its_steps_and_says_so(capsys, write_study, tmp_pat
     steps ends a tune with 130 / 143, saying how many steps are saved; show reads the stopped tune."""
     import signal
 
-    from sweep import signals
+    from sweep.execute import signals
     from sweep.tune import progress
 
     calls = {"n": 0}
@@ -603,7 +603,7 @@ def test_steady_is_an_objective_of_the_one_program_with_its_numbers_as_arguments
 
 
 def test_a_steady_tune_writes_a_tune_manifest_that_show_ls_and_report_read(capsys, write_study, tmp_path):
-    from sweep.store import read_manifest
+    from sweep.store.folder import read_manifest
 
     out = tmp_path / "o"
     assert main(["tune", str(write_study(STEADY_OSC)), "--out", str(out), "--no-progress"]) == 0
@@ -633,7 +633,7 @@ def test_a_tune_manifest_is_read_against_the_tune_schema(tuned):
     a sweep reader what the folder is, and names the first wrong entry of a damaged one."""
     import shutil
 
-    from sweep.store import read_manifest
+    from sweep.store.folder import read_manifest
     from sweep.tune.output import read_tune_manifest
 
     root, _ = tuned

@@ -87,7 +87,7 @@ def test_the_design_table_has_every_design_with_units_and_says_never_for_nan(ste
 
 @pytest.mark.skipif(chromium() is None, reason="no Chromium on this machine (Debian: apt-get install chromium)")
 def test_the_design_figure_draws_every_design_with_its_speed_profile_and_the_wind(steady_output, tmp_path):
-    from sweep.report import plotly_js
+    from sweep.report.page import plotly_js
     from sweep.tune.report import CSS, DRAW_JS
     from sweep.tune.report_designs import design_section
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sweep.errors import InputError
-from sweep.space import expand
-from sweep.study import parse_study
+from sweep.input.space import expand
+from sweep.input.study import parse_study
 from sweep.tune.spec import parse_tune
 
 TINY = """
@@ -171,7 +171,7 @@ def test_the_tuned_design_runs_forward_through_sweep_run_to_the_tuned_loss(tmp_p
     """sweep tune writes forward.toml (the tuned values, the batch as cases); `sweep run` of it gives the
     best loss of the history again (another compiled program: the batched forward path)."""
     import sweep
-    from sweep.study import load_study
+    from sweep.input.study import load_study
     from sweep.tune import tune
     from sweep.tune.designs import forward_loss
 
@@ -206,7 +206,7 @@ def test_the_manifest_of_a_vector_tune_names_its_elements_and_passes_the_tune_sc
     unit (the element names such as speed_profile_0 are no model parameter), readable under the schema."""
     import jax
 
-    from sweep.store import read_manifest
+    from sweep.store.folder import read_manifest
     from sweep.tune import output
     from sweep.tune.run import first_manifest
 

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sweep import devices
-from sweep.space import expand
-from sweep.study import parse_study
+from sweep.compute import devices
+from sweep.input.space import expand
+from sweep.input.study import parse_study
 from sweep.tune import optimise, parse_tune
 from sweep.tune.progress import LossBar
 from sweep.tune.run import prepare

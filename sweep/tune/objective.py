@@ -13,9 +13,9 @@ from typing import Callable, NamedTuple
 import numpy as np
 import pandas as pd
 
-from ..batch import dtypes, evaluate_one, stack_traced
-from ..plan import make_buckets
-from ..study import Study, quiet_import
+from ..compute.batch import dtypes, evaluate_one, stack_traced
+from ..compute.plan import make_buckets
+from ..input.study import Study, quiet_import
 from .objectives import OBJECTIVES, LossContext, ObjectiveKind
 from .spec import TuneSpec
 

@@ -13,8 +13,8 @@ from typing import Callable, NamedTuple
 import numpy as np
 import pandas as pd
 
-from .. import signals
-from ..batch import dtypes
+from ..execute import signals
+from ..compute.batch import dtypes
 from .objective import Objective, StepInputs
 from .progress import LossBar
 from .spec import TuneSpec

@@ -24,8 +24,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
-from ..manifest_schema import TUNE_FORMAT
-from ..store import MANIFEST, atomic_write_bytes, atomic_write_parquet, only_leftovers, read_manifest
+from ..store.manifest_schema import TUNE_FORMAT
+from ..store.folder import MANIFEST, atomic_write_bytes, atomic_write_parquet, only_leftovers, read_manifest
 
 KIND = "tune"
 FORMAT = TUNE_FORMAT

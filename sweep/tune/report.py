@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..store import atomic_write_bytes
+from ..store.folder import atomic_write_bytes
 from . import output
-from ..report import plotly_js
+from ..report.page import plotly_js
 from .figure import loss_unit, tune_figures
 from .report_designs import design_section, has_designs
 from .summary import open_tune, params_frame, restarts_frame, result_text, state_text, timing_text

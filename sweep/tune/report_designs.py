@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..report import _script_json as script_json
+from ..report.page import _script_json as script_json
 from .designs import TRACES
 from .output import from_json_safe
 

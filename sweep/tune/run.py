@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import devices as dev
-from .. import signals
+from ..compute import devices as dev
+from ..execute import signals
 from ..errors import InputError, Interrupted, RunError
-from ..provenance import code_fingerprint
-from ..space import expand
-from ..store import Store, check_out_path, git_commit, now
-from ..study import Study, load_study
+from ..store.provenance import code_fingerprint
+from ..input.space import expand
+from ..store.folder import Store, check_out_path, git_commit, now
+from ..input.study import Study, load_study
 from . import output
 from .figure import tune_figures
 from .objective import make_objective

@@ -7,7 +7,7 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import InputError
-from ..study import Study, check_keys, coerce_value, did_you_mean
+from ..input.study import Study, check_keys, coerce_value, did_you_mean
 from .objectives import OBJECTIVES
 from .steady import check_no_steady_keys
 

@@ -47,7 +47,7 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import InputError
-from ..study import Study, check_keys
+from ..input.study import Study, check_keys
 
 STEADY_KEYS = {"steady_after_s", "overshoot_weight", "robust", "batch", "baselines"}
 BATCH_KEYS = {"n", "seed", "ranges"}
@@ -75,7 +75,7 @@ class Batch:
 
     def draw(self, seed: int | None = None) -> dict[Key, np.ndarray]:
         """n conditions in the ranges: a scrambled Sobol sequence of the seed (the batch's own by default)."""
-        from ..space import unit_sample
+        from ..input.space import unit_sample
 
         keys = list(self.ranges)
         u = unit_sample("sobol", self.n, len(keys), self.seed if seed is None else seed)

@@ -104,7 +104,7 @@ def result_text(m: dict) -> str:
 
 
 def show_tune(out: Path, sort: str | None = None, top: int = 10, columns: str | None = None) -> str:
-    from ..summary import columns_option  # here: sweep.summary imports this module
+    from ..report.summary import columns_option  # here: sweep.summary imports this module
 
     m, hist = open_tune(out)
     t, study, dev = m["tune"], m["study"], m.get("device", {})

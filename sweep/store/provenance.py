@@ -18,10 +18,11 @@ import hashlib
 import sys
 from pathlib import Path
 
-from . import devices as dev
+from ..compute import devices as dev
 
-HERE = Path(__file__).resolve().parent
-ENGINE_FILES = tuple(HERE / f for f in ("model.py", "batch.py", "runner.py", "plan.py", "devices.py"))
+HERE = Path(__file__).resolve().parents[1]
+ENGINE_FILES = tuple(HERE / f for f in ("model.py", "compute/batch.py", "compute/runner.py", "compute/plan.py",
+                                        "compute/devices.py"))
 
 
 def model_files(model) -> list[Path]:

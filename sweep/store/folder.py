@@ -41,7 +41,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import InputError, RunError
+from ..errors import InputError, RunError
 from .manifest_schema import TUNE_FORMAT, manifest_problem, tune_manifest_problem
 
 MANIFEST = "manifest.json"

@@ -6,22 +6,22 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from . import devices as dev
-from .growth import dropped_text, grow_line, kept_ids
-from .plan import choose_chunk_size, make_buckets
+from ..compute import devices as dev
+from ..store.growth import dropped_text, grow_line, kept_ids
+from ..compute.plan import choose_chunk_size, make_buckets
 from .progress import differing_static, shared_static
-from .provenance import code_fingerprint
-from .resume import mode_of
-from .space import DEFAULT_MAX_ROWS
-from .store import Store
-from .study import quiet_import
+from ..store.provenance import code_fingerprint
+from ..store.resume import mode_of
+from ..input.space import DEFAULT_MAX_ROWS
+from ..store.folder import Store
+from ..input.study import quiet_import
 
 MANY_BUCKETS = 4
 
 
 def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, device: str | None = None,
                max_rows: int | None = DEFAULT_MAX_ROWS, resume: bool | None = None, force: bool = False) -> dict:
-    from .api import prepare, trace_rows
+    from ..api import prepare, trace_rows
 
     study, table, out = prepare(study, out, max_rows=max_rows, overrides=overrides)
     model = study.model

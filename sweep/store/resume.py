@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import InputError
-from .plan import TracedRows, chunk_name
+from ..errors import InputError
+from ..compute.plan import TracedRows, chunk_name
 from .provenance import differences
-from .space import CONFIG_ID_SCHEME
-from .store import Store, ids_digest, table_hash
+from ..input.space import CONFIG_ID_SCHEME
+from .folder import Store, ids_digest, table_hash
 
 CARRY_CHUNK = 65536
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .report import _e, page, provenance_rows, swept_params, table_html, units, view_html
-from .report_data import dataset
-from .report_figures import default_view
-from .store import atomic_write_bytes
+from .page import _e, page, provenance_rows, swept_params, table_html, units, view_html
+from .data import dataset
+from .opening_view import default_view
+from ..store.folder import atomic_write_bytes
 from .summary import Pair, difference_table, pair
 
 RUN = "run"
@@ -60,7 +60,7 @@ def differences(p: Pair) -> tuple[pd.DataFrame, dict, list[str]]:
 
 
 def compare_view(df: pd.DataFrame, man: dict, swept: list[str], by_run: bool) -> dict:
-    from .report_data import columns_of
+    from .data import columns_of
 
     cols = columns_of(df, man, swept)
     heads = [c.name for c in cols if c.role == "metric" and not c.auxiliary]

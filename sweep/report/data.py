@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from .figstyle import axis_label, distinct_labels, fmt_sig
+from ..figstyle import axis_label, distinct_labels, fmt_sig
 
 NON_FINITE = ("inf", "-inf", "NaN")
 MAX_CATEGORIES = 24  # a text metric with more distinct values is listed, not drawn

@@ -8,12 +8,12 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .errors import InputError
+from ..errors import InputError
 
 
 def export_csv(out, dest: str | None = "-", traces: bool = False) -> str | None:
     """Write the table; returns a line for the terminal when it went to a file (None for stdout)."""
-    from .api import open_run
+    from ..api import open_run
 
     store = open_run(Path(out))
     damaged: dict = {}

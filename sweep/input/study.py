@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import registry
-from .model import Model, ParamError
+from .. import registry
+from ..model import Model, ParamError
 
-from .errors import InputError, shorten_value, shown_value
+from ..errors import InputError, shorten_value, shown_value
 from .overrides import apply_overrides
 
 TOP_KEYS = {"model", "name", "description", "fixed", "grid", "cases", "sample", "output", "figures",

@@ -93,7 +93,7 @@ def _uninstall(cap: _Capture) -> None:
 
 
 def _last_words(exc: BaseException) -> str:
-    from .errors import USER_ERRORS, Interrupted, describe
+    from ..errors import USER_ERRORS, Interrupted, describe
 
     if isinstance(exc, Interrupted):
         return exc.message

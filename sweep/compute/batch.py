@@ -29,7 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from .model import Output
+from ..model import Output
 
 MIN_ROWS_PADDED = 64  # evaluate_rows pads small calls to this many rows: one executable serves them all
 

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import InputError
-from .report import metric_names, swept_params, units, values_text
-from .report_data import best_rows, column_meta, non_finite_counts, non_finite_text
-from .store import MANIFEST, read_manifest
-from .tune.output import is_tune_output
-from .tune.summary import ls_row as tune_ls_row
+from ..errors import InputError
+from .page import metric_names, swept_params, units, values_text
+from .data import best_rows, column_meta, non_finite_counts, non_finite_text
+from ..store.folder import MANIFEST, read_manifest
+from ..tune.output import is_tune_output
+from ..tune.summary import ls_row as tune_ls_row
 
 
 def _table_text(df: pd.DataFrame) -> str:
@@ -22,7 +22,7 @@ def _table_text(df: pd.DataFrame) -> str:
 
 
 def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None = None) -> str:
-    from .api import open_run
+    from ..api import open_run
 
     store = open_run(out)
     m = store.manifest
@@ -200,7 +200,7 @@ class Pair:
 
 
 def pair(a: Path, b: Path, metrics: str | None = None) -> Pair:
-    from .api import open_run
+    from ..api import open_run
 
     sa, sb = open_run(a), open_run(b)
     da, db = sa.load_metrics(), sb.load_metrics()

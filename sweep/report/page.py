@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .figstyle import axis_label, distinct_labels, fmt_sig, fmt_value
-from .report_data import Column, best_rows, columns_of, dataset, headline, metric_facts, status_lines
-from .report_figures import Swept, default_view
-from .report_view import VIEW_JS
-from .store import REPORT, Store, atomic_write_bytes
+from ..figstyle import axis_label, distinct_labels, fmt_sig, fmt_value
+from .data import Column, best_rows, columns_of, dataset, headline, metric_facts, status_lines
+from .opening_view import Swept, default_view
+from .view import VIEW_JS
+from ..store.folder import REPORT, Store, atomic_write_bytes
 
 MAX_VALUES_SHOWN = 12
 TOP_FIRST_SCREEN = 5
@@ -143,7 +143,7 @@ def plotly_js() -> str:
     spec = importlib.util.find_spec("plotly")
     path = Path(next(iter(spec.submodule_search_locations)), "package_data", "plotly.min.js") if spec else None
     if path is None or not path.is_file():
-        from .errors import RunError
+        from ..errors import RunError
 
         raise RunError("the report needs plotly.js from the plotly package (pip install plotly), which is not "
                        "installed; the results are saved (sweep report rewrites the page)")
@@ -283,7 +283,7 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
 def write_report(store: Store, df: pd.DataFrame | None = None, sort: str | None = None, top: int = 10) -> Path:
     df = store.load_metrics() if df is None else df
     if sort is not None and sort.lstrip("-") not in df:
-        from .errors import InputError
+        from ..errors import InputError
 
         raise InputError(f"--sort {sort!r}: not a column of the table; metrics are {metric_names(df, store.manifest)}")
     path = store.out / REPORT

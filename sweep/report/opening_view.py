@@ -23,7 +23,7 @@ from itertools import combinations
 import numpy as np
 import pandas as pd
 
-from .figstyle import axis_label
+from ..figstyle import axis_label
 
 MAX_FACETS = 8
 MAX_GRID_VALUES = 1024  # a heat-map axis of more values is not drawn by default

@@ -9,9 +9,9 @@ import os
 import sys
 
 from . import signals
-from .api import RunContext, abort, chunk_info, finish, record_chunk, start, stop_message
-from .errors import InputError, Interrupted
-from .plan import chunk_name
+from ..api import RunContext, abort, chunk_info, finish, record_chunk, start, stop_message
+from ..errors import InputError, Interrupted
+from ..compute.plan import chunk_name
 
 _RUNNERS: dict = {}  # per worker process: (model, static, precision) -> BucketRunner
 
@@ -22,14 +22,14 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
 
     import numpy as np
 
-    from . import devices as dev
-    from .store import Store
+    from ..compute import devices as dev
+    from ..store.folder import Store
 
     dev.configure(None, precision)
-    from .runner import BucketRunner
-    from .plan import Bucket
+    from ..compute.runner import BucketRunner
+    from ..compute.plan import Bucket
     import jax
-    from . import registry
+    from .. import registry
 
     key = (model_name, json.dumps(static, sort_keys=True), precision)
     runner = _RUNNERS.get(key)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from .model import DIVERGED
+from ..model import DIVERGED
 
 
 def bounds_text(p) -> str:

@@ -13,9 +13,9 @@ import warnings
 
 import numpy as np
 import pandas as pd
-from .model import ParamError
+from ..model import ParamError
 
-from .errors import InputError
+from ..errors import InputError
 from .study import CASE_LABEL, Sample, Study
 
 DEFAULT_MAX_ROWS = 1_000_000

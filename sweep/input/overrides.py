@@ -17,7 +17,7 @@ from __future__ import annotations
 import copy
 import tomllib
 
-from .errors import InputError
+from ..errors import InputError
 
 PARAM_SECTIONS = ("fixed", "grid", "sample.ranges")
 SHOWN_CHARS = 120  # an override echoed in an error is cut to this length

@@ -17,9 +17,9 @@ import numpy as np
 import pandas as pd
 
 from .batch import BatchedProgram, Launched, stack_traced
-from .model import DIVERGED, Output
+from ..model import DIVERGED, Output
 from .plan import Bucket, TracedRows
-from .study import CASE_LABEL
+from ..input.study import CASE_LABEL
 
 
 @dataclass
