@@ -10,38 +10,20 @@ from pathlib import Path
 import pandas as pd
 
 from .compute import devices as dev
-from .execute import runlog, signals
-from .compute.batch import shared_program
-from .execute.plan import study_warnings
+from .compute.plan import TracedRows, chunk_name
 from .errors import InputError, Interrupted, RunError
-from .store.growth import grow_line
-from .model import DIVERGED, ParamError
-from .compute.plan import TracedRows, chunk_name, choose_chunk_size, make_buckets
+from .execute import runlog, signals
+from .execute.plan import (check_chunk, check_out_arg, default_out, earlier_chunk_sizes, plan_buckets, prepare,
+                           say_kept_chunk_sizes, study_warnings, trace_rows)
 from .execute.progress import Progress
+from .input.space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS
+from .input.study import Study, as_study
+from .model import DIVERGED, ParamError
+from .store.folder import (FORMAT, MANIFEST, REPORT, Store, check_out_path, git_commit, now,
+                           only_leftovers, read_manifest, refuse_links, suggest_output, table_hash, write_failed)
+from .store.growth import grow_line
 from .store.provenance import code_fingerprint
 from .store.resume import Carried, carry_over, mode_of, reconcile, verify_carried
-from .input.space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS, expand, table_size
-from .store.folder import (FORMAT, MANIFEST, REPORT, Store, check_out_path, git_commit, now,
-                    only_leftovers, read_manifest, refuse_links, suggest_output, table_hash, write_failed)
-from .input.study import Study, as_study, quiet_import
-
-
-def default_out(study: Study) -> Path:
-    return Path("results") / study.name
-
-
-def trace_rows(study: Study, n: int) -> TracedRows:
-    if study.traces is True:
-        return TracedRows(n)
-    if study.traces is False:
-        return TracedRows(0)
-    return TracedRows(min(int(study.traces), n))
-
-
-def check_out_arg(out, name: str = "out") -> None:
-    if out is not None and not isinstance(out, (str, os.PathLike)):
-        raise InputError(f"{name} = {str(out)[:60]!r} ({type(out).__name__}) must be a path (str or "
-                         f"os.PathLike) of an output directory")
 
 
 def check_run_args(**args) -> None:
@@ -57,49 +39,6 @@ def check_run_args(**args) -> None:
     if args.get("device") not in (None, "cpu", "gpu"):
         raise InputError(f"device = {str(args['device'])[:60]!r} must be None, 'cpu' or 'gpu'")
     check_out_arg(args.get("out"))
-
-
-# a table row in memory while it is built: 8 bytes per column, the config_id (a 16-character str object and
-# its 64-byte text form on the way), and a copy of every column when the frame is assembled
-TABLE_ROW_BYTES = 160
-
-
-def available_memory_bytes() -> int | None:
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
-def check_table_memory(study: Study, n: int) -> None:
-    """Refuse, with the numbers, a table that cannot be built in this machine's memory."""
-    need = n * (2 * 8 * (len(study.model.params) + 2) + TABLE_ROW_BYTES)
-    avail = available_memory_bytes()
-    if avail is not None and need > avail:
-        raise InputError(f"{study.path}: the sweep has {n:,} rows; building its table needs about "
-                         f"{need / 1e9:,.1f} GB of memory and this machine has {avail / 1e9:,.1f} GB available; "
-                         f"shrink the sweep or split it into several studies")
-
-
-def prepare(study, out=None, *, max_rows=DEFAULT_MAX_ROWS, overrides=None):
-    """Everything about the study that can fail on bad input, before any compute or write."""
-    check_out_arg(out)
-    study = as_study(study, overrides)
-    if max_rows is not None and (not isinstance(max_rows, int) or isinstance(max_rows, bool) or max_rows < 1):
-        raise InputError(f"max_rows = {max_rows!r} must be a positive integer")
-    n = table_size(study)
-    if n <= (max_rows or DEFAULT_MAX_ROWS):
-        check_table_memory(study, n)
-    table = expand(study, max_rows=max_rows or DEFAULT_MAX_ROWS)
-    out = check_out_path(Path(out)) if out is not None else default_out(study)
-    return study, table, out
 
 
 @dataclass
@@ -141,8 +80,7 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
     yet; the caller must end with finish() or abort()."""
     t_start = time.perf_counter()
     check_run_args(out=out, resume=resume, force=force, device=device, allow_changed_code=allow_changed_code)
-    if chunk is not None and (not isinstance(chunk, int) or isinstance(chunk, bool) or chunk < 1):
-        raise InputError(f"chunk = {chunk!r} must be a positive integer (configurations per chunk)")
+    check_chunk(chunk)
     study, table, out = prepare(study, out, max_rows=max_rows, overrides=overrides)
     fingerprint = code_fingerprint(study.model)
     previous = Store.check(out, force)
@@ -163,7 +101,7 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
         else:
             mode = mode_of(previous, out, study, table, fingerprint, resume, allow_changed_code)
         store.clean_leftovers()
-        ctx = _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_start)
+        ctx = _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_start)
     except BaseException:
         store.abandon()  # a folder this run created and wrote no manifest into is removed; unlocks
         runlog.release()
@@ -171,7 +109,9 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
     return ctx
 
 
-def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_start) -> RunContext:
+def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_start) -> RunContext:
+    """With the lock held: what the earlier run contributes (verified, or carried over to a changed study),
+    the plan of the rows left (sweep/execute/plan.py), the manifest written."""
     model = study.model
     traces = trace_rows(study, len(table))
     has_traces = bool(model.traces)
@@ -187,17 +127,9 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
         carried = verify_carried(store, previous)
     else:
         carried = Carried()
-    compute = table[~table["config_id"].isin(carried.ids)] if carried.ids else table
-    buckets = make_buckets(model, compute) if len(compute) else []
-    programs = [quiet_import(lambda b=b: shared_program(model, b.static, devices=devices)) for b in buckets]
-    prev_sizes = {int(k): v for k, v in (previous or {}).get("chunk_sizes", {}).items()} if mode == "resume" else {}
-    budget = dev.memory_budget_bytes(devices)
-    if prev_sizes and chunk is not None and any(v != chunk for v in prev_sizes.values()):
-        print(f"sweep: resuming with the chunk sizes of the earlier run {sorted(set(prev_sizes.values()))}, "
-              f"not --chunk {chunk} (chunk boundaries must match the parts already written)", file=sys.stderr)
-    for b, prog in zip(buckets, programs):
-        b.chunk_size = prev_sizes.get(b.index) or choose_chunk_size(
-            len(b.rows), prog.program.bytes_per_config, budget, len(devices), chunk)
+    earlier_sizes = earlier_chunk_sizes(previous, mode)
+    say_kept_chunk_sizes(earlier_sizes, chunk)
+    buckets, programs = plan_buckets(model, table, devices, chunk, carried.ids, earlier_sizes)
     chunks, chunk_ids, repairs, delete = reconcile(store, buckets, table, traces, has_traces,
                                                    (previous or {}).get("chunks", {}) if mode == "resume" else {})
     # A grow replaces the earlier version's parts by carried ones: those files are expected, not damage.
@@ -248,7 +180,7 @@ def _plan(study, table, store, devices, chunk, previous, mode, fingerprint, t_st
               f"{grow_line(len(carried.ids), carried.dropped, len(table) - len(carried.ids))}"
               + (" (`sweep plan` names the dropped rows; " if carried.dropped else " (")
               + "--force recomputes all)", file=sys.stderr)
-    for w in study_warnings(study, table, make_buckets(model, table) if len(compute) < len(table) else buckets):
+    for w in study_warnings(study, table, buckets):
         print(f"sweep: warning: {w}", file=sys.stderr)
     for line in repairs:
         print(f"sweep: repaired {line}", file=sys.stderr)

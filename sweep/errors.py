@@ -30,6 +30,15 @@ class Interrupted(KeyboardInterrupt):
         self.message = message
 
 
+def whole_number(value, name: str, low: int = 1, high: int | None = None, meaning: str = "") -> int:
+    """value if it is an int (not a bool) in [low, high]; else an InputError naming it, its value and the
+    allowed range (the one check of every count, size and seed the engine takes)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
+        allowed = f"in [{low}, {high}]" if high is not None else f">= {low}"
+        raise InputError(f"{name} = {value!r} must be an integer {allowed}" + (f" ({meaning})" if meaning else ""))
+    return value
+
+
 SHOWN_CHARS = 60
 
 

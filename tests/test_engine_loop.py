@@ -107,7 +107,8 @@ def test_plan_and_dry_run_compute_and_write_nothing(capsys, write_study, tmp_pat
     assert cli(capsys, "run", path, "--out", out, "--no-progress", "--no-report")[0] == 0
     rc, text, _ = cli(capsys, "plan", path, "--out", out, "grid.zeta=0.0,0.1,0.5,0.9")
     assert "the study changed: 12 rows kept" in text
-    assert "compile   2 of 2 bucket programs were compiled before" in text
+    # the buckets of the rows the grow computes (zeta 0.9: 2 rows a bucket), at the chunk size the run uses
+    assert re.search(r"\n\s+1\s+2\s+2\s+1\s+[\d.]+ MiB\s+(yes|no)\s+n_steps=40", text), text
 
 
 def test_plan_warns_of_traps(capsys, write_study):

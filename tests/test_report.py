@@ -129,7 +129,7 @@ def study_table(name: str):
     """(the study, its table): the stored smoke table where there is one, else the study's real
     configuration table with metric values made up per the model's declarations (seeded): booleans,
     statuses, and inf where the model says what inf means, NaN where it says what NaN means."""
-    from sweep.api import prepare
+    from sweep.execute.plan import prepare
 
     study, table, _ = prepare(ROOT / "studies" / f"{name}.toml")
     golden = GOLDEN / f"{name}.metrics.parquet"

@@ -1,34 +1,136 @@
-"""`sweep plan studies/x.toml` (and `sweep run --dry-run`): what a run would do, without computing or
-writing anything: rows, buckets with their static values, chunk sizes, device memory, programs compiled
-before on this machine, what an earlier run in the output folder contributes, and warnings for traps."""
+"""The one plan of a run, used by `sweep run` and printed by `sweep plan` (and `sweep run --dry-run`): the
+study validated and expanded, what an earlier run in the output folder contributes, the buckets of the rows
+to compute with their chunk sizes (reused from the earlier run on a resume), and warnings for traps.
+`sweep plan` computes and writes nothing."""
 from __future__ import annotations
 
 import math
+import os
+import sys
 from pathlib import Path
 
 from ..compute import devices as dev
-from ..store.growth import dropped_text, grow_line, kept_ids
-from ..compute.plan import choose_chunk_size, make_buckets
-from .progress import differing_static, shared_static
+from ..compute.batch import shared_program
+from ..compute.plan import TracedRows, choose_chunk_size, make_buckets
+from ..errors import InputError, whole_number
+from ..input.space import DEFAULT_MAX_ROWS, expand, table_size
+from ..input.study import Study, as_study, quiet_import
+from ..report.plan_text import format_plan
+from ..store.folder import Store, check_out_path
+from ..store.growth import dropped_text, kept_ids
 from ..store.provenance import code_fingerprint
-from ..store.resume import mode_of
-from ..input.space import DEFAULT_MAX_ROWS
-from ..store.folder import Store
-from ..input.study import quiet_import
+from ..store.resume import mode_of, verify_carried
+from .progress import differing_static, shared_static
 
 MANY_BUCKETS = 4
 
 
+def default_out(study: Study) -> Path:
+    return Path("results") / study.name
+
+
+def trace_rows(study: Study, n: int) -> TracedRows:
+    if study.traces is True:
+        return TracedRows(n)
+    if study.traces is False:
+        return TracedRows(0)
+    return TracedRows(min(int(study.traces), n))
+
+
+def check_out_arg(out, name: str = "out") -> None:
+    if out is not None and not isinstance(out, (str, os.PathLike)):
+        raise InputError(f"{name} = {str(out)[:60]!r} ({type(out).__name__}) must be a path (str or "
+                         f"os.PathLike) of an output directory")
+
+
+# a table row in memory while it is built: 8 bytes per column, the config_id (a 16-character str object and
+# its 64-byte text form on the way), and a copy of every column when the frame is assembled
+TABLE_ROW_BYTES = 160
+
+
+def available_memory_bytes() -> int | None:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_table_memory(study: Study, n: int) -> None:
+    """Refuse, with the numbers, a table that cannot be built in this machine's memory."""
+    need = n * (2 * 8 * (len(study.model.params) + 2) + TABLE_ROW_BYTES)
+    avail = available_memory_bytes()
+    if avail is not None and need > avail:
+        raise InputError(f"{study.path}: the sweep has {n:,} rows; building its table needs about "
+                         f"{need / 1e9:,.1f} GB of memory and this machine has {avail / 1e9:,.1f} GB available; "
+                         f"shrink the sweep or split it into several studies")
+
+
+def check_chunk(chunk) -> None:
+    if chunk is not None:
+        whole_number(chunk, "chunk", meaning="configurations per chunk")
+
+
+def prepare(study, out=None, *, max_rows=DEFAULT_MAX_ROWS, overrides=None):
+    """Everything about the study that can fail on bad input, before any compute or write."""
+    check_out_arg(out)
+    study = as_study(study, overrides)
+    if max_rows is not None:
+        whole_number(max_rows, "max_rows")
+    n = table_size(study)
+    if n <= (max_rows or DEFAULT_MAX_ROWS):
+        check_table_memory(study, n)
+    table = expand(study, max_rows=max_rows or DEFAULT_MAX_ROWS)
+    out = check_out_path(Path(out)) if out is not None else default_out(study)
+    return study, table, out
+
+
+def earlier_chunk_sizes(previous: dict | None, mode: str) -> dict[int, int]:
+    """A resume keeps the earlier run's chunk sizes (bucket index -> size): the chunk boundaries must match
+    the parts already written."""
+    if mode != "resume":
+        return {}
+    return {int(k): v for k, v in (previous or {}).get("chunk_sizes", {}).items()}
+
+
+def plan_buckets(model, table, devices, chunk: int | None, carried_ids=frozenset(),
+                 earlier_sizes: dict[int, int] | None = None) -> tuple[list, list]:
+    """The buckets of the rows to compute (every row not carried over from an earlier study version), each
+    with its chunk size, and each bucket's shared program: the one chunk-size decision of `sweep run`,
+    `sweep plan` and `--dry-run`."""
+    compute = table[~table["config_id"].isin(carried_ids)] if carried_ids else table
+    buckets = make_buckets(model, compute) if len(compute) else []
+    programs = [quiet_import(lambda b=b: shared_program(model, b.static, devices=devices)) for b in buckets]
+    budget = dev.memory_budget_bytes(devices)
+    for b, prog in zip(buckets, programs):
+        b.chunk_size = (earlier_sizes or {}).get(b.index) or choose_chunk_size(
+            len(b.rows), prog.program.bytes_per_config, budget, len(devices), chunk)
+    return buckets, programs
+
+
+def say_kept_chunk_sizes(earlier_sizes: dict[int, int], chunk: int | None) -> None:
+    if earlier_sizes and chunk is not None and any(v != chunk for v in earlier_sizes.values()):
+        print(f"sweep: resuming with the chunk sizes of the earlier run {sorted(set(earlier_sizes.values()))}, "
+              f"not --chunk {chunk} (chunk boundaries must match the parts already written)", file=sys.stderr)
+
+
 def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, device: str | None = None,
                max_rows: int | None = DEFAULT_MAX_ROWS, resume: bool | None = None, force: bool = False) -> dict:
-    from ..api import prepare, trace_rows
-
+    """What `sweep run` with the same arguments would do, reading the output folder and writing nothing."""
+    check_chunk(chunk)
     study, table, out = prepare(study, out, max_rows=max_rows, overrides=overrides)
     model = study.model
     fingerprint = code_fingerprint(model)
     previous = Store.check(out, force)
     mode = "fresh" if force else mode_of(previous, out, study, table, fingerprint, resume, False)
-    kept, dropped, dropped_rows = 0, 0, ""
+    traced = trace_rows(study, len(table))
+    kept, dropped, dropped_rows, carried = 0, 0, "", set()
     if mode in ("resume", "grow"):
         store = Store(out)
         store.manifest = previous
@@ -36,33 +138,37 @@ def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, dev
         if mode == "grow":
             old_tr = store.load_traces() if model.traces else None
             tr_ids = (set(old_tr["config_id"]) if old_tr is not None else set()) if model.traces else None
-            kept = len(kept_ids(old, tr_ids, table, trace_rows(study, len(table))))
+            carried = kept_ids(old, tr_ids, table, traced)  # what the run's carry_over will keep
+            kept = len(carried)
             dropped = int((~old["config_id"].isin(set(table["config_id"]))).sum()) if len(old) else 0
             dropped_rows = dropped_text(old, table, [q.name for q in model.params]) if len(old) else ""
         else:
             kept = int(old["config_id"].isin(set(table["config_id"])).sum()) if len(old) else 0
+            carried = verify_carried(store, previous).ids
     dev.configure(device, study.precision)
     devices = dev.select_devices(device)
     budget = dev.memory_budget_bytes(devices)
-    buckets = make_buckets(model, table)
+    buckets, programs = plan_buckets(model, table, devices, chunk, carried, earlier_chunk_sizes(previous, mode))
     rows = []
-    for b in buckets:
-        prog = quiet_import(model.build, dict(b.static))
-        b.chunk_size = choose_chunk_size(len(b.rows), prog.bytes_per_config, budget, len(devices), chunk)
+    for b, prog in zip(buckets, programs):
+        per_config = prog.program.bytes_per_config
         key = dev.program_key(model.name, b.static, b.chunk_size, devices, fingerprint)
         rows.append({"index": b.index, "static": b.static, "rows": len(b.rows), "chunk_size": b.chunk_size,
-                     "chunks": b.n_chunks, "bytes_per_chunk": prog.bytes_per_config * b.chunk_size // len(devices),
+                     "chunks": b.n_chunks, "bytes_per_chunk": per_config * b.chunk_size // len(devices),
                      "compiled_before": dev.compiled_before([key])[0]})
-    warnings = study_warnings(study, table, buckets)
     return {"study": study.name, "model": model.name, "out": str(out), "mode": mode, "rows": len(table),
             "kept_rows": kept, "dropped_rows": dropped, "dropped_text": dropped_rows,
-            "overrides": list(study.overrides), "traced_rows": len(trace_rows(study, len(table))),
+            "overrides": list(study.overrides), "traced_rows": len(traced),
             "device": dev.describe(devices), "budget_bytes": budget, "buckets": rows,
-            "differing": differing_static(buckets), "shared": shared_static(buckets), "warnings": warnings}
+            "differing": differing_static(buckets), "shared": shared_static(buckets),
+            "warnings": study_warnings(study, table, buckets)}
 
 
 def study_warnings(study, table, buckets) -> list[str]:
-    """The plan's warnings (the engine's traps, then the model's own): `sweep plan` and `sweep run` print them."""
+    """The plan's warnings (the engine's traps, then the model's own): `sweep plan` and `sweep run` print them.
+    They are of the whole table: buckets that leave out the rows an earlier version keeps are made again."""
+    if sum(len(b.rows) for b in buckets) < len(table):
+        buckets = make_buckets(study.model, table)
     return trap_warnings(study, table, buckets) + [str(w) for w in (study.model.plan_warnings(table) or [])]
 
 
@@ -82,41 +188,6 @@ def trap_warnings(study, table, buckets) -> list[str]:
                            f"decades on a linear scale: almost every sample lands in the top decade; "
                            f"add log = true")
     return out
-
-
-def _mib(n: int) -> str:
-    return f"{n / 2**20:,.1f} MiB"
-
-
-def format_plan(p: dict) -> str:
-    d = p["device"]
-    done = "already complete, nothing to compute" if p["kept_rows"] == p["rows"] else \
-        f"resume: {p['kept_rows']:,} rows already done"
-    mode = {"fresh": "a fresh run", "resume": done,
-            "grow": "the study changed: " + grow_line(p["kept_rows"], p.get("dropped_rows", 0),
-                                                      p["rows"] - p["kept_rows"])}[p["mode"]]
-    lines = [f"study     {p['study']} (model {p['model']}) -> {p['out']}: {mode}",
-             f"rows      {p['rows']:,} ({p['traced_rows']:,} with traces) in {len(p['buckets'])} bucket{'s' if len(p['buckets']) != 1 else ''}"
-             + (f"; overrides: {' '.join(p['overrides'])}" if p["overrides"] else ""),
-             f"device    {d['count']}x {d['platform']} ({d['kind']}), memory budget {_mib(p['budget_bytes'])} "
-             f"per device per chunk"]
-    if p.get("dropped_text"):
-        lines.append(f"dropped   {p['dropped_text']}")
-    if p["shared"]:
-        lines.append(f"structure {p['shared']}")
-    hits = sum(b["compiled_before"] for b in p["buckets"])
-    lines.append(f"compile   {hits} of {len(p['buckets'])} bucket programs were compiled before on this machine "
-                 f"(the persistent cache should hit)")
-    lines.append("bucket  rows      chunk  chunks  memory/chunk  cached  " + ", ".join(p["differing"]))
-    for b in p["buckets"]:
-        vals = ", ".join(f"{k}={b['static'].get(k)}" for k in p["differing"])
-        lines.append(f"{b['index'] + 1:>6}  {b['rows']:>8,}  {b['chunk_size']:>5}  {b['chunks']:>6}  "
-                     f"{_mib(b['bytes_per_chunk']):>12}  {'yes' if b['compiled_before'] else 'no':>6}  {vals}")
-    for w in p["warnings"]:
-        lines.append(f"warning   {w}")
-    if not p["warnings"]:
-        lines.append("warnings  none")
-    return "\n".join(lines)
 
 
 def plan_text(study, out=None, **kw) -> str:

@@ -1,7 +1,6 @@
 """Summaries a person reads: `sweep show` (one run), `sweep ls` (a results folder), `sweep compare a b`."""
 from __future__ import annotations
 
-import datetime as _dt
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,15 +9,11 @@ import pandas as pd
 
 from ..errors import InputError
 from .page import metric_names, swept_params, units, values_text
+from .table_text import columns_option, table_text, when
 from .data import best_rows, column_meta, non_finite_counts, non_finite_text
 from ..store.folder import MANIFEST, read_manifest
 from ..tune.output import is_tune_output
 from ..tune.summary import ls_row as tune_ls_row
-
-
-def _table_text(df: pd.DataFrame) -> str:
-    with pd.option_context("display.width", 160, "display.max_columns", 20, "display.float_format", "{:.6g}".format):
-        return df.to_string(index=False)
 
 
 def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None = None) -> str:
@@ -72,11 +67,11 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
         lines.append(f"top {len(best)} by {key}" + (f" [{u[key]}]" if u.get(key) else "") +
                      (" (largest first)" if sort.startswith("-") else " (smallest first)") + ", status ok" +
                      (f"; not ranked: {skipped}" if skipped else "") + ":")
-        lines.append(_table_text(best))
+        lines.append(table_text(best))
     else:
         cols = columns_option(columns, df)
         if cols:
-            lines.append(_table_text(df[cols].head(top)))
+            lines.append(table_text(df[cols].head(top)))
         else:
             with np.errstate(all="ignore"):
                 rows = []
@@ -92,7 +87,7 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
                                                                meaning(meta, name)) or "0"})
             if rows:
                 lines.append("metrics (finite values; `--sort METRIC` lists the best rows):")
-                lines.append(_table_text(pd.DataFrame(rows)))
+                lines.append(table_text(pd.DataFrame(rows)))
     return "\n".join(lines)
 
 
@@ -134,17 +129,6 @@ def meaning(meta: dict, name: str) -> dict:
     return dict(meta.get(name, {}).get("non_finite") or {})
 
 
-def columns_option(columns: str | None, df: pd.DataFrame, what: str = "the table") -> list[str]:
-    """The columns named by `--columns a,b,c` (InputError naming those `df` lacks)."""
-    if not columns:
-        return []
-    cols = [c.strip() for c in columns.split(",") if c.strip()]
-    missing = [c for c in cols if c not in df]
-    if missing:
-        raise InputError(f"--columns: {missing} are not columns of {what}; it has {list(df.columns)}")
-    return cols
-
-
 def ls(folder: Path) -> str:
     folder = Path(folder)
     if not folder.is_dir():
@@ -163,17 +147,10 @@ def ls(folder: Path) -> str:
         done = sum(c.get("rows", 0) for c in m["chunks"].values() if c.get("state") == "done")
         state = "finished" if m.get("finished_at") and done == m["n_rows"] else "partial"
         rows.append({"run": d.name, "state": state, "rows": f"{done:,}/{m['n_rows']:,}", "model": m.get("model"),
-                     "when": _when(m.get("finished_at") or m.get("started_at")), "note": m["study"].get("path")})
+                     "when": when(m.get("finished_at") or m.get("started_at")), "note": m["study"].get("path")})
     if not rows:
         return f"{folder}: no sweep runs (folders with a {MANIFEST})"
-    return _table_text(pd.DataFrame(rows))
-
-
-def _when(stamp) -> str:
-    try:
-        return _dt.datetime.fromisoformat(str(stamp)).astimezone().strftime("%Y-%m-%d %H:%M")
-    except ValueError:
-        return str(stamp)
+    return table_text(pd.DataFrame(rows))
 
 
 @dataclass
@@ -230,7 +207,7 @@ def compare(a: Path, b: Path, metrics: str | None = None) -> str:
     if not len(p.shared):
         return "\n".join(lines)
     lines.append(f"status differs in {p.status_differs():,} shared rows")
-    lines.append(_table_text(difference_table(p.shared, p.names, units(p.sa.manifest))))
+    lines.append(table_text(difference_table(p.shared, p.names, units(p.sa.manifest))))
     return "\n".join(lines)
 
 

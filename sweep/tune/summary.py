@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
+from ..report.table_text import columns_option
 from . import output
 from .figure import units
 
@@ -104,8 +105,6 @@ def result_text(m: dict) -> str:
 
 
 def show_tune(out: Path, sort: str | None = None, top: int = 10, columns: str | None = None) -> str:
-    from ..report.summary import columns_option  # here: sweep.summary imports this module
-
     m, hist = open_tune(out)
     t, study, dev = m["tune"], m["study"], m.get("device", {})
     lines = [f"study     {study.get('name')}  ({study.get('path')}"
