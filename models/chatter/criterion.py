@@ -83,15 +83,6 @@ def margin_terms(K, A, s, b0z, b1x, b1y):
     return alpha, beta
 
 
-def depth_limit(alpha, beta, active):
-    """Largest Z' [m] with alpha - Z' beta > 0 at every sample of the active rows [3] (0 if violated at
-    zero depth, inf if no depth violates it): 1 / max(beta / alpha) over positive ratios."""
-    act = active[:, None]
-    amin = jnp.min(jnp.where(act, alpha, jnp.inf))
-    r = jnp.max(jnp.where(act, beta / jnp.where(alpha > 0, alpha, 1.0), -jnp.inf))
-    return jnp.where(amin <= 0, 0.0, jnp.where(r > 0, 1.0 / jnp.where(r > 0, r, 1.0), jnp.inf))
-
-
 def premise(M, C, A, s):
     """True where the paper's premise holds after the sign choice: a_i > 0 and b_i > 0 for all rows."""
     return jnp.all(s * mv(M, A) > 0) & jnp.all(s * mv(C, A) > 0)

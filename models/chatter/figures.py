@@ -1,5 +1,5 @@
 """Figures of the chatter studies: fn(out_dir, metrics, traces) -> list of PNG paths (engine hook).
-Conventions (legend units, colours per value, log colour scales, shown-runs notes): models/figstyle.py."""
+Conventions (legend units, colours per value, log colour scales, shown-runs notes): sweep/figstyle.py."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -16,14 +16,6 @@ UM = 1e6  # N/m -> N/um
 UNITS = fs.units_of(MODEL)
 POSTURE_KEYS = ("case", "tcp_x_m", "tcp_y_m", "tcp_z_m", "tool_angle_deg", "axis_x", "axis_y", "axis_z") + \
     tuple(f"q{i}_deg" for i in range(1, 7))
-
-
-def _dir(out_dir) -> Path:
-    return fs.fig_dir(out_dir)
-
-
-def _save(fig, path: Path) -> Path:
-    return fs.save(fig, path)
 
 
 def _posture_label(df: pd.DataFrame, metrics: pd.DataFrame) -> pd.Series:
@@ -56,7 +48,7 @@ def smoke(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
         a.set_ylabel(yl)
     ax[1].legend(fontsize=7)
     fig.suptitle(fs.with_note("chatter smoke: Eq. 12 (stable above 0) vs 6x6 eigen check (stable below 0)", note))
-    return [_save(fig, _dir(out_dir) / "smoke.png")]
+    return [fs.save(fig, fs.fig_dir(out_dir) / "smoke.png")]
 
 
 def _heat(ax, g, value, cmap, vmin=None, vmax=None, title="", norm=None):
@@ -74,7 +66,7 @@ def posture_map(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
     """Heat maps over the workpiece plane (tcp_x_m, tcp_y_m) per tool angle: Eq. 12 critical depth,
     Eq. 12 margin, max real eigenvalue; and the best tool angle per position by each test.
     Grey: unreachable or singular."""
-    d = _dir(out_dir)
+    d = fs.fig_dir(out_dir)
     df = metrics.copy()
     depths = np.sort(df.depth_mm.unique())
     depth = depths[len(depths) // 2]
@@ -124,7 +116,7 @@ def posture_map(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
         a.set_ylabel(fs.axis_label("tcp_y_m", UNITS, "tcp_y"))
     fig.suptitle(fs.with_note("posture map on the workpiece plane (grey: not ok: unreachable, joint limit, "
                               "singular)", depth_note))
-    paths = [_save(fig, d / "posture_map.png")]
+    paths = [fs.save(fig, d / "posture_map.png")]
 
     # best tool angle per position: Eq. 12 (largest critical depth, then margin) vs eigen (most damped)
     ok = df[df.status.astype(str) == "ok"].copy()
@@ -144,7 +136,7 @@ def posture_map(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
         cb.ax.set_yticklabels([f"{t:g}" for t in ticks])
         if depth_note:
             fig.suptitle(depth_note)
-        paths.append(_save(fig, d / "posture_map_best_angle.png"))
+        paths.append(fs.save(fig, d / "posture_map_best_angle.png"))
         table = best_eq[["tcp_x_m", "tcp_y_m", "tool_angle_deg", "depth_lim_mm"]].merge(
             best_eig[["tcp_x_m", "tcp_y_m", "tool_angle_deg", "max_real_eig"]], on=["tcp_x_m", "tcp_y_m"],
             suffixes=("_eq12", "_eig"))
@@ -155,7 +147,7 @@ def posture_map(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
 def feed_direction(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
     """Per posture: Eq. 12 margin and max real eigenvalue against the feed direction (one line per depth),
     and the Eq. 12 critical depth as a polar plot."""
-    d = _dir(out_dir)
+    d = fs.fig_dir(out_dir)
     ok, note = fs.ok_rows(metrics)
     ok = ok.assign(posture=_posture_label(ok, metrics))
     postures = list(dict.fromkeys(ok.posture))
@@ -190,7 +182,7 @@ def feed_direction(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
     if note:
         fig.suptitle(note)
     fig.tight_layout()
-    return [_save(fig, d / "feed_direction.png")]
+    return [fs.save(fig, d / "feed_direction.png")]
 
 
 def _confusion(g: pd.DataFrame) -> dict:
@@ -208,7 +200,7 @@ def _confusion(g: pd.DataFrame) -> dict:
 def criterion_vs_eig(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
     """Where Eq. 12 and the rigorous eigen check disagree: confusion table (csv + md) per variant,
     scatter of the two scores, and the disagreement rates against depth."""
-    d = _dir(out_dir)
+    d = fs.fig_dir(out_dir)
     ok, note = fs.ok_rows(metrics)
     keys = [k for k in ("deformation", "milling", "eq12_sign", "eig_cut") if k in ok and ok[k].nunique() > 1]
     rows = []
@@ -260,7 +252,7 @@ def criterion_vs_eig(out_dir, metrics: pd.DataFrame, traces=None) -> list[Path]:
         b.legend(fontsize=7)
     fig.suptitle(fs.with_note("Eq. 12 against the 6x6 eigenvalue check", note))
     fig.tight_layout()
-    return [_save(fig, d / "criterion_vs_eig.png")]
+    return [fs.save(fig, d / "criterion_vs_eig.png")]
 
 
 def _has_tabulate() -> bool:

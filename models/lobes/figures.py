@@ -1,5 +1,5 @@
 """Figures of the lobes studies: fn(out_dir, metrics, traces) -> list of PNG paths (engine hook).
-Conventions (legend units, colours per value, log colour scales, shown-runs notes): models/figstyle.py."""
+Conventions (legend units, colours per value, log colour scales, shown-runs notes): sweep/figstyle.py."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -35,14 +35,6 @@ def lobe_diagram(out_dir, metrics, traces=None, title="stability lobes", name="l
         ax.set_title(fs.with_note(title, note), fontsize=9)
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3)
     return [fs.save(fig, d / name)]
-
-
-def _ok(metrics):
-    return metrics[metrics["status"].astype(str) == "ok"]
-
-
-def _save(fig, path):
-    return fs.save(fig, path)
 
 
 def _critical_curve(df):
@@ -85,7 +77,7 @@ def posture_lobes(out_dir, metrics, traces=None) -> list[Path]:
     methods = "/".join(m.upper() for m in dict.fromkeys(metrics["method"])) if "method" in metrics else "SD"
     ax.set_title(fs.with_note(f"stability lobes ({methods}); gaps: stable up to {dmax:g} mm", note))
     ax.legend(fontsize=7)
-    paths.append(_save(fig, d / "lobes_at_postures.png"))
+    paths.append(fs.save(fig, d / "lobes_at_postures.png"))
     return paths
 
 
@@ -150,7 +142,7 @@ def posture_map(out_dir, metrics, traces=None) -> list[Path]:
     ax[0].set_ylabel(fs.axis_label("tcp_y_m", UNITS, "tcp_y"))
     fig.suptitle(fs.with_note("best stable spindle speed over tool-tip positions (SD; grey: unreachable / joint "
                               "limit)", depth_note), y=1.04)
-    paths = [_save(fig, d / "best_speed_map.png")]
+    paths = [fs.save(fig, d / "best_speed_map.png")]
 
     if "stable_eq12" in df and df.max_real_eig_mean.notna().any():
         ok = df[df.status.astype(str) == "ok"]
@@ -171,7 +163,7 @@ def posture_map(out_dir, metrics, traces=None) -> list[Path]:
         fig.suptitle(fs.with_note("mode coupling (Eq. 12, averaged eigenvalues) vs regenerative chatter (SD), "
                                   "same postures", depth_note), y=1.04)
         per.to_csv(d / "verdicts.csv", index=False)
-        paths.append(_save(fig, d / "eq12_vs_regenerative.png"))
+        paths.append(fs.save(fig, d / "eq12_vs_regenerative.png"))
     return paths
 
 

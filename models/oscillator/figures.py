@@ -1,5 +1,5 @@
 """Figures of the oscillator studies: fn(out_dir, metrics, traces) -> [png paths] (the model's registry).
-Conventions (legend units, colours per value, shown-runs notes): models/figstyle.py."""
+Conventions (legend units, colours per value, shown-runs notes): sweep/figstyle.py."""
 from __future__ import annotations
 
 import matplotlib.pyplot as plt

@@ -1,5 +1,5 @@
 """Figure functions of the tether studies: fn(out_dir, metrics, traces) -> [png paths] (called by the engine).
-Conventions (legend units, colours per value, shown-runs notes): models/figstyle.py."""
+Conventions (legend units, colours per value, shown-runs notes): sweep/figstyle.py."""
 from __future__ import annotations
 
 

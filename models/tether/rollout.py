@@ -208,7 +208,7 @@ def mj_step_remat(cfg: RolloutConfig, tab: Tables, m, p, s: StepState, _=None):
     each step's input state and recomputes the step in the backward pass, instead of stacking every
     intermediate of mjx.step (about 500 arrays) over the steps of both scans: the XLA compile of the tune's
     program takes a third less CPU time, a step about as long (bench/NOTES.md, "Tune compile time", measured
-    before the per-sample jax.checkpoint of `make_rollout` existed; the two nest: each sample's checkpoint
+    before the per-sample jax.checkpoint in `evaluate` existed; the two nest: each sample's checkpoint
     holds its steps' checkpoints). The results are the same; off by default, so the forward programs of
     sweeps keep their lowered text."""
     return jax.checkpoint(lambda m, p, s: mj_step(cfg, tab, m, p, s))(m, p, s)

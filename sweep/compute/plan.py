@@ -54,16 +54,6 @@ def chunk_name(bucket: int, chunk: int) -> str:
     return f"b{bucket:03d}-c{chunk:05d}"
 
 
-def bucket_key(model, row: pd.Series) -> tuple:
-    key = []
-    for p in model.params:
-        if p.static:
-            key.append((p.name, row[p.name]))
-        elif p.kind == "array":
-            key.append((p.name + ".shape", np.shape(row[p.name])))
-    return tuple(key)
-
-
 def make_buckets(model, table: pd.DataFrame) -> list[Bucket]:
     static_names = list(model.static_names)
     array_names = [p.name for p in model.params if p.kind == "array" and not p.static]

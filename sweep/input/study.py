@@ -15,7 +15,7 @@ from typing import Any
 from .. import registry
 from ..model import Model, ParamError
 
-from ..errors import InputError, shorten_value, shown_value
+from ..errors import InputError, shorten_value, shown_value, whole_number
 from .overrides import apply_overrides
 
 TOP_KEYS = {"model", "name", "description", "fixed", "grid", "cases", "sample", "output", "figures",
@@ -381,12 +381,8 @@ def _parse_sample(model, sample, src: str, claim) -> Sample:
     method = sample.get("method", "random")
     if method not in SAMPLE_METHODS:
         raise InputError(f"{where}: method = {method!r} must be one of {list(SAMPLE_METHODS)}")
-    n = sample.get("n")
-    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-        raise InputError(f"{where}: n = {n!r} must be an integer >= 1 (the number of sampled rows)")
-    seed = sample.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise InputError(f"{where}: seed = {seed!r} must be an integer >= 0")
+    n = whole_number(sample.get("n"), f"{where}: n", meaning="the number of sampled rows")
+    seed = whole_number(sample.get("seed", 0), f"{where}: seed", low=0)
     ranges_raw = sample.get("ranges", {})
     if not isinstance(ranges_raw, dict) or not ranges_raw:
         raise InputError(f"{where}: [sample.ranges] must name at least one parameter, "

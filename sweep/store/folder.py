@@ -423,10 +423,6 @@ class Store:
         parts["traces"] = t_entry or _info(tpath, ttable)
         return PartCheck(True, parts)
 
-    def remove_chunk(self, name: str) -> None:
-        for kind in ("metrics", "traces"):
-            self.part(kind, name).unlink(missing_ok=True)
-
     def stray_parts(self, names: set[str]) -> list[Path]:
         """Part files in the engine's folders that belong to no chunk of the current plan."""
         out = []
