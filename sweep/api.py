@@ -1,7 +1,6 @@
 """`sweep.run(study)`: plan, execute and store a study; returns the metrics table."""
 from __future__ import annotations
 
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -19,10 +18,12 @@ from .execute.progress import Progress
 from .input.space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS
 from .input.study import Study, as_study
 from .model import DIVERGED, ParamError
-from .store.folder import (FORMAT, MANIFEST, REPORT, Store, check_out_path, git_commit, now,
-                           only_leftovers, read_manifest, refuse_links, suggest_output, table_hash, write_failed)
+from .store.files import MANIFEST, REPORT, check_out_path, now, only_leftovers, refuse_links, write_failed
+from .store.folder import Store
+from .store.manifest import FORMAT, read_manifest, suggest_output
+from .store.parts import table_hash
 from .store.growth import grow_line
-from .store.provenance import code_fingerprint
+from .store.provenance import code_fingerprint, git_commit
 from .store.resume import Carried, carry_over, mode_of, reconcile, verify_carried
 
 

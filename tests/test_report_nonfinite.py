@@ -166,7 +166,7 @@ def test_parquet_tables_keep_non_finite_values(tmp_path):
     """The engine's part writer (sweep/store.py) and a plain parquet reader see the same inf, -inf, NaN."""
     import io
 
-    from sweep.store.folder import atomic_write_parquet, parquet_bytes
+    from sweep.store.parts import atomic_write_parquet, parquet_bytes
 
     df = grid_table()
     back = pd.read_parquet(io.BytesIO(parquet_bytes(df)))

@@ -603,7 +603,7 @@ def test_steady_is_an_objective_of_the_one_program_with_its_numbers_as_arguments
 
 
 def test_a_steady_tune_writes_a_tune_manifest_that_show_ls_and_report_read(capsys, write_study, tmp_path):
-    from sweep.store.folder import read_manifest
+    from sweep.store.manifest import read_manifest
 
     out = tmp_path / "o"
     assert main(["tune", str(write_study(STEADY_OSC)), "--out", str(out), "--no-progress"]) == 0
@@ -633,7 +633,7 @@ def test_a_tune_manifest_is_read_against_the_tune_schema(tuned):
     a sweep reader what the folder is, and names the first wrong entry of a damaged one."""
     import shutil
 
-    from sweep.store.folder import read_manifest
+    from sweep.store.manifest import read_manifest
     from sweep.tune.output import read_tune_manifest
 
     root, _ = tuned

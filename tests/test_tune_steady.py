@@ -206,7 +206,7 @@ def test_the_manifest_of_a_vector_tune_names_its_elements_and_passes_the_tune_sc
     unit (the element names such as speed_profile_0 are no model parameter), readable under the schema."""
     import jax
 
-    from sweep.store.folder import read_manifest
+    from sweep.store.manifest import read_manifest
     from sweep.tune import output
     from sweep.tune.run import first_manifest
 

@@ -16,7 +16,8 @@ from ..errors import InputError, whole_number
 from ..input.space import DEFAULT_MAX_ROWS, expand, table_size
 from ..input.study import Study, as_study, quiet_import
 from ..report.plan_text import format_plan
-from ..store.folder import Store, check_out_path
+from ..store.files import check_out_path
+from ..store.folder import Store
 from ..store.growth import dropped_text, kept_ids
 from ..store.provenance import code_fingerprint
 from ..store.resume import mode_of, verify_carried

@@ -12,7 +12,7 @@ import pandas as pd
 from .page import _e, page, provenance_rows, swept_params, table_html, units, view_html
 from .data import dataset
 from .opening_view import default_view
-from ..store.folder import atomic_write_bytes
+from ..store.files import atomic_write_bytes
 from .summary import Pair, difference_table, pair
 
 RUN = "run"

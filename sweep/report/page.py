@@ -25,7 +25,8 @@ from ..figstyle import axis_label, distinct_labels, fmt_sig, fmt_value
 from .data import Column, best_rows, columns_of, dataset, headline, metric_facts, status_lines
 from .opening_view import Swept, default_view
 from .view import VIEW_JS
-from ..store.folder import REPORT, Store, atomic_write_bytes
+from ..store.files import REPORT, atomic_write_bytes
+from ..store.folder import Store
 
 MAX_VALUES_SHOWN = 12
 TOP_FIRST_SCREEN = 5

@@ -11,7 +11,8 @@ from ..errors import InputError
 from .page import metric_names, swept_params, units, values_text
 from .table_text import columns_option, table_text, when
 from .data import best_rows, column_meta, non_finite_counts, non_finite_text
-from ..store.folder import MANIFEST, read_manifest
+from ..store.files import MANIFEST
+from ..store.manifest import read_manifest
 from ..tune.output import is_tune_output
 from ..tune.summary import ls_row as tune_ls_row
 

@@ -15,6 +15,7 @@ one before resuming.
 from __future__ import annotations
 
 import hashlib
+import subprocess
 import sys
 from pathlib import Path
 
@@ -68,3 +69,17 @@ def differences(before: dict, now: dict) -> list[str]:
         if vb.get(pkg) != vn.get(pkg):
             out.append(f"{pkg} {vb.get(pkg, '(absent)')} then, {vn.get(pkg, '(absent)')} now")
     return out
+
+
+def git_commit(start: Path) -> str | None:
+    """The commit of the checkout that holds `start` ("+dirty" with uncommitted changes), None outside one."""
+    try:
+        out = subprocess.run(["git", "-C", str(start), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5)
+        if out.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(start), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return out.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None

@@ -19,7 +19,8 @@ from ..errors import InputError
 from ..compute.plan import TracedRows, chunk_name
 from .provenance import differences
 from ..input.space import CONFIG_ID_SCHEME
-from .folder import Store, ids_digest, table_hash
+from .folder import Store
+from .parts import ids_digest, table_hash
 
 CARRY_CHUNK = 65536
 

@@ -24,7 +24,8 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-from ..store.folder import atomic_write_bytes, atomic_write_parquet
+from ..store.files import atomic_write_bytes
+from ..store.parts import atomic_write_parquet
 from ..input.study import Study
 from .objective import Objective
 from .output import write_json

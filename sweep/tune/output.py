@@ -25,7 +25,9 @@ import pandas as pd
 
 from ..errors import InputError
 from ..store.manifest_schema import TUNE_FORMAT
-from ..store.folder import MANIFEST, atomic_write_bytes, atomic_write_parquet, only_leftovers, read_manifest
+from ..store.files import MANIFEST, atomic_write_bytes, only_leftovers
+from ..store.manifest import read_manifest
+from ..store.parts import atomic_write_parquet
 
 KIND = "tune"
 FORMAT = TUNE_FORMAT

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..store.folder import atomic_write_bytes
+from ..store.files import atomic_write_bytes
 from . import output
 from ..report.page import plotly_js
 from .figure import loss_unit, tune_figures

@@ -14,7 +14,9 @@ from ..execute import signals
 from ..errors import InputError, Interrupted, RunError
 from ..store.provenance import code_fingerprint
 from ..input.space import expand
-from ..store.folder import Store, check_out_path, git_commit, now
+from ..store.files import check_out_path, now
+from ..store.folder import Store
+from ..store.provenance import git_commit
 from ..input.study import Study, load_study
 from . import output
 from .figure import tune_figures

@@ -1,0 +1,78 @@
+"""A run read back: the metrics and traces of its done chunks whose parts verify (size, sha256 and the
+configurations the plan gave them); the damaged ones left out and named."""
+from __future__ import annotations
+
+import pandas as pd
+import pyarrow as pa
+
+from .parts import Parts, _read_verified
+
+
+class RunReader(Parts):
+    """The verified rows of a run's folder, by its manifest (`open_run` in sweep/api.py reads it)."""
+
+    def damaged_chunks(self) -> dict[str, str]:
+        """{name: problem} of the done chunks whose recorded parts do not verify (size and sha256)."""
+        bad = {}
+        for name, entry in self.manifest.get("chunks", {}).items():
+            if entry.get("state") == "done":
+                problem = self.part_problem(name, entry)
+                if problem:
+                    bad[name] = problem
+        return bad
+
+    def _load(self, kind: str) -> tuple[pd.DataFrame, dict[str, str]]:
+        frames, damaged = [], {}
+        for name, entry in sorted(self.manifest.get("chunks", {}).items()):
+            rec = (entry.get("parts") or {}).get(kind) if entry.get("state") == "done" else None
+            if rec is None:
+                continue
+            table, problem = _read_verified(self.part(kind, name), rec)
+            if problem is None:
+                problem = self._rows_problem(name, kind, table)
+            if problem:
+                damaged[name] = f"{kind} part {problem}"
+                continue
+            frames.append(table)
+        if not frames:
+            return (self.empty_metrics() if kind == "metrics" else pd.DataFrame()), damaged
+        df = pa.concat_tables(frames, promote_options="default").to_pandas()
+        keys = [c for c in ("row", "step") if c in df]
+        if kind == "metrics" and df["row"].is_monotonic_increasing:
+            return df, damaged
+        return df.sort_values(keys).reset_index(drop=True), damaged
+
+    def _rows_problem(self, name: str, kind: str, table: pa.Table) -> str | None:
+        """A verified part's rows against the plan's chunk_ids: the metrics part's ids must be the chunk's,
+        a traces part's ids among them."""
+        ids = table.column("config_id").to_pylist() if "config_id" in table.column_names else []
+        if kind == "metrics":
+            problem = self.ids_problem(name, ids)
+        else:
+            try:
+                chunk_ids = self.part_ids(name)
+            except (pa.ArrowException, OSError, KeyError):
+                return "of a chunk whose metrics part is unreadable"
+            problem = self.ids_problem(name, chunk_ids)
+            if problem is None and not set(ids) <= set(chunk_ids):
+                problem = "holds other configurations than this chunk's (foreign rows)"
+        return problem and problem.removeprefix("metrics part ")
+
+    def empty_metrics(self) -> pd.DataFrame:
+        """The metrics table of a run with no finished chunk: no rows, the declared columns."""
+        cols = self.manifest.get("columns", {})
+        names = ["config_id", "row"] + [c["name"] for c in cols.get("params", [])] + \
+            [c["name"] for c in cols.get("metrics", [])] + ["status"]
+        return pd.DataFrame({n: pd.Series(dtype="int64" if n == "row" else object) for n in dict.fromkeys(names)})
+
+    def load_metrics(self, damaged: dict | None = None) -> pd.DataFrame:
+        df, bad = self._load("metrics")
+        if damaged is not None:
+            damaged.update(bad)
+        return df
+
+    def load_traces(self, damaged: dict | None = None) -> pd.DataFrame | None:
+        df, bad = self._load("traces")
+        if damaged is not None:
+            damaged.update(bad)
+        return df if len(df) else None
