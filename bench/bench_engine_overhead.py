@@ -33,7 +33,7 @@ def bare(raw: dict, runners_cache: dict) -> tuple[float, int]:
     import jax
 
     from sweep.compute import devices as dev
-    from sweep.compute.plan import choose_chunk_size, make_buckets
+    from sweep.compute.buckets import choose_chunk_size, make_buckets
     from sweep.compute.batch import stack_traced
     from sweep.compute.runner import BucketRunner
     from sweep.input.space import expand

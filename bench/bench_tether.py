@@ -111,7 +111,7 @@ def bench_one(n: int, duration: float, n_links: int, extra: str, repeat_if_under
     import jax
     import numpy as np
 
-    from sweep.compute.plan import make_buckets
+    from sweep.compute.buckets import make_buckets
     from sweep.compute.batch import stack_traced
     from sweep.compute.runner import BucketRunner
     from sweep.input.space import expand

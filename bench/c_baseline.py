@@ -140,7 +140,7 @@ def check_against_mjx(static: dict, damping: float, wind: float, duration: float
     """Final antenna pitch of one configuration: this numpy/C port against the MJX rollout (engine path)."""
     import jax
 
-    from sweep.compute.plan import make_buckets
+    from sweep.compute.buckets import make_buckets
     from sweep.compute.batch import stack_traced
     from sweep.compute.runner import BucketRunner
     from sweep.input.space import expand

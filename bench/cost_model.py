@@ -242,7 +242,7 @@ def measure(name: str, fixed: dict, batch: int, duration: float) -> dict:
     import jax
 
     from sweep.compute.batch import batched_program, stack_traced
-    from sweep.compute.plan import make_buckets
+    from sweep.compute.buckets import make_buckets
 
     model, table = table_for(fixed, batch, duration)
     bucket = make_buckets(model, table)[0]

@@ -39,7 +39,7 @@ def worker(spec: dict) -> None:
     dev.configure(None, spec.get("precision", "float32"))
     import jax
 
-    from sweep.compute.plan import make_buckets
+    from sweep.compute.buckets import make_buckets
     from sweep.compute.batch import stack_traced
     from sweep.compute.runner import BucketRunner
 

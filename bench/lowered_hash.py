@@ -37,7 +37,7 @@ def study_hashes(path: str) -> None:
     import jax
 
     from sweep.compute.batch import stack_traced
-    from sweep.compute.plan import make_buckets
+    from sweep.compute.buckets import make_buckets
     from sweep.compute.runner import BucketRunner
     from sweep.input.space import expand
     from sweep.input.study import load_study
@@ -56,7 +56,7 @@ def main():
     import jax
 
     from sweep.compute.batch import stack_traced
-    from sweep.compute.plan import make_buckets
+    from sweep.compute.buckets import make_buckets
     from sweep.registry import get_model
     from sweep.compute.runner import BucketRunner
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 from .compute import devices as dev
-from .compute.plan import TracedRows, chunk_name
+from .compute.buckets import TracedRows, chunk_name
 from .errors import InputError, Interrupted, RunError
 from .execute import runlog, signals
 from .execute.plan import (check_chunk, check_out_arg, default_out, earlier_chunk_sizes, plan_buckets, prepare,
@@ -24,7 +24,8 @@ from .store.manifest import FORMAT, read_manifest, suggest_output
 from .store.parts import table_hash
 from .store.growth import grow_line
 from .store.provenance import code_fingerprint, git_commit
-from .store.resume import Carried, carry_over, mode_of, reconcile, verify_carried
+from .store.carry import Carried, carry_over, verify_carried
+from .store.resume import mode_of, reconcile
 
 
 def check_run_args(**args) -> None:

@@ -346,19 +346,16 @@ def test_a_change_to_the_engines_compute_code_refuses_the_resume(reference, tmp_
         sweep.run(path, out=out, chunk=2, progress=False)
     store_faults.install(monkeypatch.setattr, None)
     edited = tmp_path / "engine" / "sweep"
-    edited.mkdir(parents=True)
-    files = []
-    for f in prov.ENGINE_FILES:
-        text = f.read_text()
-        if f.name == "runner.py":
-            text = text.replace("arr = arr.astype(np.float64)", "arr = arr.astype(np.float64) * 1.0001")
-        (edited / f.name).write_text(text)
-        files.append(edited / f.name)
-    monkeypatch.setattr(prov, "ENGINE_FILES", tuple(files))
+    shutil.copytree(prov.ENGINE, edited, ignore=shutil.ignore_patterns("__pycache__"))
+    runner = edited / "compute" / "runner.py"
+    text = runner.read_text()
+    assert "arr = arr.astype(np.float64)" in text
+    runner.write_text(text.replace("arr = arr.astype(np.float64)", "arr = arr.astype(np.float64) * 1.0001"))
+    monkeypatch.setattr(prov, "ENGINE", edited)
     rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
     assert rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
     assert "rows computed under other code" in err and "the engine's compute code (sweep/model.py, " \
-        "sweep/batch.py, sweep/runner.py, sweep/plan.py, sweep/devices.py" in err, err
+        "sweep/compute/*.py, sweep/store/parts.py, sweep/store/carry.py" in err, err
     assert len(sweep.load(out)) == 2
 
 

@@ -83,3 +83,31 @@ def test_the_circle_finder_finds_a_circle(tmp_path):
     (pkg / "b.py").write_text("from .a import x\n")
     (pkg / "c.py").write_text("from . import b\n")
     assert circles(import_graph(pkg)) == [{"sweep.a.x", "sweep.b"}]
+
+
+def test_the_engine_fingerprint_follows_the_compute_folder(tmp_path, monkeypatch):
+    """A new file in sweep/compute/ changes the engine's code hash without being listed anywhere; an edit of a
+    file that cannot change a row's value (the report, the input layer) does not."""
+    import shutil
+
+    import sweep.store.provenance as prov
+    from sweep import registry
+
+    model = registry.get_model("oscillator")
+    copy = tmp_path / "sweep"
+    shutil.copytree(prov.ENGINE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(prov, "ENGINE", copy)
+    before = prov.code_fingerprint(model)
+    assert before["engine_files"][0] == "sweep/model.py" and "sweep/compute/batch.py" in before["engine_files"]
+    assert {"sweep/store/parts.py", "sweep/store/carry.py"} <= set(before["engine_files"])
+    (copy / "report" / "page.py").write_text((copy / "report" / "page.py").read_text() + "\n# a comment\n")
+    (copy / "input" / "study.py").write_text((copy / "input" / "study.py").read_text() + "\n# a comment\n")
+    assert prov.code_fingerprint(model)["engine_code_sha256"] == before["engine_code_sha256"]
+    (copy / "compute" / "padding.py").write_text("PAD = 1\n")
+    after = prov.code_fingerprint(model)
+    assert after["engine_code_sha256"] != before["engine_code_sha256"]
+    assert "sweep/compute/padding.py" in after["engine_files"]
+    assert prov.differences(before, after) == [
+        f"the engine's compute code (sweep/model.py, sweep/compute/*.py, sweep/store/parts.py, "
+        f"sweep/store/carry.py: sha256 {before['engine_code_sha256'][:12]}... then, "
+        f"{after['engine_code_sha256'][:12]}... now)"]

@@ -137,7 +137,7 @@ def test_progress_prints_the_structure_once_and_labels_buckets_by_what_differs(w
 
 
 def test_bucket_labels_of_many_static_parameters_stay_short():
-    from sweep.compute.plan import Bucket
+    from sweep.compute.buckets import Bucket
     from sweep.execute.progress import bucket_label, differing_static, shared_static
 
     common = {f"p{i}": i * 1.5 for i in range(25)}

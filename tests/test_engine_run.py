@@ -136,7 +136,7 @@ def test_shared_prepare_matches_per_row_evaluation():
     """Program.shared/prepare: work done once per distinct combination gives the same rows."""
     import jax.numpy as jnp
     from sweep.model import Metric, ModelBase, Output, Param, Program
-    from sweep.compute.plan import make_buckets
+    from sweep.compute.buckets import make_buckets
     from sweep.compute.runner import BucketRunner
 
     class Toy(ModelBase):

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sweep.compute.plan import choose_chunk_size, make_buckets
+from sweep.compute.buckets import choose_chunk_size, make_buckets
 from sweep.input.space import config_ids, expand, unit_sample
 from sweep.input.study import parse_study
 

@@ -7,7 +7,7 @@ import pytest
 from sweep.cli import main
 from sweep.errors import InputError
 from sweep.model import Param, ParamError
-from sweep.compute.plan import make_buckets
+from sweep.compute.buckets import make_buckets
 from sweep.input.space import expand
 from sweep.input.study import parse_study
 from sweep.tune.spec import parse_tune

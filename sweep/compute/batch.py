@@ -321,7 +321,7 @@ def evaluate_rows(model, rows, /, *, devices=None, check_table: bool = True, **f
     two of at least 64 rows, and its shared step to the same size, so one executable serves each size."""
     import jax
 
-    from .plan import make_buckets
+    from .buckets import make_buckets
 
     records = rows.to_dict("records") if isinstance(rows, pd.DataFrame) else [dict(r) for r in rows]
     names = {p.name for p in model.params}

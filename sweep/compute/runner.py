@@ -18,7 +18,7 @@ import pandas as pd
 
 from .batch import BatchedProgram, Launched, stack_traced
 from ..model import DIVERGED, Output
-from .plan import Bucket, TracedRows
+from .buckets import Bucket, TracedRows
 from ..input.study import CASE_LABEL
 
 

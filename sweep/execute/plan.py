@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..compute import devices as dev
 from ..compute.batch import shared_program
-from ..compute.plan import TracedRows, choose_chunk_size, make_buckets
+from ..compute.buckets import TracedRows, choose_chunk_size, make_buckets
 from ..errors import InputError, whole_number
 from ..input.space import DEFAULT_MAX_ROWS, expand, table_size
 from ..input.study import Study, as_study, quiet_import
@@ -20,7 +20,8 @@ from ..store.files import check_out_path
 from ..store.folder import Store
 from ..store.growth import dropped_text, kept_ids
 from ..store.provenance import code_fingerprint
-from ..store.resume import mode_of, verify_carried
+from ..store.carry import verify_carried
+from ..store.resume import mode_of
 from .progress import differing_static, shared_static
 
 MANY_BUCKETS = 4

@@ -11,7 +11,7 @@ import sys
 from . import signals
 from ..api import RunContext, abort, chunk_info, finish, record_chunk, start, stop_message
 from ..errors import InputError, Interrupted
-from ..compute.plan import chunk_name
+from ..compute.buckets import chunk_name
 
 _RUNNERS: dict = {}  # per worker process: (model, static, precision) -> BucketRunner
 
@@ -27,7 +27,7 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
 
     dev.configure(None, precision)
     from ..compute.runner import BucketRunner
-    from ..compute.plan import Bucket
+    from ..compute.buckets import Bucket
     import jax
     from .. import registry
 

@@ -3,14 +3,14 @@ versions.
 
 Two hashes, each over the files' paths and bytes:
 - the model's code: every `.py` of the model's package (or the single module that defines it);
-- the engine's compute path (ENGINE_FILES): the model interface (`sweep/model.py`), the batched program
-  (`sweep/batch.py`: vmap, padding, sharding), the runner that turns its outputs into rows and statuses
-  (`sweep/runner.py`), the planner that groups rows into compiled programs and chunks (`sweep/plan.py`) and
-  the device set-up that fixes precision and XLA flags (`sweep/devices.py`).
-Files that only store, verify, summarise or draw rows (store, resume, report, figures, CLI) are not in it:
-they cannot change a value in a row. Resuming a run under another fingerprint or other packages would mix
-rows of two computations in one table, so `sweep run` compares the manifest's fingerprint with the current
-one before resuming.
+- the engine's code that can change a value in a row (`engine_code_files`): the model interface
+  (`sweep/model.py`), every file of `sweep/compute/` (buckets and chunks, the batched program, the runner
+  that turns its outputs into rows and statuses, the devices' precision and XLA flags), found by the folder,
+  so that a new file there is covered without a list to keep, and the two files of `sweep/store/` that write
+  row values (`parts.py`: a part's parquet encoding; `carry.py`: a grow's carried rows).
+The other files (input, the rest of the store, report, execute, tune, CLI) cannot change a value in a row and
+are not in it. Resuming a run under another fingerprint or other packages would mix rows of two computations
+in one table, so `sweep run` compares the manifest's fingerprint with the current one before resuming.
 """
 from __future__ import annotations
 
@@ -21,9 +21,22 @@ from pathlib import Path
 
 from ..compute import devices as dev
 
-HERE = Path(__file__).resolve().parents[1]
-ENGINE_FILES = tuple(HERE / f for f in ("model.py", "compute/batch.py", "compute/runner.py", "compute/plan.py",
-                                        "compute/devices.py"))
+ENGINE = Path(__file__).resolve().parents[1]  # the folder `sweep`
+STORE_VALUE_FILES = ("parts.py", "carry.py")
+
+
+def engine_code_files(engine: Path | None = None) -> list[Path]:
+    """sweep/model.py, every .py under sweep/compute/, and the store's files that write row values."""
+    engine = Path(engine or ENGINE)
+    return [engine / "model.py", *sorted((engine / "compute").rglob("*.py")),
+            *(engine / "store" / f for f in STORE_VALUE_FILES)]
+
+
+def engine_code_text(files: list[str]) -> str:
+    """The fingerprint's engine files as a person reads them: sweep/compute/ as one folder."""
+    shown = [f for f in files if not f.startswith("sweep/compute/")]
+    return ", ".join(shown[:1] + ["sweep/compute/*.py"] * any(f.startswith("sweep/compute/") for f in files)
+                     + shown[1:])
 
 
 def model_files(model) -> list[Path]:
@@ -35,20 +48,23 @@ def model_files(model) -> list[Path]:
     return sorted(root.rglob("*.py"))
 
 
-def files_sha256(files) -> str:
+def files_sha256(files, root: Path | None = None) -> str:
+    """sha256 over each file's name, its path relative to root (default: its grandparent folder) and bytes."""
     h = hashlib.sha256()
     for f in files:
         f = Path(f)
-        h.update(f.name.encode() + b"\0" + str(f.relative_to(f.parents[1])).encode() + b"\0")
+        h.update(f.name.encode() + b"\0" + str(f.relative_to(root or f.parents[1])).encode() + b"\0")
         h.update(f.read_bytes() + b"\0")
     return h.hexdigest()
 
 
 def code_fingerprint(model) -> dict:
     files = model_files(model)
+    engine = engine_code_files()
     return {"model": model.name, "model_code_sha256": files_sha256(files), "model_files": len(files),
-            "engine_code_sha256": files_sha256(ENGINE_FILES),
-            "engine_files": [f"sweep/{f.name}" for f in ENGINE_FILES], "versions": dev.versions()}
+            "engine_code_sha256": files_sha256(engine, engine[0].parent.parent),
+            "engine_files": [f.relative_to(engine[0].parent.parent).as_posix() for f in engine],
+            "versions": dev.versions()}
 
 
 def _short(h) -> str:
@@ -62,7 +78,7 @@ def differences(before: dict, now: dict) -> list[str]:
         out.append(f"the code of model {now.get('model')!r} (its package's sources: sha256 "
                    f"{_short(before.get('model_code_sha256'))} then, {_short(now.get('model_code_sha256'))} now)")
     if before.get("engine_code_sha256") != now.get("engine_code_sha256"):
-        out.append(f"the engine's compute code ({', '.join(now.get('engine_files') or [])}: sha256 "
+        out.append(f"the engine's compute code ({engine_code_text(now.get('engine_files') or [])}: sha256 "
                    f"{_short(before.get('engine_code_sha256'))} then, {_short(now.get('engine_code_sha256'))} now)")
     vb, vn = before.get("versions", {}) or {}, now.get("versions", {}) or {}
     for pkg in sorted(set(vb) | set(vn)):

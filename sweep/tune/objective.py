@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..compute.batch import dtypes, evaluate_one, stack_traced
-from ..compute.plan import make_buckets
+from ..compute.buckets import make_buckets
 from ..input.study import Study, quiet_import
 from .objectives import OBJECTIVES, LossContext, ObjectiveKind
 from .spec import TuneSpec
