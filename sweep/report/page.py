@@ -4,8 +4,8 @@ figures are embedded).
 The first screen answers the study's question: what was swept (with units), how many rows are ok and why
 the others are not, the headline metrics (the model's non-auxiliary ones: range of the finite values,
 non-finite values counted with what they mean), the best rows; beside it one interactive figure with a
-selector for the figure kind, the metric and the parameter on each axis (sweep/report_view.py; the view
-it opens on: sweep/report_figures.py). Below: every metric (auxiliary ones too), the compile and run time
+selector for the figure kind, the metric and the parameter on each axis (sweep/report/view.js; the view
+it opens on: sweep/report/opening_view.py). Below: every metric (auxiliary ones too), the compile and run time
 of each bucket, the model's own figures, the provenance (a table: versions, device, commit, code
 fingerprint, timing, JAX flags) and the study as run.
 """
@@ -14,6 +14,7 @@ from __future__ import annotations
 import base64
 import functools
 import html
+import importlib.resources
 import importlib.util
 import json
 from pathlib import Path
@@ -24,7 +25,6 @@ import pandas as pd
 from ..figstyle import axis_label, distinct_labels, fmt_sig, fmt_value
 from .data import Column, best_rows, columns_of, dataset, headline, metric_facts, status_lines
 from .opening_view import Swept, default_view
-from .view import VIEW_JS
 from ..store.files import REPORT, atomic_write_bytes
 from ..store.folder import Store
 
@@ -151,6 +151,12 @@ def plotly_js() -> str:
     return path.read_text(encoding="utf-8")
 
 
+@functools.cache
+def view_js() -> str:
+    """The figure view (sweep/report/view.js, package data), read once per process."""
+    return importlib.resources.files(__package__).joinpath("view.js").read_text(encoding="utf-8")
+
+
 def _e(x) -> str:
     return html.escape(str(x))
 
@@ -224,7 +230,7 @@ def view_html(view_id: str, data: dict) -> tuple[str, str]:
 def page(title: str, body: list[str], scripts: list[str]) -> str:
     return "\n".join([f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(title)}</title>"
                       f"<style>{CSS}</style></head><body>", *body, *scripts,
-                      f"<script>{plotly_js()}</script>", f"<script>{VIEW_JS}</script>", "</body></html>"])
+                      f"<script>{plotly_js()}</script>", f"<script>{view_js()}</script>", "</body></html>"])
 
 
 def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int = 10) -> str:

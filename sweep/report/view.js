@@ -1,21 +1,19 @@
-"""The report's figure view: one plotly.js figure per data set with selectors for the figure kind, the
-metric and the parameter on each axis (drawn in the browser from sweep/report_data.py's columns, offline).
+/* The report's figure view: one plotly.js figure per data set with selectors for the figure kind, the
+   metric and the parameter on each axis (drawn in the browser from sweep/report/data.py's columns, offline).
 
-Kinds: a heat map of a metric over two parameters of a full grid (mean per cell; facets over a third
-parameter; booleans and statuses as categorical colours, the most common category per cell); lines of a
-metric against one parameter, one line per value of a second (a categorical metric: a strip of coloured
-cells, never a line); a scatter of two parameters coloured by a metric; a metric against a metric (a
-Pareto view) coloured by any column; parallel coordinates (every swept parameter and the metric, ticks
-at real values, coloured by any column).
+   Kinds: a heat map of a metric over two parameters of a full grid (mean per cell; facets over a third
+   parameter; booleans and statuses as categorical colours, the most common category per cell); lines of a
+   metric against one parameter, one line per value of a second (a categorical metric: a strip of coloured
+   cells, never a line); a scatter of two parameters coloured by a metric; a metric against a metric (a
+   Pareto view) coloured by any column; parallel coordinates (every swept parameter and the metric, ticks
+   at real values, coloured by any column).
 
-Non-finite values are drawn nowhere and counted under the figure, with what the model says they mean;
-every colour scale and axis range is computed from the finite values. A positive colour field over more
-than two decades is coloured by its log10 (ticks at powers of ten). Axes never use SI prefixes.
-The view records on its element what it drew (data-kind, data-traces, data-colour, data-drawn,
-data-non-finite) and the boxes of its title, toolbar and axis titles (data-boxes), for the page's tests.
-"""
-
-VIEW_JS = r"""
+   Non-finite values are drawn nowhere and counted under the figure, with what the model says they mean;
+   every colour scale and axis range is computed from the finite values. A positive colour field over more
+   than two decades is coloured by its log10 (ticks at powers of ten). Axes never use SI prefixes.
+   The view records on its element what it drew (data-kind, data-traces, data-colour, data-drawn,
+   data-non-finite) and the boxes of its title, toolbar and axis titles (data-boxes), for the page's tests.
+   sweep/report/page.py embeds this file in every report.html. */
 (function(){
 'use strict';
 var PAL=['#1f77b4','#d62728','#2ca02c','#ff7f0e','#9467bd','#8c564b','#e377c2','#7f7f7f','#bcbd22','#17becf',
@@ -351,4 +349,3 @@ document.body.setAttribute('data-load-ms',String(Math.round(performance.now())))
 document.body.setAttribute('data-draw-ms',String(Math.round(performance.now()-t0)));
 document.body.setAttribute('data-figures-rendered',ok+'/'+(drawn.length+im.length));});});
 })();
-"""
