@@ -20,7 +20,7 @@ A model is a small object with (the `Model` Protocol below lists exactly what th
 
 `Program.evaluate(traced, prepared) -> Output` is a pure function of ONE configuration's traced parameters
 (a dict of scalars or fixed-shape arrays) and its slice of the shared/prepare result (None for a program
-without a prepare step); the engine wraps it in `jax.jit(jax.vmap(...))` (sweep/batch.py).
+without a prepare step); the engine wraps it in `jax.jit(jax.vmap(...))` (sweep/compute/batch.py).
 Static parameters (structure: link counts, integrators, model variants) pick the program; traced ones
 (numbers) flow through `vmap`. The engine never looks inside a model.
 """
@@ -274,6 +274,29 @@ class Model(Protocol):
 
     def figure_functions(self) -> Mapping[str, Callable]:
         """{short name: fn(out_dir, metrics, traces) -> [paths]}; empty for a model without figures."""
+
+
+class TuneHooks(Protocol):
+    """Optional members of a model that `sweep tune`'s steady objective reads with getattr
+    (sweep/tune/steady.py, designs.py); a model without them has no baseline designs of its own and its
+    design outputs store no command or condition trace. Any of them may be left out (TUNE_HOOKS)."""
+
+    tune_baseline_names: Sequence[str]
+    """The baseline designs a study's `[tune] baselines` may name (the tether: step, ramp, zv, zvd)."""
+
+    tune_command_trace: str
+    """The trace channel of a design's command (the tether: its reference speed, flight_ref_m_s)."""
+
+    tune_condition_trace: str
+    """The trace channel of the condition a design meets (the tether: the wind, wind_m_s)."""
+
+    def tune_baselines(self, names: Sequence[str], traced: Mapping[str, Any], simulate: Callable,
+                       channel: str) -> tuple[dict, dict]:
+        """({label: traced values} of the named baseline designs, {label: measured facts}) at the nominal
+        traced values; `simulate(traced) -> traces` runs one configuration."""
+
+
+TUNE_HOOKS = ("tune_baseline_names", "tune_baselines", "tune_command_trace", "tune_condition_trace")
 
 
 MODEL_MEMBERS = ("name", "description", "params", "metrics", "traces", "status_codes", "time_trace",

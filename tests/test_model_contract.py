@@ -117,3 +117,21 @@ def test_every_bad_value_is_a_param_error_naming_the_field(model):
             assert e.value.field_name == p.name and p.name in str(e.value), (p.name, v)
             checked += 1
     assert checked >= len(model.params)
+
+
+def test_the_tune_hooks_a_model_has_are_of_the_declared_kind(model):
+    """The optional members of sweep.model.TuneHooks, where a model has them: baseline names are strings, the
+    command and condition traces are trace channels of the model, tune_baselines is callable and comes with
+    its names."""
+    from sweep.model import TUNE_HOOKS
+
+    has = {h for h in TUNE_HOOKS if hasattr(model, h)}
+    if "tune_baseline_names" in has:
+        names = model.tune_baseline_names
+        assert len(names) and all(isinstance(n, str) and n for n in names), names
+    if "tune_baselines" in has:
+        assert callable(model.tune_baselines) and "tune_baseline_names" in has
+    channels = {m.name for m in model.traces}
+    for h in ("tune_command_trace", "tune_condition_trace"):
+        if h in has:
+            assert getattr(model, h) in channels, (h, getattr(model, h), sorted(channels))

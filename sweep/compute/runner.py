@@ -1,10 +1,10 @@
 """Execute buckets: build the program once, compile its BatchedProgram once per bucket, feed chunks.
 
-A run passes the process's shared BatchedProgram of each bucket (sweep/batch.py shared_program), so a
+A run passes the process's shared BatchedProgram of each bucket (sweep/compute/batch.py shared_program), so a
 structure run before in the same process is neither traced nor compiled again; without one, a fresh
 BatchedProgram is made (the benchmarks time compiles so).
 
-The batch axis of every chunk is sharded over the selected local devices (sweep/batch.py).
+The batch axis of every chunk is sharded over the selected local devices (sweep/compute/batch.py).
 """
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ class PendingChunk:
 
 @dataclass
 class BucketRunner:
-    """One bucket's BatchedProgram (sweep/batch.py) fed chunk by chunk: chunks padded to the bucket's chunk
+    """One bucket's BatchedProgram (sweep/compute/batch.py) fed chunk by chunk: chunks padded to the bucket's chunk
     size, timed, and turned into metrics / traces frames with status labels. `batched`: a BatchedProgram of
     the bucket's static combination to use (the run's shared one); else one is built from `program` (or
     from the bucket's static values)."""

@@ -2,7 +2,8 @@
 ETA), one bar per bucket labelled with the static values that differ between buckets, compile as a phase.
 Where stderr is not a terminal (a log file, a pipe, CI) there are no bars, whose redraws are cursor escape
 codes there: plain lines instead, one per bucket start and at most one every PLAIN_EVERY_S seconds. Where the
-bars are drawn, the same plain lines go to the run's log (sweep/runlog.py) and the bars to the terminal only."""
+bars are drawn, the same plain lines go to the run's log (sweep/execute/runlog.py) and the bars to the
+terminal only."""
 from __future__ import annotations
 
 import datetime as _dt

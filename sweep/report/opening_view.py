@@ -1,5 +1,5 @@
 """Which figure the report's view opens on, from the swept parameters (the page's selectors change it;
-sweep/report_view.py draws it):
+sweep/report/view.js draws it):
 
 - nothing swept: no figure;
 - one parameter, or cases that set every other swept parameter: the headline metric against it (lines;

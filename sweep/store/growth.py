@@ -1,7 +1,7 @@
 """What growing a changed study keeps, computes and drops, said the same way by `sweep plan` and `sweep run`.
 
 A row of the earlier version is kept when its config_id is still in the table and, where the new study
-records its traces, the earlier run has them too (sweep/resume.py `carry_over` keeps exactly these);
+records its traces, the earlier run has them too (sweep/store/carry.py `carry_over` keeps exactly these);
 the other rows of the table are computed; earlier rows whose config_id left the table are dropped."""
 from __future__ import annotations
 

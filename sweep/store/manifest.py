@@ -29,7 +29,7 @@ MANIFEST_KINDS = {
 
 def read_manifest(out: Path, kind: str = "sweep") -> dict:
     """The manifest of out, checked against the schema this engine writes for `kind` ("sweep" or "tune",
-    sweep/manifest_schema.py); a clear InputError otherwise (never a suggestion to --force: a folder whose
+    sweep/store/manifest_schema.py); a clear InputError otherwise (never a suggestion to --force: a folder whose
     manifest is not the engine's own is not the engine's to clean). A sweep reader given a tune's output is
     told so by kind, before the sweep schema."""
     mpath = Path(out) / MANIFEST
