@@ -12,18 +12,19 @@ from .compute import devices as dev
 from .compute.buckets import TracedRows, chunk_name
 from .errors import InputError, Interrupted, RunError
 from .execute import runlog, signals
-from .execute.plan import (check_chunk, check_out_arg, default_out, earlier_chunk_sizes, plan_buckets, prepare,
-                           say_kept_chunk_sizes, study_warnings, trace_rows)
+from .execute.plan import (check_chunk, default_out, earlier_chunk_sizes, plan_buckets, prepare, say_kept_chunk_sizes,
+                           study_warnings, trace_rows)
 from .execute.progress import Progress
 from .input.space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS
 from .input.study import Study, as_study
 from .model import DIVERGED, ParamError
-from .store.files import MANIFEST, REPORT, check_out_path, now, only_leftovers, refuse_links, write_failed
+from .store.files import MANIFEST, REPORT, check_out_arg, now, refuse_links, write_failed
 from .store.folder import Store
-from .store.manifest import FORMAT, read_manifest, suggest_output
+from .store.manifest import FORMAT, read_manifest
 from .store.parts import table_hash
 from .store.growth import grow_line
 from .store.provenance import code_fingerprint, git_commit
+from .store.reading import open_run
 from .store.carry import Carried, carry_over, verify_carried
 from .store.resume import mode_of, reconcile
 
@@ -518,23 +519,6 @@ def summary(df: pd.DataFrame, totals: dict, wall_s: float, devices, out: Path) -
     print(f"sweep: {len(df):,} rows ({totals['rows_new']:,} new, {totals['rows_resumed']:,} resumed, "
           f"{bad:,} not ok) in {wall_s:.1f} s: compile {totals['compile_s']:.1f} s, run {totals['run_s']:.1f} s "
           f"({rate:,.0f} cfg/s) on {d['count']}x {d['platform']} ({d['kind']}) -> {out}", file=sys.stderr)
-
-
-def open_run(out) -> Store:
-    """The store of a finished or partial run, its manifest checked; a clear error for anything else."""
-    if out is None:
-        raise InputError("out = None: give the output directory of a run (str or os.PathLike)")
-    check_out_arg(out)
-    out = check_out_path(Path(out))
-    if not out.is_dir():
-        raise InputError(f"{str(out)!r} does not exist{suggest_output(out)}" if not out.exists()
-                         else f"{str(out)!r} is a file, not a sweep output directory")
-    if only_leftovers(out) and not (out / "manifest.json").exists():
-        raise InputError(f"{str(out)!r} holds no manifest.json: not a sweep output directory (or a run that "
-                         f"stopped before its first write)")
-    store = Store(out)
-    store.manifest = read_manifest(out)
-    return store
 
 
 def _warn_damaged(out, damaged: dict) -> None:

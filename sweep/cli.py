@@ -226,8 +226,8 @@ def _dispatch(args) -> int:
             page = Path(args.report or f"compare_{Path(args.a).name}_{Path(args.b).name}.html")
             print(write_compare_report(Path(args.a), Path(args.b), page, metrics=args.metrics), flush=True)
     elif args.cmd == "report":
-        from .api import open_run
         from .report.page import write_report
+        from .store.reading import open_run
 
         print(write_report(open_run(Path(args.out)), sort=args.sort, top=args.top), flush=True)
     elif args.cmd == "export":

@@ -420,6 +420,7 @@ def _signal_at(monkeypatch, phase: str, sig: int) -> None:
     """Send sig to this process at the first moment of `phase`; Python runs the CLI's handler right after."""
     import sweep.api as api
     import sweep.compute.batch as batch
+    import sweep.execute.plan as plan
     import sweep.figstyle as figstyle
     import sweep.report.page as report
 
@@ -444,7 +445,7 @@ def _signal_at(monkeypatch, phase: str, sig: int) -> None:
         store_faults.install(monkeypatch.setattr, lambda p, n: send() if (p, n) == ("manifest", "b000-c00001")
                              else None)
     else:
-        before(*{"planning": (api, "make_buckets"), "compile": (batch.BatchedProgram, "_compile"),
+        before(*{"planning": (plan, "make_buckets"), "compile": (batch.BatchedProgram, "_compile"),
                  "after the last chunk": (api, "finish"), "figures": (figstyle, "save"),
                  "report": (report, "build_html")}[phase])
 

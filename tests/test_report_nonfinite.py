@@ -142,7 +142,7 @@ def run_manifest(n: int) -> dict:
 
 
 def test_show_and_compare_count_and_explain_non_finite_values(monkeypatch):
-    import sweep.api
+    import sweep.report.summary
     from sweep.report.summary import compare, show
 
     a = grid_table()
@@ -150,7 +150,7 @@ def test_show_and_compare_count_and_explain_non_finite_values(monkeypatch):
     b.loc[0, "depth_mm"] = 5.0        # inf -> finite: a difference of a non-finite value
     b.loc[12, "depth_mm"] += 1.0      # finite -> finite
     runs = {"a": FakeStore(a, run_manifest(len(a))), "b": FakeStore(b, run_manifest(len(b)))}
-    monkeypatch.setattr(sweep.api, "open_run", lambda out: runs[str(out)])
+    monkeypatch.setattr(sweep.report.summary, "open_run", lambda out: runs[str(out)])
     text = show("a")
     assert "depth_mm: 3 inf (stable up to the search limit), 2 -inf, 1 NaN" in text
     top = show("a", sort="-depth_mm", top=3)
@@ -177,7 +177,7 @@ def test_parquet_tables_keep_non_finite_values(tmp_path):
 
 
 def test_compare_report_is_one_page_with_both_runs_and_the_differences(monkeypatch, tmp_path, capsys):
-    import sweep.api
+    import sweep.report.summary
     from sweep.cli import main
 
     a = grid_table()
@@ -185,7 +185,7 @@ def test_compare_report_is_one_page_with_both_runs_and_the_differences(monkeypat
     b["depth_mm"] = b["depth_mm"] * 1.5
     b.loc[0, "depth_mm"] = 5.0
     runs = {"ra": FakeStore(a, run_manifest(len(a))), "rb": FakeStore(b, run_manifest(len(b)))}
-    monkeypatch.setattr(sweep.api, "open_run", lambda out: runs[Path(out).name])
+    monkeypatch.setattr(sweep.report.summary, "open_run", lambda out: runs[Path(out).name])
     page = tmp_path / "cmp.html"
     assert main(["compare", str(tmp_path / "ra"), str(tmp_path / "rb"), "--report", str(page)]) == 0
     out = capsys.readouterr().out

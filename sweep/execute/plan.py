@@ -16,11 +16,11 @@ from ..errors import InputError, whole_number
 from ..input.space import DEFAULT_MAX_ROWS, expand, table_size
 from ..input.study import Study, as_study, quiet_import
 from ..report.plan_text import format_plan
-from ..store.files import check_out_path
+from ..store.carry import verify_carried
+from ..store.files import check_out_arg, check_out_path
 from ..store.folder import Store
 from ..store.growth import dropped_text, kept_ids
 from ..store.provenance import code_fingerprint
-from ..store.carry import verify_carried
 from ..store.resume import mode_of
 from .progress import differing_static, shared_static
 
@@ -37,12 +37,6 @@ def trace_rows(study: Study, n: int) -> TracedRows:
     if study.traces is False:
         return TracedRows(0)
     return TracedRows(min(int(study.traces), n))
-
-
-def check_out_arg(out, name: str = "out") -> None:
-    if out is not None and not isinstance(out, (str, os.PathLike)):
-        raise InputError(f"{name} = {str(out)[:60]!r} ({type(out).__name__}) must be a path (str or "
-                         f"os.PathLike) of an output directory")
 
 
 # a table row in memory while it is built: 8 bytes per column, the config_id (a 16-character str object and

@@ -9,12 +9,11 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ..store.reading import open_run
 
 
 def export_csv(out, dest: str | None = "-", traces: bool = False) -> str | None:
     """Write the table; returns a line for the terminal when it went to a file (None for stdout)."""
-    from ..api import open_run
-
     store = open_run(Path(out))
     damaged: dict = {}
     df = store.load_traces(damaged) if traces else store.load_metrics(damaged)

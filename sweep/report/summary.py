@@ -8,18 +8,17 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
-from .page import metric_names, swept_params, units, values_text
-from .table_text import columns_option, table_text, when
-from .data import best_rows, column_meta, non_finite_counts, non_finite_text
 from ..store.files import MANIFEST
 from ..store.manifest import read_manifest
+from ..store.reading import open_run
 from ..tune.output import is_tune_output
 from ..tune.summary import ls_row as tune_ls_row
+from .data import best_rows, column_meta, non_finite_counts, non_finite_text
+from .page import metric_names, swept_params, units, values_text
+from .table_text import columns_option, table_text, when
 
 
 def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None = None) -> str:
-    from ..api import open_run
-
     store = open_run(out)
     m = store.manifest
     damaged = store.damaged_chunks()
@@ -178,8 +177,6 @@ class Pair:
 
 
 def pair(a: Path, b: Path, metrics: str | None = None) -> Pair:
-    from ..api import open_run
-
     sa, sb = open_run(a), open_run(b)
     da, db = sa.load_metrics(), sb.load_metrics()
     if sa.manifest.get("model") != sb.manifest.get("model"):

@@ -51,6 +51,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         tmp.unlink(missing_ok=True)
         raise write_failed(path, e) from None
 
+def check_out_arg(out, name: str = "out") -> None:
+    if out is not None and not isinstance(out, (str, os.PathLike)):
+        raise InputError(f"{name} = {str(out)[:60]!r} ({type(out).__name__}) must be a path (str or "
+                         f"os.PathLike) of an output directory")
+
+
 def check_out_path(out: Path) -> Path:
     """A usable output path: no NUL, no component longer than the file system allows."""
     s = str(out)

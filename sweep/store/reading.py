@@ -2,14 +2,19 @@
 configurations the plan gave them); the damaged ones left out and named."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 import pyarrow as pa
 
+from ..errors import InputError
+from .files import MANIFEST, check_out_arg, check_out_path, only_leftovers
+from .manifest import read_manifest, suggest_output
 from .parts import Parts, _read_verified
 
 
 class RunReader(Parts):
-    """The verified rows of a run's folder, by its manifest (`open_run` in sweep/api.py reads it)."""
+    """The verified rows of a run's folder, by its manifest (`open_run` opens one)."""
 
     def damaged_chunks(self) -> dict[str, str]:
         """{name: problem} of the done chunks whose recorded parts do not verify (size and sha256)."""
@@ -76,3 +81,20 @@ class RunReader(Parts):
         if damaged is not None:
             damaged.update(bad)
         return df if len(df) else None
+
+
+def open_run(out) -> RunReader:
+    """A finished or partial run to read, its manifest checked; a clear error for anything else."""
+    if out is None:
+        raise InputError("out = None: give the output directory of a run (str or os.PathLike)")
+    check_out_arg(out)
+    out = check_out_path(Path(out))
+    if not out.is_dir():
+        raise InputError(f"{str(out)!r} does not exist{suggest_output(out)}" if not out.exists()
+                         else f"{str(out)!r} is a file, not a sweep output directory")
+    if only_leftovers(out) and not (out / MANIFEST).exists():
+        raise InputError(f"{str(out)!r} holds no manifest.json: not a sweep output directory (or a run that "
+                         f"stopped before its first write)")
+    reader = RunReader(out)
+    reader.manifest = read_manifest(out)
+    return reader
