@@ -2,8 +2,8 @@
 
 - resume: the same study (content hash), table and code: chunks whose parts verify are kept.
 - grow: the same study name and model, a changed study: every row whose config_id is still in the table
-  (and has its traces where the new study wants them) is carried over into `carried` parts (sweep/store/carry.py); only the
-  other rows are planned and computed. The manifest lists every study version.
+  (and has its traces where the new study wants them) is carried over into `carried` parts
+  (sweep/store/carry.py); only the other rows are planned and computed. The manifest lists every study version.
 - refused: another code fingerprint (unless allowed), another study or model in the folder, ids of another
   config_id scheme (its rows cannot be matched to this table's).
 """
