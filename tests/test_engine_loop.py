@@ -107,7 +107,8 @@ def test_plan_and_dry_run_compute_and_write_nothing(capsys, write_study, tmp_pat
     assert cli(capsys, "run", path, "--out", out, "--no-progress", "--no-report")[0] == 0
     rc, text, _ = cli(capsys, "plan", path, "--out", out, "grid.zeta=0.0,0.1,0.5,0.9")
     assert "the study changed: 12 rows kept" in text
-    assert "compile   2 of 2 bucket programs were compiled before" in text
+    # the buckets of the rows the grow computes (zeta 0.9: 2 rows a bucket), at the chunk size the run uses
+    assert re.search(r"\n\s+1\s+2\s+2\s+1\s+[\d.]+ MiB\s+(yes|no)\s+n_steps=40", text), text
 
 
 def test_plan_warns_of_traps(capsys, write_study):
@@ -136,8 +137,8 @@ def test_progress_prints_the_structure_once_and_labels_buckets_by_what_differs(w
 
 
 def test_bucket_labels_of_many_static_parameters_stay_short():
-    from sweep.plan import Bucket
-    from sweep.progress import bucket_label, differing_static, shared_static
+    from sweep.compute.buckets import Bucket
+    from sweep.execute.progress import bucket_label, differing_static, shared_static
 
     common = {f"p{i}": i * 1.5 for i in range(25)}
     bs = [Bucket(i, {**common, "n_links": n}, np.arange(3)) for i, n in enumerate((3, 8))]
@@ -148,7 +149,7 @@ def test_bucket_labels_of_many_static_parameters_stay_short():
 
 
 def test_third_party_import_notices_are_filtered():
-    from sweep.study import quiet_import
+    from sweep.input.study import quiet_import
 
     def noisy():
         print("Failed to import warp: No module named 'warp'")

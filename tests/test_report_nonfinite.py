@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from browser import attributes, body_attributes, chromium, render_dom
-from sweep.report import build_html
-from sweep.store import Store
+from sweep.report.page import build_html
+from sweep.store.folder import Store
 
 MEANS = {"inf": "stable up to the search limit"}
 MANIFEST = {"study": {"name": "nonfinite"}, "model": "synthetic", "n_rows": 0,
@@ -78,8 +78,8 @@ FRAGMENTS = {  # (kind, the trace types drawn, colour)
 
 def views_page(tmp_path, df) -> Path:
     """One page with a view per entry of FRAGMENTS (the page's own pieces, one browser load for all)."""
-    from sweep.report import page, view_html
-    from sweep.report_data import dataset
+    from sweep.report.page import page, view_html
+    from sweep.report.data import dataset
 
     swept = ["a_m", "b_s", "c"]
     base = {"kind": None, "metric": None, "x": None, "y": None, "group": None, "facet": None, "colour": None,
@@ -142,15 +142,15 @@ def run_manifest(n: int) -> dict:
 
 
 def test_show_and_compare_count_and_explain_non_finite_values(monkeypatch):
-    import sweep.api
-    from sweep.summary import compare, show
+    import sweep.report.summary
+    from sweep.report.summary import compare, show
 
     a = grid_table()
     b = a.copy()
     b.loc[0, "depth_mm"] = 5.0        # inf -> finite: a difference of a non-finite value
     b.loc[12, "depth_mm"] += 1.0      # finite -> finite
     runs = {"a": FakeStore(a, run_manifest(len(a))), "b": FakeStore(b, run_manifest(len(b)))}
-    monkeypatch.setattr(sweep.api, "open_run", lambda out: runs[str(out)])
+    monkeypatch.setattr(sweep.report.summary, "open_run", lambda out: runs[str(out)])
     text = show("a")
     assert "depth_mm: 3 inf (stable up to the search limit), 2 -inf, 1 NaN" in text
     top = show("a", sort="-depth_mm", top=3)
@@ -166,7 +166,7 @@ def test_parquet_tables_keep_non_finite_values(tmp_path):
     """The engine's part writer (sweep/store.py) and a plain parquet reader see the same inf, -inf, NaN."""
     import io
 
-    from sweep.store import atomic_write_parquet, parquet_bytes
+    from sweep.store.parts import atomic_write_parquet, parquet_bytes
 
     df = grid_table()
     back = pd.read_parquet(io.BytesIO(parquet_bytes(df)))
@@ -177,7 +177,7 @@ def test_parquet_tables_keep_non_finite_values(tmp_path):
 
 
 def test_compare_report_is_one_page_with_both_runs_and_the_differences(monkeypatch, tmp_path, capsys):
-    import sweep.api
+    import sweep.report.summary
     from sweep.cli import main
 
     a = grid_table()
@@ -185,7 +185,7 @@ def test_compare_report_is_one_page_with_both_runs_and_the_differences(monkeypat
     b["depth_mm"] = b["depth_mm"] * 1.5
     b.loc[0, "depth_mm"] = 5.0
     runs = {"ra": FakeStore(a, run_manifest(len(a))), "rb": FakeStore(b, run_manifest(len(b)))}
-    monkeypatch.setattr(sweep.api, "open_run", lambda out: runs[Path(out).name])
+    monkeypatch.setattr(sweep.report.summary, "open_run", lambda out: runs[Path(out).name])
     page = tmp_path / "cmp.html"
     assert main(["compare", str(tmp_path / "ra"), str(tmp_path / "rb"), "--report", str(page)]) == 0
     out = capsys.readouterr().out

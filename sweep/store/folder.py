@@ -1,0 +1,224 @@
+"""The output directory: a lock, verified parquet parts written atomically, a JSON manifest, resume.
+
+    <out>/manifest.json           study text and hash, code fingerprint, versions, device, JAX flags, plan,
+                                  per chunk its state and its parts (file, rows, bytes, sha256)
+    <out>/.lock                   held (flock) by the one run writing here; holds its PID and start time
+    <out>/metrics/part-*.parquet  one row per configuration (a dataset: pandas.read_parquet(<out>/metrics))
+    <out>/traces/part-*.parquet   time series, long format (config_id, row, step, channels...)
+    <out>/figures/*.png           the files the manifest lists under "figures"
+
+Guarantees (what SQLite and parquet writers promise, applied to a folder):
+- atomic: every file is written to a dot-file, fsynced and renamed into place, so a reader or a resumed run
+  never sees half a file; a killed write leaves only a dot-file, removed by the next run.
+- verified: a chunk counts as done only when each of its parts matches the size and sha256 the manifest
+  recorded for it, or, for a part written just before a kill (renamed, not yet in the manifest), when its
+  rows are exactly the chunk's configurations. Anything else (missing, truncated, altered, foreign) is
+  recomputed, and the run says what it repaired.
+- locked: one run at a time per folder (an exclusive flock, released by the kernel when the process dies,
+  so a dead run's lock is simply taken over).
+- owned: `--force` deletes only the files a manifest of this engine lists (parts by name and sha256, the
+  figures, the report); a folder whose manifest the engine cannot read as its own is refused, never
+  cleaned. Temporary files carry the engine's own suffix (`.<name>.sweep-tmp-<pid>`): only those count
+  as leftovers.
+- inside the folder: the engine never writes, truncates or deletes through a symbolic link (a folder
+  with links where it writes is refused) and never follows a link at its lock or temporary files.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import stat
+from pathlib import Path
+
+from ..errors import InputError, RunError
+from .files import (LOCK, MANIFEST, REPORT, _rmdir_if_empty, atomic_write_bytes, check_out_path, is_tmp, now,
+                    only_leftovers, refuse_links, write_failed)
+from .manifest import read_manifest
+from .parts import _hash_problem, is_part
+from .reading import RunReader
+
+
+class Store(RunReader):
+    """A run's folder being written: the checks before anything is written, the lock, the manifest (begun,
+    saved after every chunk), --force's reset and the leftovers of killed writes."""
+
+    def __init__(self, out: Path):
+        super().__init__(out)
+        self._lock_fd: int | None = None
+        self._created: list[Path] = []
+
+    @classmethod
+    def check(cls, out: Path, force: bool = False) -> dict | None:
+        """Validate the output path; return the previous manifest (None: nothing there, a fresh start).
+        A manifest the engine cannot read as its own is an error with or without force: the engine deletes
+        only what a manifest of its own lists."""
+        out = check_out_path(out)
+        if out.exists() and not out.is_dir():
+            raise InputError(f"output path {str(out)!r} is a file, not a directory; choose another --out")
+        for parent in out.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise InputError(f"output path {str(out)!r}: {str(parent)!r} is a file, not a directory")
+                break
+        writable_probe = out if out.exists() else next((p for p in out.parents if p.exists()), Path("."))
+        if not os.access(writable_probe, os.W_OK | os.X_OK):
+            raise InputError(f"output path {str(out)!r}: {str(writable_probe)!r} is not writable "
+                             f"(read-only file system or no permission); choose another --out")
+        if not out.exists():
+            return None
+        refuse_links(out)
+        if only_leftovers(out):
+            return None
+        mpath = out / MANIFEST
+        if not mpath.exists():
+            raise InputError(f"output directory {str(out)!r} exists, is not empty and holds no {MANIFEST}: "
+                             f"it is not a sweep output, and the engine never deletes what it did not write; "
+                             f"choose another --out")
+        return read_manifest(out)
+
+    def lock(self) -> None:
+        """Take the folder's exclusive lock (creating the folder); a held lock is an error naming its holder."""
+        for _ in range(5):
+            fd = self._open_lock()
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 200, 0).decode(errors="replace").split()
+                os.close(fd)
+                pid, since = (holder + ["?", "?"])[:2]
+                raise InputError(f"output directory {str(self.out)!r} is in use by another sweep run (PID {pid}, "
+                                 f"started {since}); wait for it to finish or choose another --out") from None
+            # the file locked must still be the one at .lock: a run that gave up removes its own lock file
+            # (under the lock), and a run that opened it before that must not hold a lock no one else sees
+            try:
+                here = os.lstat(self.out / LOCK)
+            except FileNotFoundError:
+                here = None
+            st = os.fstat(fd)
+            if here is not None and (here.st_ino, here.st_dev) == (st.st_ino, st.st_dev):
+                break
+            os.close(fd)
+        else:
+            raise RunError(f"cannot take the lock {str(self.out / LOCK)!r}: it is removed and created again "
+                           f"by other runs", path=self.out / LOCK)
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()} {now()}\n".encode(), 0)
+        except OSError as e:
+            os.close(fd)
+            self.abandon()
+            raise write_failed(self.out / LOCK, e) from None
+        self._lock_fd = fd
+
+    def _open_lock(self) -> int:
+        """Create the missing folders up to out (a folder another run creates meanwhile is simply there) and
+        open .lock without following a link; a .lock that is not a plain file of its own is refused."""
+        try:
+            for p in (*reversed(self.out.parents), self.out):
+                if not p.exists():
+                    try:
+                        p.mkdir()
+                        self._created.append(p)
+                    except FileExistsError:
+                        pass
+            refuse_links(self.out)
+            fd = os.open(self.out / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK,
+                         0o644)
+        except OSError as e:
+            self.abandon()
+            raise write_failed(self.out / LOCK, e) from None
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
+            os.close(fd)
+            what = "not a plain file" if not stat.S_ISREG(st.st_mode) else f"a hard link ({st.st_nlink} names)"
+            raise InputError(f"output directory {str(self.out)!r}: its {LOCK} is {what}; the engine writes its "
+                             f"lock only into a file of its own: remove it or choose another --out")
+        return fd
+
+    @property
+    def locked(self) -> bool:
+        return self._lock_fd is not None
+
+    def unlock(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def abandon(self) -> None:
+        """Undo lock()/begin() of a fresh folder whose first manifest could not be written. The lock file
+        is removed only by the run that holds it and created the folder (lock() checks for that)."""
+        if self._lock_fd is not None and self.out in self._created:
+            (self.out / LOCK).unlink(missing_ok=True)
+        self.unlock()
+        for sub in (self.metrics_dir, self.traces_dir):
+            if sub in self._created:
+                _rmdir_if_empty(sub)
+        for p in reversed(self._created):
+            _rmdir_if_empty(p)
+        self._created = []
+
+    def clean_leftovers(self) -> list[str]:
+        """Remove dot-files of writes that a kill interrupted (we hold the lock: no writer is active)."""
+        removed = []
+        for d in (self.out, self.metrics_dir, self.traces_dir):
+            if d.is_dir():
+                for f in d.iterdir():
+                    if is_tmp(f.name) and (f.is_file() or f.is_symlink()):
+                        f.unlink()
+                        removed.append(str(f.relative_to(self.out)))
+        return removed
+
+    def reset(self, previous: dict | None) -> list[str]:
+        """--force: delete what the manifest of this engine lists (its parts, by name and sha256, its figures,
+        its report) and the manifest; keep everything else."""
+        removed = []
+        if previous is None:
+            return removed
+        for name, c in previous["chunks"].items():
+            for kind, rec in (c.get("parts") or {}).items():
+                f = self.part(kind, name) if is_part(f"part-{name}.parquet") else None
+                if rec and f is not None and f.name == rec["file"] and f.is_file() and not f.is_symlink() \
+                        and _hash_problem(f, rec) is None:
+                    f.unlink()
+                    removed.append(str(f.relative_to(self.out)))
+        listed = [self.figures_dir / Path(str(rel)).name for rel in previous.get("figures", [])]
+        listed += [self.out / REPORT] if previous.get("report") == REPORT else []
+        for f in listed:
+            if f.is_file() and not f.is_symlink():
+                f.unlink()
+                removed.append(str(f.relative_to(self.out)))
+        for d in (self.metrics_dir, self.traces_dir, self.figures_dir):
+            _rmdir_if_empty(d)
+        if (self.out / MANIFEST).exists():
+            (self.out / MANIFEST).unlink()
+            removed.append(MANIFEST)
+        return removed
+
+    def begin(self, manifest: dict) -> None:
+        try:
+            for d in (self.metrics_dir, self.traces_dir):
+                if not d.exists():
+                    d.mkdir()
+                    self._created.append(d)
+        except OSError as e:
+            self.abandon()
+            raise write_failed(d, e) from None
+        self.manifest = manifest
+        try:
+            self.save_manifest()
+        except RunError:
+            if self.out in self._created:
+                self.abandon()
+            raise
+        self._created = []
+
+    def save_manifest(self, indent: int | None = None) -> None:
+        """Compact while chunks are being recorded (it is rewritten after every chunk; json's indenting
+        encoder is several times slower); the finished run's manifest is written indented."""
+        text = json.dumps(self.manifest, indent=indent, default=str, separators=None if indent else (",", ":"))
+        atomic_write_bytes(self.out / MANIFEST, text.encode())
+
+    def mark_done(self, name: str, info: dict, parts: dict) -> None:
+        self.manifest["chunks"][name].update(state="done", finished_at=now(), parts=parts, **info)
+        self.save_manifest()
