@@ -10,7 +10,7 @@ import pandas as pd
 
 from .compute import devices as dev
 from .compute.buckets import TracedRows, chunk_name
-from .errors import InputError, Interrupted, RunError
+from .errors import InputError, Interrupted, RunError, Stalled
 from .execute import runlog, signals
 from .execute.plan import (check_chunk, default_out, earlier_chunk_sizes, plan_buckets, prepare, say_kept_chunk_sizes,
                            study_warnings, trace_rows)
@@ -27,6 +27,22 @@ from .store.provenance import code_fingerprint, git_commit
 from .store.reading import open_run
 from .store.carry import Carried, carry_over, verify_carried
 from .store.resume import mode_of, reconcile
+
+
+# A chunk still running after the larger of stall_after_s and STALL_FACTOR x the slowest chunk its bucket has
+# finished in this run has stalled: the run stops (sweep.errors.Stalled, exit code 3) instead of waiting forever.
+DEFAULT_STALL_S = 3600.0
+STALL_FACTOR = 20.0
+STALL_S_MAX = 7 * 24 * 3600.0
+
+
+def check_stall(stall_after_s) -> float:
+    if isinstance(stall_after_s, bool) or not isinstance(stall_after_s, (int, float)) \
+            or not 0 < stall_after_s <= STALL_S_MAX:
+        raise InputError(f"stall_after_s = {str(stall_after_s)[:60]!r} must be a number of seconds in (0, "
+                         f"{STALL_S_MAX:.0f}] (how long a chunk may run before the run stops as stalled; "
+                         f"default {DEFAULT_STALL_S:.0f})")
+    return float(stall_after_s)
 
 
 def check_run_args(**args) -> None:
@@ -63,6 +79,8 @@ class RunContext:
     totals: dict = field(default_factory=lambda: {"rows_new": 0, "rows_resumed": 0, "compile_s": 0.0,
                                                    "run_s": 0.0})
     phase: str = "compute"  # then "finish", "figures", "report", "done": what a stop message reports
+    stall_after_s: float = DEFAULT_STALL_S
+    slowest_s: dict = field(default_factory=dict)  # bucket index -> the slowest chunk's run seconds so far
     steps: list = field(default_factory=list)  # the steps after the rows this run still has to do
 
     def pending(self) -> list[tuple]:
@@ -195,6 +213,9 @@ def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_s
 def abort(ctx: RunContext, err: BaseException | None = None) -> str:
     """A run that stops early: say what is kept, release the lock."""
     saved = (f"{ctx.rows_saved():,} of {len(ctx.table):,} rows are saved in {str(ctx.store.out)!r}")
+    if isinstance(err, Stalled) and not err.saved:
+        err.saved = (f"{saved}; rerun the same command to resume (with a smaller --chunk if the same chunk stalls "
+                     f"again, or a larger --stall-after if it only needs longer)")
     if isinstance(err, RunError) and not err.saved:
         todo = "resume" if ctx.rows_saved() < len(ctx.table) else f"make {_steps_text(ctx.steps)}"
         err.saved = f"{saved}; fix the cause (free space, permissions) and rerun the same command to {todo}"
@@ -317,7 +338,7 @@ def _rows_on_disk(out: Path) -> tuple[int, int] | None:
 def run(study, out=None, *, overrides=None, resume: bool | None = None, force: bool = False,
         chunk: int | None = None, device: str | None = None, max_rows: int | None = DEFAULT_MAX_ROWS,
         progress: bool = True, figures: bool = True, report: bool = False,
-        allow_changed_code: bool = False) -> pd.DataFrame:
+        allow_changed_code: bool = False, stall_after_s: float = DEFAULT_STALL_S) -> pd.DataFrame:
     """Run a study (a .toml path, a dict of the same structure, or a Study) with optional overrides
     (["grid.zeta=0.1,0.2", "fixed.duration_s=5"]); write <out>/metrics, traces, manifest.json, figures
     (and report.html with report=True, the default of `sweep run`); return the metrics table (one row per
@@ -329,15 +350,19 @@ def run(study, out=None, *, overrides=None, resume: bool | None = None, force: b
     resume=False only an empty out. force=True deletes the files the engine's manifest there lists (nothing
     else) and recomputes all. A study without a name (a dict or text) is named by its content.
     Ctrl-C / SIGTERM at any moment raise sweep.Interrupted (exit code 130 / 143, a message that says what is
-    saved): finished chunks are kept; figures or a report it stopped are drawn by the next run."""
+    saved): finished chunks are kept; figures or a report it stopped are drawn by the next run. A chunk still
+    running after the larger of stall_after_s and 20x the slowest chunk of its bucket so far raises
+    sweep.errors.Stalled (exit code 3): its rows are not saved, the finished chunks are."""
     check_run_args(out=out, resume=resume, force=force, device=device, progress=progress, figures=figures,
                    report=report, allow_changed_code=allow_changed_code)
+    stall_after_s = check_stall(stall_after_s)
     installed = signals.install()
     ctx = None
     try:
         ctx = start(study, out, resume=resume, force=force, chunk=chunk, device=device, max_rows=max_rows,
                     allow_changed_code=allow_changed_code, overrides=overrides)
         ctx.steps = wanted_steps(ctx, figures, report)
+        ctx.stall_after_s = stall_after_s
         signals.check()
         _compute(ctx, progress)
         signals.check()
@@ -423,8 +448,18 @@ def _run_bucket(ctx: RunContext, b, runner, todo: list[int], prog: Progress) -> 
 def _store_chunk(ctx: RunContext, b, runner, c: int, pending, prog: Progress, device_free_at: float) -> float:
     """Collect a launched chunk, write its parts, record it in the manifest; returns when the device was
     found done with it (where the next chunk's run time starts)."""
-    res = runner.collect(pending, ctx.table, ctx.trace_rows, device_free_at)
     name = chunk_name(b.index, c)
+    slowest = ctx.slowest_s.get(b.index, 0.0)
+    bound = max(ctx.stall_after_s, STALL_FACTOR * slowest)
+    res = runner.collect(pending, ctx.table, ctx.trace_rows, device_free_at, stall_after_s=bound)
+    if res is None:
+        why = (f"the larger of stall_after_s = {ctx.stall_after_s:g} s and {STALL_FACTOR:g}x the slowest chunk of "
+               f"its bucket, {slowest:.3g} s" if slowest else f"stall_after_s = {ctx.stall_after_s:g} s: no chunk of "
+               f"its bucket had finished yet")
+        raise Stalled(f"chunk {name} ({len(pending.rows)} rows, bucket {b.index + 1}) made no progress in "
+                      f"{bound:.0f} s ({why}): the run is stopped, the device or one of its kernels may hang; "
+                      f"that chunk's rows are not saved")
+    ctx.slowest_s[b.index] = max(slowest, res.run_s)
     parts = ctx.store.write_parts(name, res.metrics, res.traces)
     record_chunk(ctx, name, chunk_info(res), res.compile_s, res.run_s, len(pending.rows), parts)
     prog.chunk_done(b, len(pending.rows), res.compile_s, res.run_s)

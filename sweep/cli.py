@@ -46,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--allow-changed-code", action="store_true", help="resume although the model's code or "
                    "the package versions changed since the rows in --out were computed (recorded in the "
                    "manifest)")
+    r.add_argument("--stall-after", type=float, default=3600.0, metavar="S", help="stop the run (exit 3, the "
+                   "finished chunks kept) when a chunk is still running after the larger of S seconds and 20x "
+                   "the slowest chunk of its bucket so far: a device or kernel that hangs (default 3600)")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     r.add_argument("--no-figures", action="store_true", help="skip the study's figures")
     r.add_argument("--no-report", action="store_true", help="skip <out>/report.html")
@@ -149,7 +152,7 @@ def _stopped(e: KeyboardInterrupt, argv) -> int:
 
 
 def _main(argv) -> int:
-    from .errors import USER_ERRORS, Interrupted, describe
+    from .errors import USER_ERRORS, Interrupted, Stalled, describe
 
     ap = _parser()
     argv = join_dash_values([str(a) for a in (sys.argv[1:] if argv is None else argv)])
@@ -164,6 +167,12 @@ def _main(argv) -> int:
         rc = _dispatch(args)
         signals.check()  # a signal a callback swallowed still ends the command as stopped
         return rc
+    except Stalled as e:
+        # a computation that hangs keeps its device thread: leave without waiting for it at the interpreter's exit
+        print(describe(e), file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(e.exit_code)
     except USER_ERRORS as e:
         print(describe(e), file=sys.stderr)
         return 2
@@ -194,7 +203,7 @@ def _dispatch(args) -> int:
             common = dict(overrides=args.overrides, resume=True if args.resume else None, force=args.force,
                           chunk=args.chunk, max_rows=args.max_rows, progress=not args.no_progress,
                           figures=not args.no_figures, report=not args.no_report,
-                          allow_changed_code=args.allow_changed_code)
+                          allow_changed_code=args.allow_changed_code, stall_after_s=args.stall_after)
             from .execute import runlog
 
             with runlog.capture():  # <out>/run.log: what this command shows, once the run's manifest is written

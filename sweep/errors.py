@@ -20,6 +20,13 @@ class RunError(Exception):
         self.saved: str = ""
 
 
+class Stalled(RunError):
+    """A chunk that made no progress within its bound (the device or a kernel hangs): the run stops with exit
+    code 3; the chunk's rows are not saved, every finished chunk is, and the same command resumes."""
+
+    exit_code = 3
+
+
 class Interrupted(KeyboardInterrupt):
     """Ctrl-C (exit code 130) or SIGTERM (143) during a run: every finished chunk is saved; the message
     says how many rows and how to resume."""

@@ -5,9 +5,11 @@ with the folder on sys.path (or PYTHONPATH), importlib.metadata finds the entry 
 The model (`ext_decay`, x(t) = x0 exp(-t / tau_s)) is a plain class, not a ModelBase subclass: it implements
 the Model Protocol of sweep.model itself. `ext_broken` is registered too and lacks `build`.
 
-Fault injection for the Ray test lives here, not in the product: with DIE_ONCE_ENV set to a file path, the
+Fault injection for the tests lives here, not in the product: with DIE_ONCE_ENV set to a file path, the
 first process that traces the model's program creates that file and exits at once (a worker dying while
-compiling); every later trace (Ray's retry) runs normally.
+compiling); every later trace (Ray's retry) runs normally. With HANG_X0_ENV set to a number, a configuration
+whose x0_m equals it never finishes: a host callback inside the computation sleeps (a device or kernel that
+hangs).
 """
 from __future__ import annotations
 
@@ -17,11 +19,15 @@ from pathlib import Path
 PACKAGE = "ext_decay_model"
 NAME = "ext_decay"
 DIE_ONCE_ENV = "EXT_DECAY_DIE_ONCE"
+HANG_X0_ENV = "EXT_DECAY_HANG_X0"
 
 _SOURCE = f'''
 import os
+import time
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sweep.model import DEFAULT_STATUS, Metric, Output, Param, Program
 
@@ -35,6 +41,13 @@ def _die_once():
     except FileExistsError:
         return
     os._exit(1)
+
+
+def _hang_at(x0):
+    hang = os.environ.get({HANG_X0_ENV!r})
+    if hang is not None and np.any(np.asarray(x0) == float(hang)):
+        time.sleep(3600)
+    return np.asarray(x0)
 
 
 class Decay:
@@ -78,7 +91,11 @@ class Decay:
         def evaluate(traced, prepared=None):
             _die_once()  # at trace time: only when the test sets the variable
             t = jnp.linspace(0.0, 1.0, n) * traced["duration_s"]
-            x = traced["x0_m"] * jnp.exp(-t / traced["tau_s"])
+            x0 = traced["x0_m"]
+            if os.environ.get({HANG_X0_ENV!r}) is not None:
+                x0 = jax.pure_callback(_hang_at, jax.ShapeDtypeStruct(jnp.shape(x0), x0.dtype), x0,
+                                       vmap_method="broadcast_all")
+            x = x0 * jnp.exp(-t / traced["tau_s"])
             return Output(metrics={{"x_final_m": x[-1]}}, traces={{"t_s": t, "x_m": x}})
 
         return Program(evaluate=evaluate, bytes_per_config=64 * n)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import threading
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -92,16 +93,42 @@ def _normalise(out: Output, n: int) -> Output:
 
 @dataclass
 class Launched:
-    """A batch whose evaluation was started: `wait()` returns its device outputs once they are ready."""
+    """A batch whose evaluation was started: `wait()` returns its device outputs once they are ready.
 
-    out: Output
+    The compiled program is called and waited for in a daemon thread of its own: on the CPU a call can run to
+    its end before it returns, and a computation that hangs (a device or a kernel that never finishes) would
+    hold the caller forever; the caller's wait has a bound instead (and takes signals while it waits)."""
+
     compile_s: float
     started: float   # time.perf_counter() when the device got it
+    _done: threading.Event = field(default_factory=threading.Event)
+    _result: dict = field(default_factory=dict)
 
-    def wait(self) -> Output:
+    @classmethod
+    def start(cls, call, compile_s: float) -> "Launched":
         import jax
 
-        return jax.block_until_ready(self.out)
+        job = cls(compile_s, time.perf_counter())
+
+        def work():
+            try:
+                job._result["out"] = jax.block_until_ready(call())
+            except BaseException as e:  # handed to the waiting caller
+                job._result["error"] = e
+            finally:
+                job._done.set()
+
+        threading.Thread(target=work, daemon=True, name="chunk").start()
+        return job
+
+    def wait(self, timeout_s: float | None = None) -> Output | None:
+        """The outputs once ready (an error of the computation is raised here); None if they are not ready
+        within timeout_s."""
+        if not self._done.wait(timeout_s):
+            return None
+        if "error" in self._result:
+            raise self._result["error"]
+        return self._result["out"]
 
 
 @dataclass
@@ -227,8 +254,7 @@ class BatchedProgram:
         the first use of a shape is not asynchronous."""
         c0 = self.compile_s
         compiled, args = self._executable(traced, n_shared)
-        t = time.perf_counter()
-        return Launched(compiled(*args), self.compile_s - c0, t)
+        return Launched.start(lambda: compiled(*args), self.compile_s - c0)
 
     def run(self, traced: Mapping[str, np.ndarray], n_shared: int | None = None) -> tuple[Output, float, float]:
         """Evaluate a batch as given (no padding; its size a multiple of the device count): device outputs,

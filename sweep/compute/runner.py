@@ -92,11 +92,14 @@ class BucketRunner:
         return np.concatenate([rows, np.repeat(rows[-1:], chunk_size - n)]) if n < chunk_size else rows
 
     def collect(self, pending: PendingChunk, table: pd.DataFrame, trace_rows: TracedRows | None,
-                device_free_at: float = 0.0) -> ChunkResult:
+                device_free_at: float = 0.0, stall_after_s: float | None = None) -> ChunkResult | None:
         """Wait for a launched chunk and turn its outputs into frames. Its run time is from when the device
         could start it (its launch, or device_free_at: when the chunk before it was found finished, if that
-        came later) to when it was found finished (ChunkResult.done_at)."""
-        out = pending.job.wait()
+        came later) to when it was found finished (ChunkResult.done_at). None if it is not finished
+        stall_after_s after the wait began."""
+        out = pending.job.wait(stall_after_s)
+        if out is None:
+            return None
         done = time.perf_counter()
         run_s = done - max(pending.job.started, device_free_at)
         rows, n, compile_s = pending.rows, len(pending.rows), pending.job.compile_s
