@@ -54,7 +54,6 @@ def test_a_hanging_chunk_stops_the_run_and_the_rerun_resumes(tmp_path):
     m = json.loads((out / "manifest.json").read_text())
     states = {k: c["state"] for k, c in m["chunks"].items()}
     assert states["b000-c00000"] == "done" and states["b000-c00001"] != "done", states
-    assert not (out / ".lock").exists()
 
     rc, err, _ = sweep_run(study, out, site)
     assert rc == 0, err

@@ -124,7 +124,7 @@ def test_warp_refuses_reverse_mode_gradients_naming_the_backend():
 
 @needs_warp
 def test_warp_above_nv_60_uses_the_sparse_jacobian_and_the_plan_says_so():
-    from sweep.batch import static_values
+    from sweep.compute.batch import static_values
 
     paper = {"backend": "warp", "duration_s": 0.05}           # 28 + 4x2 links: nv 112
     rows = pd.DataFrame([{**{p.name: p.default for p in MODEL.params}, **paper}])
