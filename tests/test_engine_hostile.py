@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import pandas as pd
 import pytest
 
@@ -141,7 +142,7 @@ def test_changed_model_code_or_packages_refuse_a_resume(capsys, write_study, tmp
     (out / "manifest.json").write_text(json.dumps(m))
     rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress")
     assert_one_paragraph(rc, err, "rows computed under other code or packages", "the code of model 'oscillator'",
-                         "jax 0.4.0 then, 0.7.0 now", "--force", "--allow-changed-code")
+                         f"jax 0.4.0 then, {jax.__version__} now", "--force", "--allow-changed-code")
     rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--allow-changed-code")
     assert rc == 0, err
     runs = json.loads((out / "manifest.json").read_text())["runs"]

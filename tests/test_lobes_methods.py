@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from jax.experimental import enable_x64
+from jax import enable_x64
 
 from sweep_models.lobes import critical, cutting, sd, spectral, system, zoa
 
@@ -224,7 +224,7 @@ zoa_critical = jax.jit(zoa.critical_depth)
 
 # ------------------------------------------------------------------ tests
 def test_interval_means_match_quadrature():
-    with enable_x64():
+    with enable_x64(True):
         for aD in (1.0, 0.05):
             e0, e1 = cutting.engagement(jnp.asarray(aD), up=False)
             Hi = np.asarray(cutting.interval_matrices(jnp.int32(TEETH), e0, e1, KT, KN, 0.0, 40))
@@ -238,7 +238,7 @@ def test_sd_matches_plain_loop_reference(aD):
     """Batched SD (scaled state, Taylor + doubling phi-functions, W_i recursion, squaring spectral radius)
     against the plain-loop reference (unscaled state, scipy expm, dense products, numpy eigvals)."""
     k = K_CI
-    with enable_x64():
+    with enable_x64(True):
         dyn, A0, E, _ = jax_parts(aD, 2, k, jnp.float64)
         Href = np.zeros((k, 2, 2))
         e0, e1 = cutting.engagement(jnp.asarray(aD), up=False)
@@ -275,7 +275,7 @@ def test_spectral_radius_against_numpy_eigvals():
     within 3 eps |Phi|_2 s / rho, a first-order perturbation bound for a backward error of 3 eps |Phi|
     (s: condition number of the dominant eigenvalue, up to 433 here; measured at most 1.23 eps |Phi| s / rho,
     max error 1.9e-4 at s = 433, < 4e-7 where s < 5)."""
-    with enable_x64():
+    with enable_x64(True):
         for Phi, d in _random_monodromies(20, jnp.float64):
             ev = np.linalg.eigvals(np.asarray(Phi))
             r = np.max(np.abs(ev))
@@ -312,7 +312,7 @@ def test_spectral_radius_batched_random_matrices():
             D[0, 0] = r * (-1) ** (i // 2)
         V = rng.normal(size=(n, n))
         mats.append(V @ D @ np.linalg.inv(V))
-    with enable_x64():
+    with enable_x64(True):
         d = jax.vmap(spectral.dominant)(jnp.asarray(np.stack(mats)))
     # the distinct moduli, largest first (a complex pair counts once)
     moduli = np.array([np.unique(np.round(np.abs(np.linalg.eigvals(m)), 12))[::-1][:2] for m in mats])
@@ -345,7 +345,7 @@ def test_insperger_stepan_benchmark_critical_depths(aD, speeds):
     lies within BENCH_TOL of ours. Both methods converge to the same limit (README: k = 40 is 5-7 % high
     at 5000 and 14000 rpm, slotting); measured |ours - reference| / reference at these k: 0.003-0.04 %
     (a/D 1), 0.09-0.15 % (a/D 0.05)."""
-    with enable_x64():
+    with enable_x64(True):
         for rpm in speeds:
             crit = sd_critical(aD, 1, 160, rpm, 10e-3, 40, 20)
             assert math.isfinite(crit), rpm
@@ -359,7 +359,7 @@ def test_insperger_stepan_benchmark_critical_depths(aD, speeds):
 def test_convergence_in_the_number_of_intervals():
     """Critical depth error against k = 320 falls with every doubling of k (10 -> 80); measured errors
     3.9 / 3.8 / 0.90 / 0.19 % (a/D 1, 9000 rpm) and 31 / 3.3 / 1.1 / 0.33 % (a/D 0.05, 18000 rpm)."""
-    with enable_x64():
+    with enable_x64(True):
         for aD, rpm in ((1.0, 9000.0), (0.05, 18000.0)):
             crits = {k: sd_critical(aD, 1, k, rpm, 10e-3, 40, 24) for k in (10, 20, 40, 80, 320)}
             err = [abs(crits[k] - crits[320]) / crits[320] for k in (10, 20, 40, 80)]
@@ -376,7 +376,7 @@ def test_zoa_against_textbook_formulas():
     within 0.1 % (measured at most 0.031 %)."""
     kx, ky = K_MODAL, 1.3 * K_MODAL
     wx, wy = W0, 2 * math.pi * 1010.0
-    with enable_x64():
+    with enable_x64(True):
         f = jnp.array([FN, 1010.0])
         dyn = system.from_modes(f, jnp.array([ZETA, 0.015]), jnp.array([kx, ky]),
                                 system.direction(jnp.array([0.0, 90.0]), jnp.zeros(2)))
@@ -393,7 +393,7 @@ def test_zoa_against_textbook_formulas():
 @pytest.mark.slow
 def test_zoa_agrees_with_sd_at_full_immersion():
     """2-DOF symmetric slotting (where ZOA is known to be accurate): ZOA within 6 % of SD."""
-    with enable_x64():
+    with enable_x64(True):
         dyn, A0, E, Hm = jax_parts(1.0, 2, 40, jnp.float64)
         g = zoa_prepare(dyn, Hm, 2048)
         for rpm in (10000.0, 18000.0, 20000.0):
@@ -405,7 +405,7 @@ def test_zoa_agrees_with_sd_at_full_immersion():
 def test_modes_and_matrices_give_the_same_multipliers():
     """The same 2-DOF structure entered as modes and as cutting-frame matrices (rotated modes -> full
     K, M, C) gives the same spectral radius."""
-    with enable_x64():
+    with enable_x64(True):
         ang = 30.0
         f, z, k = jnp.array([FN, 1100.0]), jnp.array([0.011, 0.02]), jnp.array([K_MODAL, 2e6])
         dyn_m = system.from_modes(f, z, k, system.direction(jnp.array([ang, ang + 90.0]), jnp.zeros(2)))
@@ -439,7 +439,7 @@ def test_sd_tends_to_zoa_at_high_speed_for_a_coupled_3dof_tool_tip():
     (3 teeth, a/D 0.5, K_ac on z) agree within 0.5 % at 12000 (k = 40) and 20000 rev/min (k = 80), where the
     tooth frequency is 3.4 and 5.6 x the highest mode (measured 0.08 % and 0.07 %). Not asserted: at 4000
     rev/min (tooth frequency ~ 21.5 + 177.5 Hz) they differ by 2.7x (SD 2.37, ZOA 0.87 mm)."""
-    with enable_x64():
+    with enable_x64(True):
         dyn = system.from_matrices(*(jnp.asarray(X) for X in (ROBOT_K, ROBOT_M, ROBOT_C)), 3)
         e0, e1 = cutting.engagement(jnp.asarray(0.5), up=False)
         coef = (767e6, 168.8e6, 222e6)

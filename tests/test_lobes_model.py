@@ -62,7 +62,7 @@ def test_robot_posture_equals_its_matrices(tmp_path, write_study, x64_restored):
     (In float32 the two paths round differently: rho 3e-5 apart, the size of float32 eigenvalue errors at
     these conditionings.)"""
     import jax.numpy as jnp
-    from jax.experimental import enable_x64
+    from jax import enable_x64
 
     import sweep
     from sweep_models.chatter import TCP_NAMES, ik
@@ -75,7 +75,7 @@ def test_robot_posture_equals_its_matrices(tmp_path, write_study, x64_restored):
     pose = dict(tcp_x_m=1.8, tcp_y_m=0.3, tcp_z_m=0.6, axis_x=0.0, axis_y=0.0, axis_z=-1.0,
                 tool_angle_deg=180.0, spindle_tilt_deg=90.0, tool_offset_m=0.15, tool_length_m=0.25)
     feed = 30.0
-    with enable_x64():
+    with enable_x64(True):
         p = {n: jnp.asarray(float(pose.get(n, MODEL.param(n).default))) for n in TCP_NAMES}
         robot = resolve_robot("kr500", "structure")
         br = cev.posture_tcp(robot, p, 8, not ik.home_x_is_radial(robot), "tilt")

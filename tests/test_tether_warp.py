@@ -77,12 +77,10 @@ def test_warp_refused_before_compute_naming_the_versions_it_needs(monkeypatch, m
 
 def test_warp_refuses_float64():
     import jax
-    import jax.experimental
 
     from sweep.compute.batch import static_values
 
-    enable_x64 = jax.enable_x64 if hasattr(jax, "enable_x64") else jax.experimental.enable_x64   # moved in later jax
-    with enable_x64(True), pytest.raises(ParamError, match="float32 only"):
+    with jax.enable_x64(True), pytest.raises(ParamError, match="float32 only"):
         MODEL.build(static_values(MODEL, {**SMALL, "backend": "warp"}))
 
 
