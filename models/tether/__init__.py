@@ -23,7 +23,8 @@ TRACES = (
     Metric("roll_deg", "deg", "antenna roll (ZYX, about x)"),
     Metric("yaw_deg", "deg", "antenna yaw (ZYX, about z)"),
     Metric("attach_speed_m_s", "m/s", "attachment-point (drone) velocity along x"),
-    Metric("flight_ref_m_s", "m/s", "reference flight speed of the PID loop (flight_speed + schedule + speed profile)"),
+    Metric("flight_ref_m_s", "m/s", "reference flight speed of the PID loop (flight_speed + schedule + speed profile, "
+           "+ the swing feedback's correction with swing_feedback)"),
     Metric("wind_m_s", "m/s", "wind: air velocity along +x (wind_speed + schedule + gust)"),
     Metric("offset_x_m", "m", "antenna centre x minus attachment x"),
     Metric("offset_y_m", "m", "antenna centre y minus attachment y"),
@@ -109,6 +110,12 @@ PARAMS = (
     P("remat_steps", "-", False, "jax.checkpoint each MuJoCo step: reverse mode (sweep tune) keeps each step's input "
       "state and recomputes the step, not every intermediate of mjx.step (less compile time and memory; results "
       "equal; a forward-only program does not differentiate and gains nothing)", kind="bool", static=True),
+    P("swing_feedback", "-", False, "close the swing-damping loop: the top link's swing angle and rate, measured at "
+      "the attachment point, feed the reference flight speed (README, 'Swing-damping feedback'; off: the "
+      "reference is the open-loop command alone)", kind="bool", static=True),
+    P("sensor_delay_steps", "-", 0, "length of the swing sensor's delay line in MuJoCo steps: sensor_delay_s may "
+      "be at most sensor_delay_steps dt_s (0: no delay line, sensor_delay_s = 0)", kind="int", static=True,
+      low=0, high=1000),
     P("drag_model", "-", "paper", "tether drag law: 'paper' (xi = |cos theta|) or 'crossflow'", kind="str",
       choices=choices(DragModel)),
     P("antenna_drag", "-", "paper", "antenna drag law: 'paper' (front area 2 Ro h times |cos tilt|, Eq. 3 "
@@ -142,6 +149,20 @@ PARAMS = (
       "(README, 'Speed profile'); zeros: the step at t = 0", kind="array", shape=(None,), low=-100.0, high=100.0),
     P("profile_duration_s", "s", 5.0, "the speed profile's span: the reference reaches flight_speed (plus the "
       "schedule) at this time", low=0.0, low_open=True, high=1e4),
+    P("swing_k_angle_m_per_s_per_rad", "m/s/rad", 0.0, "swing feedback: reference speed per radian of the top "
+      "link's washed-out swing angle (> 0: fly toward the side the load swings to, which damps the swing; "
+      "swing_feedback only)", low=-100.0, high=100.0),
+    P("swing_k_rate_m_per_rad", "m/s/(rad/s)", 0.0, "swing feedback: reference speed per rad/s of the top link's "
+      "swing rate (swing_feedback only)", low=-100.0, high=100.0),
+    P("swing_washout_s", "s", 5.0, "time constant of the swing feedback's washout: the angle term acts on the "
+      "angle minus its first-order low-pass of this time constant, so a steady trail angle does not change the "
+      "final speed", low=0.0, low_open=True, high=1e4),
+    P("swing_ref_max_m_per_s", "m/s", 2.0, "saturation of the swing feedback's reference correction: c_max "
+      "tanh(c / c_max)", low=0.0, low_open=True, high=100.0),
+    P("sensor_delay_s", "s", 0.0, "delay of the swing sensor (at most sensor_delay_steps dt_s)", low=0.0,
+      high=10.0),
+    P("sensor_lowpass_s", "s", 0.0, "time constant of the swing sensor's first-order low-pass (0: none)", low=0.0,
+      high=10.0),
     P("init_pitch_deg", "deg", 5.0, "initial tilt of the whole hang about +y at the top joint (untrimmed)",
       low=-60.0, high=60.0),
     P("init_roll_deg", "deg", 0.0, "initial roll of the whole hang (ZYX, at the top joint)", low=-60.0, high=60.0),
@@ -169,6 +190,8 @@ PARAMS = (
 
 STATIC_GEOM = tuple(f.name for f in dataclasses.fields(Geometry))   # the static params the MjModel is built from
 _DEFAULTS = {p.name: p.default for p in PARAMS}
+SWING_NUMBERS = ("swing_k_angle_m_per_s_per_rad", "swing_k_rate_m_per_rad", "swing_washout_s",
+                 "swing_ref_max_m_per_s", "sensor_delay_s", "sensor_lowpass_s")   # the law's traced numbers
 BRIDLE_FIELDS = ("attach_radius_m", "branch_length_m", "antenna_r_out_m", "antenna_r_in_m")  # bridle_problem's
 
 
@@ -216,6 +239,7 @@ class Tether(ModelBase):
             i = int(np.argmax(bad))
             raise ParamError("record_dt_s", rec[i].item(), f"record_dt_s must be a multiple of dt_s = {dt[i]}",
                              f"row {table.index[i]}")
+        self._check_swing_feedback(table, col, dt)
         for k, check_one in (("schedule", self._schedule_problem), ("ext_force_n", self._force_problem)):
             values = col(k).to_numpy()
             # distinct values only: a sweep's rows share a few list objects, so the objects are told apart by
@@ -230,6 +254,34 @@ class Tether(ModelBase):
                 why = check_one(values[i])
                 if why:
                     raise ParamError(k, np.asarray(values[i], dtype=float).tolist(), why, f"row {table.index[i]}")
+
+    @staticmethod
+    def _check_swing_feedback(table, col, dt) -> None:
+        """The sensor's delay fits its delay line; the law's numbers are given only where the law is on (else
+        they would change nothing)."""
+        delay, steps = col("sensor_delay_s").to_numpy(float), col("sensor_delay_steps").to_numpy(float)
+        bad = delay > steps * dt * (1 + 1e-6) + 1e-12
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ParamError("sensor_delay_s", delay[i].item(), f"must be in [0, sensor_delay_steps x dt_s] = [0, "
+                             f"{steps[i] * dt[i]:g}] s (the delay line holds sensor_delay_steps = {int(steps[i])} "
+                             f"steps; raise it)", f"row {table.index[i]}")
+        on = col("swing_feedback").to_numpy().astype(bool)
+        for k in SWING_NUMBERS:
+            v = col(k).to_numpy(float)
+            off = ~on & (v != _DEFAULTS[k])
+            if off.any():
+                i = int(np.argmax(off))
+                raise ParamError(k, v[i].item(), f"acts only with swing_feedback = true (here false): set "
+                                 f"swing_feedback = true or leave {k} at its default {_DEFAULTS[k]!r}",
+                                 f"row {table.index[i]}")
+
+    def tune_check(self, static, tuned) -> None:
+        """A tune of the swing law's numbers needs the law on (tuned: the tuned parameters' names)."""
+        on = bool(static.get("swing_feedback", _DEFAULTS["swing_feedback"]))
+        for k in tuned:
+            if k in SWING_NUMBERS and not on:
+                raise ParamError(k, "tuned", "acts only with swing_feedback = true: set it in [fixed]")
 
     def _column(self, table):
         """col(name) -> the table's column, or the Param default on every row where the table has none."""
@@ -287,6 +339,17 @@ class Tether(ModelBase):
 
         return shaping.designs(names, traced, simulate, channel)
 
+    @staticmethod
+    def tune_design_limits(traces, traced) -> dict:
+        """Per condition (traces [n, T]) what the steady designs' tables show of the PID's limits: the
+        reference speed's peak |v_ref| (m/s), the P term's peak kp |v_ref - v| at the recorded samples (N) and
+        the force limit pid_force_max_n (N; the P term alone above it saturates the loop)."""
+        ref, v = np.asarray(traces["flight_ref_m_s"], float), np.asarray(traces["attach_speed_m_s"], float)
+        n = ref.shape[0]
+        return {"ref_speed_peak_m_per_s": np.max(np.abs(ref), -1),
+                "pid_p_force_peak_n": float(traced["pid_kp"]) * np.max(np.abs(ref - v), -1),
+                "pid_force_max_n_limit": np.full(n, float(traced["pid_force_max_n"]))}
+
     def build(self, static) -> Program:
         import jax                 # imported here: importing the model (to plan or check a study) stays cheap
 
@@ -309,7 +372,8 @@ class Tether(ModelBase):
             drag_model=option(DragModel, "drag_model", static["drag_model"]),
             antenna_drag=option(AntennaDrag, "antenna_drag", static["antenna_drag"]),
             matmul_precision=option(MatmulPrecision, "matmul_precision", static["matmul_precision"]),
-            final_window_s=float(static["final_window_s"]), fdt=float_dtype(), backend=step_impl)
+            final_window_s=float(static["final_window_s"]), fdt=float_dtype(), backend=step_impl,
+            swing_feedback=bool(static["swing_feedback"]), delay_steps=int(static["sensor_delay_steps"]))
         ext_link = min(int(math.floor(float(static["ext_force_pos"]) * g.n_links)), g.n_links - 1)
         evaluate_raw, mx = make_rollout(b, config, ext_link)
         traced = self.traced_names

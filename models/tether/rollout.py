@@ -8,6 +8,8 @@ Per MuJoCo step (dt_s):
            d.xfrc_applied (force at the body COM + torque)
   PID      force on the slide dof(s): kp e + ki int(e) - kd dv/dt, e = v_ref - v, clipped at pid_force_max_n
   step     mjx.step (joint damping implicit for implicitfast/Euler)
+  feedback (swing_feedback, feedback.py) the top link's swing measured from the new state, delayed, filtered
+           and fed back as the next step's offset of v_ref (x; and y with attach_axes = "xyz")
 Every `decim = record_dt_s / dt_s` steps one sample of the traces is recorded (inner scan of decim steps), and
 the divergence tests run: the first one that trips sets the status and `diverged_at_s`.
 
@@ -28,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from . import aero, backend, gust, profile
+from . import aero, backend, feedback, gust, profile
 from .build import G, Built
 from .metrics import RAD2DEG, final_mean, overshoot, settling_time, zyx_angles_deg
 from .options import AntennaDrag, Backend, DragModel, MatmulPrecision
@@ -48,6 +50,7 @@ class StepState(NamedTuple):
     pid_integral: jax.Array     # [n_slide] integral of the speed error (m), anti-windup clipped
     slide_vel_prev: jax.Array   # [n_slide] slide velocity at the previous step (m/s), for the D term
     step: jax.Array             # int32 index of the next MuJoCo step
+    swing: feedback.FeedbackState | None = None   # the swing-damping law's state (None: no feedback)
 
 
 class SampleState(NamedTuple):
@@ -74,6 +77,8 @@ class RolloutConfig:
     fdt: object                  # float dtype of the rollout (float_dtype())
     settle_tol_deg: float = 0.5  # band of the settling time
     backend: Backend = Backend.JAX   # implementation of the MuJoCo step (backend.py)
+    swing_feedback: bool = False  # the swing-damping feedback law (feedback.py; static swing_feedback)
+    delay_steps: int = 0         # its sensor's delay line: the largest delay in MuJoCo steps
 
     def arr(self, x):
         return jnp.asarray(x, dtype=self.fdt)
@@ -88,6 +93,15 @@ class Tables:
     @property
     def n_slide(self) -> int:
         return len(self.b.slide_dofs)
+
+    @property
+    def n_swing_axes(self) -> int:
+        """Axes the swing feedback acts on: x (the x-z plane's swing), and y (the y-z plane's) with xyz."""
+        return min(self.n_slide, 2)
+
+    @property
+    def top_ball_dof(self) -> int:
+        return int(self.b.ball_dofs[0])        # the first ball joint is the top link's (build.py)
 
 
 def _safe_norm(v):
@@ -172,10 +186,14 @@ def aero_forces(cfg: RolloutConfig, tab: Tables, d, p, wind):
     return xfrc.at[ant, 3:].add(t_a)
 
 
-def pid_force(cfg: RolloutConfig, tab: Tables, p, s: StepState, vref):
-    """(slide forces, new integral) of the velocity loop on the slide dof(s)."""
+def pid_force(cfg: RolloutConfig, tab: Tables, p, s: StepState, vref, vref_y=None):
+    """(slide forces, new integral) of the velocity loop on the slide dof(s); vref_y: the y slide's reference
+    (the swing feedback's roll correction with attach_axes = "xyz"; 0 without it)."""
     vel = s.data.qvel[tab.b.slide_dofs]
-    e = jnp.zeros(tab.n_slide, dtype=vel.dtype).at[0].set(vref) - vel
+    ref = jnp.zeros(tab.n_slide, dtype=vel.dtype).at[0].set(vref)
+    if vref_y is not None:
+        ref = ref.at[1].set(vref_y)
+    e = ref - vel
     fmax = p["pid_force_max_n"]
     wind_up = fmax / jnp.maximum(p["pid_ki"], 1e-6)
     integral = jnp.clip(s.pid_integral + e * cfg.dt_s, -wind_up, wind_up)
@@ -192,15 +210,29 @@ def mj_step(cfg: RolloutConfig, tab: Tables, m, p, s: StepState, _=None):
     """One MuJoCo step with the drag, the external force and the PID; returns (state, total applied force)."""
     t = s.step.astype(cfg.fdt) * cfg.dt_s
     vref, wind = inputs(t, p)
+    vref_y = None
+    if cfg.swing_feedback:
+        vref = vref + s.swing.correction[0]
+        vref_y = s.swing.correction[1] if tab.n_swing_axes > 1 else None
     # the first step sees the zeroed kinematic fields of make_data: no drag from them
     xfrc = jnp.where(s.step > 0, aero_forces(cfg, tab, s.data, p, wind), 0.0)
     ext_on = (t >= p["ext_force_t_s"]).astype(cfg.fdt)
     xfrc = xfrc.at[tab.ext_body, :3].add(p["ext_force_n"] * ext_on)
-    f, integral = pid_force(cfg, tab, p, s, vref)
+    f, integral = pid_force(cfg, tab, p, s, vref, vref_y)
     qfrc = jnp.zeros(tab.b.mj.nv, dtype=cfg.fdt).at[tab.b.slide_dofs].set(f)
     d = mjx.step(m, s.data.replace(xfrc_applied=xfrc, qfrc_applied=qfrc))
     vel = s.data.qvel[tab.b.slide_dofs]
-    return StepState(d, integral, vel, s.step + 1), jnp.sum(xfrc[:, :3], axis=0)
+    fb = None
+    if cfg.swing_feedback:
+        fb = feedback.update(p, s.swing, swing_measurement(tab, d.qpos, d.qvel), s.step + 1, cfg.dt_s,
+                             cfg.delay_steps)
+    return StepState(d, integral, vel, s.step + 1, fb), jnp.sum(xfrc[:, :3], axis=0)
+
+
+def swing_measurement(tab: Tables, qpos, qvel):
+    """[n_swing_axes, 2] the top link's swing angle (deg) and rate (deg/s) per axis (feedback.measure)."""
+    q, v = tab.b.top_ball_qpos, tab.top_ball_dof
+    return feedback.measure(qpos[q:q + 4], qvel[v:v + 3], tab.n_swing_axes)
 
 
 def mj_step_remat(cfg: RolloutConfig, tab: Tables, m, p, s: StepState, _=None):
@@ -262,6 +294,8 @@ def record(cfg: RolloutConfig, tab: Tables, m, p, s: SampleState, _=None):
     f_top = (P - s.momentum_prev) / (cfg.decim * cfg.dt_s) - b.subtree_mass * g_vec - jnp.mean(f_tot, axis=0)
     pitch, roll, yaw = zyx_angles_deg(d.xmat[b.antenna_body])
     vref, wind = inputs(t, p)
+    if cfg.swing_feedback:
+        vref = vref + inner.swing.correction[0]     # the reference the next step flies
     gap = bridle_gap(cfg, tab, d)
     code = failed_test(d, gap)
     first = (s.status == Status.OK) & (code != Status.OK)
@@ -295,7 +329,10 @@ def initial_state(cfg: RolloutConfig, tab: Tables, m, p) -> SampleState:
     # fields of make_data, so its aero forces are masked to zero (step 0), and its momentum is zero.
     d = backend.make_data(b.mj, m, cfg.backend).replace(qpos=qpos0)
     zeros = jnp.zeros(tab.n_slide, dtype=cfg.fdt)
-    return SampleState(StepState(d, zeros, zeros, jnp.int32(0)), jnp.zeros(3, cfg.fdt),
+    fb = None
+    if cfg.swing_feedback:
+        fb = feedback.initial(swing_measurement(tab, qpos0, jnp.zeros(b.mj.nv, cfg.fdt)), cfg.delay_steps)
+    return SampleState(StepState(d, zeros, zeros, jnp.int32(0), fb), jnp.zeros(3, cfg.fdt),
                        jnp.int32(Status.OK), jnp.array(jnp.nan, cfg.fdt), jnp.zeros((), cfg.fdt))
 
 

@@ -11,6 +11,7 @@ peaks, ln(a_k / a_{k+1}) = zeta pi / sqrt(1 - zeta^2) (a least-squares line thro
 Shapers (K = exp(-zeta pi / sqrt(1 - zeta^2))): ZV impulses [1, K] / (1 + K) at [0, Td/2]; ZVD
 [1, 2K, K^2] / (1 + K)^2 at [0, Td/2, Td]. The command is the step convolved with them: a staircase of the
 reference speed, put into the schedule (flight offsets, 3 rows). Their manoeuvre times are Td/2 and Td.
+Every baseline, and the free swing, is open loop: the swing feedback's gains are 0 in them.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from sweep.model import ParamError
 from . import profile
 
 NAMES = ("step", "ramp", "zv", "zvd")
+OPEN_LOOP_ZEROS = ("swing_k_angle_m_per_s_per_rad", "swing_k_rate_m_per_rad")   # every baseline is open loop
 SCHEDULE_ROWS = 3          # every baseline's schedule has this many rows (one compiled program for all)
 
 
@@ -100,16 +102,18 @@ def designs(names, traced: Mapping[str, np.ndarray], simulate: Callable[[dict], 
     v, k, T = float(traced["flight_speed"]), traced["speed_profile"].shape[0], float(traced["profile_duration_s"])
     zeros = np.zeros((SCHEDULE_ROWS, 3), dtype=sched.dtype)
     flat = np.zeros_like(traced["speed_profile"])
+    # open-loop commands: the swing feedback's gains at 0 (its correction is then exactly 0)
+    open_loop = {g: np.zeros_like(traced[g]) for g in OPEN_LOOP_ZEROS if g in traced}
     out, info = {}, {}
     if "step" in names:
-        out["step"] = {"speed_profile": flat, "schedule": zeros}
+        out["step"] = {"speed_profile": flat, "schedule": zeros, **open_loop}
     if "ramp" in names:
         out["ramp"] = {"speed_profile": profile.knots_of(lambda t: -v * (1 - t / T), k, T).astype(flat.dtype),
-                       "schedule": zeros}
+                       "schedule": zeros, **open_loop}
     if {"zv", "zvd"} & set(names):
         free = {**traced, "flight_speed": np.asarray(0.0, traced["flight_speed"].dtype),
                 "wind_speed": np.asarray(traced["wind_speed"] - v, traced["wind_speed"].dtype),
-                "speed_profile": flat, "schedule": zeros,
+                "speed_profile": flat, "schedule": zeros, **open_loop,
                 "gust_amplitude_m_per_s": np.zeros_like(traced["gust_amplitude_m_per_s"])}
         tr = simulate(free)
         try:
@@ -122,6 +126,7 @@ def designs(names, traced: Mapping[str, np.ndarray], simulate: Callable[[dict], 
         for kind in ("zv", "zvd"):
             if kind in names:
                 times, amps = shaper(kind, swing)
-                out[kind] = {"speed_profile": flat, "schedule": np.asarray(staircase(v, times, amps), sched.dtype)}
+                out[kind] = {"speed_profile": flat, "schedule": np.asarray(staircase(v, times, amps), sched.dtype),
+                             **open_loop}
                 info[f"{kind}_duration_s"] = float(times[-1])
     return {n: out[n] for n in names}, info
