@@ -7,6 +7,14 @@ seconds of each.
     python bench/bench_steady.py --run                 # ... and one value_and_grad
     python bench/bench_steady.py --links 3 --duration 9 --winds 16 --run   # the steady_profile study's size
     python bench/bench_steady.py --duration 2 --jaxpr --remat-steps --xla xla_cpu_parallel_codegen_split_count=1
+    python bench/bench_steady.py --links 3 --duration 9 --winds 16 --feedback --run      # the joint design's
+    python bench/bench_steady.py --links 3 --duration 9 --winds 16 --feedback --tune gains --gradient forward --run
+    python bench/bench_steady.py --links 3 --duration 9 --winds 16 --feedback --gradient none --run  # the loss alone
+
+--feedback is the steady_feedback study's problem (the gust ranges, the swing feedback through its sensor,
+the knots and the feedback's gains and washout tuned); --tune gains tunes the feedback's three numbers alone
+(the knots fixed: the ZVD + feedback design's search); --gradient none times the loss alone (one forward
+evaluation of the batch: what a gradient costs beyond it is the differentiation's).
 
 Resident memory (now, peak) is reported after the objective is built, after the lowering and after the
 compile, then again after glibc's malloc_trim (what stays live once the compiler's freed memory is handed
@@ -19,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import time
@@ -53,7 +62,34 @@ def malloc_trimmed_rss() -> tuple[int, int]:
     return rss_bytes()
 
 
+FEEDBACK_FIXED = """swing_feedback = true
+sensor_delay_steps = 10
+sensor_delay_s = 0.02
+sensor_lowpass_s = 0.05
+gust_duration_s = 2.0
+"""
+FEEDBACK_RANGES = """gust_amplitude_m_per_s = [-2.0, 0.0]
+gust_onset_s = [0.5, 3.0]
+"""
+FEEDBACK_PARAMS = """swing_k_angle_m_per_s_per_rad = { init = 4.0, low = -20.0, high = 40.0, scale = 10.0 }
+swing_k_rate_m_per_rad = { init = 1.0, low = -20.0, high = 20.0, scale = 10.0 }
+swing_washout_s = { init = 2.0, low = 0.5, high = 10.0 }
+"""
+
+
 def study_text(a) -> str:
+    text = base_study_text(a)
+    if a.feedback:
+        text = text.replace("[tune]\n", FEEDBACK_FIXED + "[tune]\n").replace(
+            "wind_speed = [-7.0, -3.0]\n", "wind_speed = [-7.0, -3.0]\n" + FEEDBACK_RANGES)
+        params = FEEDBACK_PARAMS
+        if a.tune == "all":
+            params += text[text.index("speed_profile = {"):]
+        text = text[:text.index("speed_profile = {")] + params
+    return text
+
+
+def base_study_text(a) -> str:
     knots = [round(-5.0 * (1 - i / a.knots), 4) for i in range(a.knots)]
     return f"""
 model = "tether"
@@ -117,8 +153,14 @@ def main(argv=None) -> int:
     ap.add_argument("--winds", type=int, default=16)
     ap.add_argument("--knots", type=int, default=8)
     ap.add_argument("--run", action="store_true", help="also evaluate the gradient once (timed)")
-    ap.add_argument("--gradient", choices=("reverse", "forward"), default="reverse",
-                    help="reverse mode (jax.value_and_grad) or forward mode (one jvp per tuned number)")
+    ap.add_argument("--gradient", choices=("reverse", "forward", "none"), default="reverse",
+                    help="reverse mode (jax.value_and_grad), forward mode (one jvp per tuned number) or none "
+                         "(the loss alone)")
+    ap.add_argument("--feedback", action="store_true", help="the joint design's problem (steady_feedback): gusts, "
+                    "the swing feedback, its gains and washout tuned with the knots")
+    ap.add_argument("--tune", choices=("all", "gains"), default="all", help="with --feedback: tune the knots and "
+                    "the feedback's numbers, or the feedback's numbers alone")
+    ap.add_argument("--repeats", type=int, default=1, help="with --run: timed evaluations (the median is reported)")
     ap.add_argument("--remat-steps", action="store_true", help="the tether's remat_steps = true (jax.checkpoint "
                     "of each MuJoCo step inside each sample's)")
     ap.add_argument("--xla", action="append", default=[], help="XLA compile option NAME=VALUE (repeatable)")
@@ -127,6 +169,7 @@ def main(argv=None) -> int:
 
     import jax
     import jax.numpy as jnp
+    import numpy as np
 
     from sweep import devices as dev
     from sweep.space import expand
@@ -137,9 +180,12 @@ def main(argv=None) -> int:
     study = parse_study(study_text(a))
     spec = parse_tune(study)
     obj = make_objective(study, spec, expand(study))
-    u = jnp.asarray(spec.init, jnp.float32)
+    u = obj.to_u(jnp.asarray(spec.init, jnp.float32))
     rss = {"objective": rss_bytes()}
-    if a.gradient == "forward":
+    if a.gradient == "none":
+        def gradient(u):
+            return obj.loss(u), jnp.zeros_like(u)
+    elif a.gradient == "forward":
         from sweep.tune.optimise import forward_value_and_grad
 
         fvg = forward_value_and_grad(obj.value)
@@ -167,7 +213,7 @@ def main(argv=None) -> int:
     rss["compiled_after_malloc_trim"] = malloc_trimmed_rss()
     rss["optimized_hlo_lines"] = len((compiled.as_text() or "").splitlines())
     mem = compiled.memory_analysis()
-    out = {"links": a.links, "branch_links": a.branch_links, "branches": a.branches, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots, "gradient": a.gradient,
+    out = {"feedback": a.feedback, "tuned": list(spec.names), "links": a.links, "branch_links": a.branch_links, "branches": a.branches, "duration_s": a.duration, "dt_s": a.dt, "winds": a.winds, "knots": a.knots, "gradient": a.gradient,
            "remat_steps": a.remat_steps, "xla": xla,
            "env_steps": int(round(a.duration / a.dt)) * a.winds, "trace_s": round(lower_s, 1),
            "trace_cpu_s": round(lower_cpu, 1), "compile_s": round(compile_s, 1), "compile_cpu_s": round(compile_cpu, 1),
@@ -177,11 +223,18 @@ def main(argv=None) -> int:
            "rss_now_peak_bytes": rss,
            "versions": dev.versions(), "device": dev.describe(jax.devices())}
     if a.run:
-        t, c = time.perf_counter(), cpu_s()
-        loss, g = jax.block_until_ready(compiled(u))
-        out["step_s"], out["step_cpu_s"] = round(time.perf_counter() - t, 1), round(cpu_s() - c, 1)
+        walls, cpus = [], []
+        for _ in range(a.repeats):
+            t, c = time.perf_counter(), cpu_s()
+            loss, g = jax.block_until_ready(compiled(u))
+            walls.append(time.perf_counter() - t)
+            cpus.append(cpu_s() - c)
+        out["step_s"], out["step_cpu_s"] = round(float(np.median(walls)), 2), round(float(np.median(cpus)), 2)
+        out["step_s_all"] = [round(w, 2) for w in walls]
         out["loss"] = float(loss)
+        out["grad"] = np.asarray(g).tolist()
         out["grad_finite"] = bool(jnp.all(jnp.isfinite(g)))
+        out["load_avg_1min"] = os.getloadavg()[0]
     out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(json.dumps(out, indent=1, default=str))
     return 0

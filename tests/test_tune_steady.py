@@ -1,5 +1,6 @@
 """The steady objective (sweep/tune/steady.py) on a tiny tether over a batch of headwinds with a 1-cosine gust
-each: its gradient against central finite differences on the speed-profile knots, the batch's draws, the
+each: its gradient against central finite differences on the speed-profile knots and the swing feedback's
+gains (tuned together), the batch's draws, the
 design table's measures, its bad inputs; the whole design run forward through `sweep run` and its report
 (slow)."""
 import json
@@ -49,35 +50,51 @@ speed_profile = { init = [-2.0, -1.0, -0.5], low = -5.0, high = 5.0 }
 """
 
 
+# the joint design (tether README, "Swing-damping feedback"): the knots and the swing feedback's two gains
+# (scaled: optimised in units of 10 m/s/rad), through a sensor with a delay line and a low-pass
+TINY_FEEDBACK = TINY.replace("gust_duration_s = 0.4\n", """gust_duration_s = 0.4
+swing_feedback = true
+sensor_delay_steps = 5
+sensor_delay_s = 0.0064
+sensor_lowpass_s = 0.02
+swing_washout_s = 1.0
+""").replace("[tune.params]\n", """[tune.params]
+swing_k_angle_m_per_s_per_rad = { init = 0.0, low = -20.0, high = 30.0, scale = 10.0 }
+swing_k_rate_m_per_rad = { init = 0.0, low = -20.0, high = 20.0, scale = 10.0 }
+""")
+
+
 @pytest.fixture(scope="module")
 def objective():
     from sweep.tune.objective import make_objective
 
-    study = parse_study(TINY)
+    study = parse_study(TINY_FEEDBACK)
     spec = parse_tune(study)
     return spec, make_objective(study, spec, expand(study))
 
 
-def test_gradient_matches_central_differences_on_the_knots(objective):
-    """Over a batch of headwinds with a 1-cosine gust each; the batch (its gusts) is an argument of the
-    programs: zero gust amplitudes make the onsets irrelevant, bit for bit (no gust), and the drawn gusts
-    move the loss."""
+def test_gradient_matches_central_differences_on_the_knots_and_gains(objective):
+    """Over a batch of headwinds with a 1-cosine gust each, at gains of 4 and 3 m/s/rad (u 0.4, 0.3) and
+    perturbed knots; the batch (its gusts) is an argument of the programs: zero gust amplitudes make the
+    onsets irrelevant, bit for bit (no gust), and the drawn gusts move the loss."""
     import jax
     import jax.numpy as jnp
 
     from sweep.tune.steady import Key
 
     spec, obj = objective
-    u = jnp.asarray(spec.init, jnp.float32) + jnp.asarray([0.3, -0.2, 0.1], jnp.float32)
+    assert spec.names == ("swing_k_angle_m_per_s_per_rad", "swing_k_rate_m_per_rad", "speed_profile_0",
+                          "speed_profile_1", "speed_profile_2")
+    u = obj.to_u(jnp.asarray(spec.init, jnp.float32)) + jnp.asarray([0.4, 0.3, 0.3, -0.2, 0.1], jnp.float32)
     inputs = obj.inputs
     loss, g = jax.jit(jax.value_and_grad(obj.loss))(u, inputs)
     f = jax.jit(obj.loss)
     h = 0.02
     fd = np.array([(float(f(u.at[i].add(h), inputs)) - float(f(u.at[i].add(-h), inputs))) / (2 * h)
-                   for i in range(3)])
+                   for i in range(5)])
     g = np.asarray(g)
     assert np.isfinite(float(loss)) and np.all(np.isfinite(g))
-    assert np.abs(g).max() > 1e-3                      # the knots move the loss
+    assert np.abs(g[:2]).min() > 1e-3 and np.abs(g[2:]).max() > 1e-3   # the gains and the knots move the loss
     np.testing.assert_allclose(g, fd, rtol=0.05, atol=0.02 * np.abs(fd).max())
 
     batch = inputs.data["batch"]

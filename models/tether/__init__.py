@@ -340,6 +340,18 @@ class Tether(ModelBase):
         return shaping.designs(names, traced, simulate, channel)
 
     @staticmethod
+    def tune_base(traced) -> dict:
+        """The traced values a steady tune with baselines is compiled with: an all-zero schedule padded to the
+        baselines' shaping.SCHEDULE_ROWS rows of zeros (the same reference and wind at every time: every row
+        adds 0), so that the shapers' staircases fit the tune's program."""
+        from .shaping import SCHEDULE_ROWS
+
+        sched = np.asarray(traced["schedule"])
+        if sched.shape[0] < SCHEDULE_ROWS and not np.any(sched):
+            traced = {**traced, "schedule": np.zeros((SCHEDULE_ROWS, 3), sched.dtype)}
+        return traced
+
+    @staticmethod
     def tune_design_limits(traces, traced) -> dict:
         """Per condition (traces [n, T]) what the steady designs' tables show of the PID's limits: the
         reference speed's peak |v_ref| (m/s), the P term's peak kp |v_ref - v| at the recorded samples (N) and

@@ -14,6 +14,14 @@ that runs the tuned design forward through `sweep run` (forward.toml).
                     tune_condition_trace: the tether's reference speed and wind); the report's figure of the
                     designs is drawn from it
     forward.toml    [fixed] = the study's fixed values and the tuned ones, [[cases]] = the batch's conditions
+    holdout.csv     with [tune.holdout]: one row per held-out batch (as drawn; with the `without` parameters
+                    at 0) and design: the design table's measures over it, the model's limit measures
+                    (Model.tune_design_limits: the tether's reference speed peak and its PID's P-term peak
+                    against pid_force_max_n) and the ratios of the residual swing to the reference design's
+                    (steady.json "holdout" has the same, its conditions and the reference)
+
+The designs of [tune.alone.<label>] (sweep/tune/alone.py) are tuned here, after the search, by its program;
+their loss curves are in steady.json ("alone").
 """
 from __future__ import annotations
 
@@ -30,6 +38,8 @@ from .objective import Objective
 from .output import write_json
 from .spec import TuneSpec
 from .steady import SETTLE_BAND, Key, batched_traced, condition_loss, design_metrics, design_row, reduce
+
+HOLDOUT = "holdout.csv"
 
 SEED_CHECKS = 3
 TRACES = "steady_traces.parquet"
@@ -88,7 +98,7 @@ def forward_loss(traces: pd.DataFrame, spec: TuneSpec, time: str) -> float:
             for c in (time, *spec.channels)}
     losses = condition_loss({k: jnp.asarray(v) for k, v in wide.items()}, spec.channels, time,
                             spec.extra.after_s, spec.extra.overshoot_weight)
-    return float(reduce(losses, spec.extra.robust))
+    return float(reduce(losses, spec.extra.robust, spec.extra.cvar_fraction))
 
 
 def design_figure(path: Path, nominal_traces: Mapping[str, dict], channel: str, time: str, after_s: float) -> None:
@@ -146,11 +156,14 @@ def design_programs(sim):
     return one, over_batch
 
 
-def design_set(study: Study, spec: TuneSpec, obj: Objective, tuned: Mapping[str, np.ndarray], one):
-    """({label: traced values}, the baselines' measurements, the start's traced values): the model's
-    baselines (designed at the batch's nominal condition from the start), then each tuned design
+def design_set(study: Study, spec: TuneSpec, obj: Objective, tuned: Mapping[str, np.ndarray], one, search=None):
+    """({label: traced values}, the baselines' measurements, the start's traced values, the [tune.alone]
+    loss curves): the model's baselines (designed at the batch's nominal condition from the start), the
+    designs tuned alone (by `search`'s program, from their start design), then each tuned design
     {label: tuned numbers in the spec's order}."""
     import jax.numpy as jnp
+
+    from .alone import tune_alone
 
     sim, steady, base = obj.sim, spec.extra, obj.inputs.base
     start = host(sim.traced(base, jnp.asarray(spec.init)))
@@ -158,23 +171,76 @@ def design_set(study: Study, spec: TuneSpec, obj: Objective, tuned: Mapping[str,
     if steady.baselines:
         designs, info = study.model.tune_baselines(steady.baselines, nominal(start, steady.batch.ranges),
                                                    lambda tr: host(one(tr)), spec.channels[0])
-    designs = {**{k: {**start, **v} for k, v in designs.items()},
-               **{label: host(sim.traced(base, jnp.asarray(p))) for label, p in tuned.items()}}
-    return designs, info, start
+    designs = {k: {**start, **v} for k, v in designs.items()}
+    curves = {}
+    for alone in steady.alone if search is not None else ():
+        first = start if alone.start == "start" else designs[alone.start]
+        res = tune_alone(search, spec, alone, first)
+        designs[alone.label] = host(sim.traced({k: jnp.asarray(v) for k, v in first.items()},
+                                               jnp.asarray(res.best)))
+        curves[alone.label] = {"start": alone.start, "params": list(alone.params),
+                               "history": json.loads(res.history.to_json(orient="records"))}
+    designs.update({label: host(sim.traced(base, jnp.asarray(p))) for label, p in tuned.items()})
+    return designs, info, start, curves
+
+
+def zeroed(values: Mapping[Key, np.ndarray], keys) -> dict:
+    return {k: (np.zeros_like(v) if k in keys else v) for k, v in values.items()}
+
+
+def holdout_rows(study: Study, spec: TuneSpec, designs: Mapping[str, dict], over_batch, unit: str) -> tuple:
+    """(the held-out table, its record for steady.json): every design over the held-out batch as drawn and
+    with the `without` parameters at 0, the limits the model measures, and the ratios to the reference."""
+    steady, time = spec.extra, study.model.time_trace
+    held = steady.holdout
+    drawn = held.batch.draw()
+    sets = {"holdout": drawn}
+    if held.without:
+        sets["holdout without " + ", ".join(str(k) for k in held.without)] = zeroed(drawn, held.without)
+    limits = getattr(study.model, "tune_design_limits", None)
+    rows = []
+    u = unit.replace("/", "_") or "unit"
+    for batch_label, values in sets.items():
+        for label, traced in designs.items():
+            tr = host(over_batch(traced, values))
+            m = design_metrics(tr, spec.channels, time, steady.after_s, steady.overshoot_weight)
+            row = {"batch": batch_label, **design_row(label, m, steady.robust, u, steady.cvar_fraction)}
+            if limits is not None:
+                for k, v in limits(tr, traced).items():
+                    row[k] = float(np.max(v)) if not k.endswith("_limit") else float(np.min(v))
+            rows.append(row)
+    table = pd.DataFrame(rows)
+    ref = held.reference
+    for stat in ("mean", "worst"):
+        col = f"residual_swing_{u}_{stat}"
+        ratio = []
+        for _, r in table.iterrows():
+            match = table[(table["batch"] == r["batch"]) & (table["design"] == ref)]
+            ratio.append(float(r[col] / match[col].iloc[0]) if len(match) else float("nan"))
+        table[f"residual_swing_{stat}_ratio"] = ratio
+    record = {"n": held.batch.n, "seed": held.batch.seed, "reference": ref,
+              "ranges": {str(k): list(v) for k, v in held.batch.ranges.items()},
+              "without": [str(k) for k in held.without],
+              "conditions": {condition_label(i): {str(k): float(v[i]) for k, v in drawn.items()}
+                             for i in range(held.batch.n)},
+              "table": json.loads(table.to_json(orient="records"))}
+    return table, record
 
 
 def channel_unit(study: Study, spec: TuneSpec) -> str:
     return next((m.unit for m in study.model.traces if m.name == spec.channels[0]), "")
 
 
-def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best_p: np.ndarray) -> pd.DataFrame:
-    """Evaluate the tuned design and the baselines over the batch; write steady.csv, steady.json,
-    steady_traces.parquet, figures/steady.png and forward.toml. Returns the table."""
+def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best_p: np.ndarray,
+                   search=None) -> pd.DataFrame:
+    """Evaluate the tuned design, the baselines and the designs tuned alone (by `search`'s program) over the
+    batch and the held-out batch; write steady.csv, steady.json, steady_traces.parquet, figures/steady.png,
+    forward.toml and holdout.csv. Returns the table."""
     import jax.numpy as jnp
 
     steady, time = spec.extra, study.model.time_trace
     one, over_batch = design_programs(obj.sim)
-    designs, info, start = design_set(study, spec, obj, {"tuned": best_p}, one)
+    designs, info, start, curves = design_set(study, spec, obj, {"tuned": best_p}, one, search)
     tuned = designs["tuned"]
     unit = channel_unit(study, spec)
     trace_units = {m.name: m.unit for m in study.model.traces}
@@ -185,7 +251,7 @@ def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best
     for label, traced in designs.items():
         tr = host(over_batch(traced, steady.batch.draw()))
         row = design_row(label, design_metrics(tr, spec.channels, time, steady.after_s, steady.overshoot_weight),
-                         steady.robust, unit.replace("/", "_") or "unit")
+                         steady.robust, unit.replace("/", "_") or "unit", steady.cvar_fraction)
         rows.append(row)
         batch_traces[label] = tr
         at_nominal[label] = host(one(nominal(traced, steady.batch.ranges)))
@@ -195,11 +261,16 @@ def steady_outputs(out: Path, study: Study, spec: TuneSpec, obj: Objective, best
         tr = host(over_batch(tuned, steady.batch.draw(s)))
         losses = condition_loss({k: jnp.asarray(v) for k, v in tr.items()}, spec.channels, time, steady.after_s,
                                 steady.overshoot_weight)
-        seeds[str(s)] = float(reduce(losses, steady.robust))
+        seeds[str(s)] = float(reduce(losses, steady.robust, steady.cvar_fraction))
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out / "steady.csv", table.to_csv(index=False).encode())
+    held = None
+    if steady.holdout is not None:
+        held_table, held = holdout_rows(study, spec, designs, over_batch, unit)
+        atomic_write_bytes(out / HOLDOUT, held_table.to_csv(index=False).encode())
     record = {"designs": json.loads(table.to_json(orient="records")), "baselines": info,
-              "loss_by_batch_seed": seeds, "robust": steady.robust, "steady_after_s": steady.after_s,
+              "loss_by_batch_seed": seeds, "robust": steady.robust, "cvar_fraction": steady.cvar_fraction,
+              "alone": curves, "holdout": held, "steady_after_s": steady.after_s,
               "batch": {str(k): list(v) for k, v in steady.batch.ranges.items()}, "n": steady.batch.n,
               "seed": steady.batch.seed,
               "batch_units": {str(k): study.model.param(k.param).unit for k in steady.batch.ranges},

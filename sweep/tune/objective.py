@@ -85,6 +85,11 @@ def simulator(study: Study, spec: TuneSpec, table: pd.DataFrame) -> tuple[Simula
     model = study.model
     program = quiet_import(model.build, dict(make_buckets(model, table)[0].static))
     base = {k: jnp.asarray(v[0]) for k, v in stack_traced(model, table.iloc[[0]]).items()}
+    steady = spec.extra if spec.objective == "steady" else None
+    if steady is not None and (steady.baselines or steady.alone) and hasattr(model, "tune_base"):
+        # the model's baselines may need other shapes of its values (the tether's shapers: a schedule of
+        # three rows): the program is compiled with them, so a design tuned alone from one runs in it
+        base = {k: jnp.asarray(v) for k, v in model.tune_base(base).items()}
     return Simulator(program, tuple(spec.element_of(i) for i in range(len(spec.names)))), base
 
 
@@ -102,8 +107,13 @@ def make_objective(study: Study, spec: TuneSpec, table: pd.DataFrame) -> Objecti
     channels = tuple(dict.fromkeys([*spec.channels, *([time] if time else [])]))
     is_log = np.asarray(spec.log)
     fdt = dtypes()[0]
-    to_u = lambda p: jnp.where(is_log, jnp.log(p), p)  # noqa: E731
-    to_p = lambda u: jnp.where(is_log, jnp.exp(u), u)  # noqa: E731
+    if spec.scale is None:
+        to_u = lambda p: jnp.where(is_log, jnp.log(p), p)  # noqa: E731
+        to_p = lambda u: jnp.where(is_log, jnp.exp(u), u)  # noqa: E731
+    else:  # a linear parameter with a scale is optimised as p / scale
+        scale = np.asarray(spec.scale, float)
+        to_u = lambda p: jnp.where(is_log, jnp.log(p), p / scale.astype(p.dtype))  # noqa: E731
+        to_p = lambda u: jnp.where(is_log, jnp.exp(u), u * scale.astype(u.dtype))  # noqa: E731
 
     def value(u, inputs: StepInputs):
         p = to_p(u)

@@ -40,11 +40,47 @@ class Step(NamedTuple):
 
 def make_optimizer(spec: TuneSpec):
     """The named optax optimizer with its learning rate in the optimiser state (optax.inject_hyperparams:
-    a number of the program, not a constant), skipping updates whose gradient is non-finite."""
+    a number of the program, not a constant; the host sets it before every step, `learning_rate_at`),
+    after a clip of the gradient's global norm to clip_norm (a number of the state too), skipping updates
+    whose gradient is non-finite."""
     import optax
 
-    inner = optax.inject_hyperparams(getattr(optax, spec.optimizer))(learning_rate=spec.learning_rate)
+    factory = getattr(optax, spec.optimizer)
+
+    def clipped(learning_rate, clip_norm):
+        return optax.chain(optax.clip_by_global_norm(clip_norm), factory(learning_rate))
+
+    # no clip_norm: the bound is inf, which passes every finite gradient unchanged (one program either way)
+    clip = float("inf") if spec.clip_norm is None else spec.clip_norm
+    inner = optax.inject_hyperparams(clipped)(learning_rate=spec.learning_rate, clip_norm=clip)
     return optax.apply_if_finite(inner, max_consecutive_errors=MAX_SKIPS)
+
+
+def learning_rate_at(spec: TuneSpec, k: int, steps: int | None = None, base: float | None = None) -> float:
+    """The learning rate of update k (0 .. steps - 1) under spec.lr_schedule: constant; cosine from base to
+    lr_final_fraction base, cos(pi k / (steps - 1)) (the last update at the final rate); exponential, base
+    lr_final_fraction^(k / (steps - 1))."""
+    import math
+
+    steps = spec.steps if steps is None else steps
+    base = spec.learning_rate if base is None else base
+    x = min(k / max(steps - 1, 1), 1.0)
+    f = spec.lr_final_fraction
+    if spec.lr_schedule == "cosine":
+        return base * (f + (1.0 - f) * 0.5 * (1.0 + math.cos(math.pi * x)))
+    if spec.lr_schedule == "exponential":
+        return base * f ** x
+    return base
+
+
+def with_learning_rate(state, lr: float):
+    """The batched optimiser state with its learning rate set to lr (apply_if_finite > inject_hyperparams)."""
+    import jax.numpy as jnp
+
+    inner = state.inner_state
+    old = inner.hyperparams["learning_rate"]
+    hyper = {**inner.hyperparams, "learning_rate": jnp.full_like(old, lr)}
+    return state._replace(inner_state=inner._replace(hyperparams=hyper))
 
 
 def forward_value_and_grad(value: Callable) -> Callable:
@@ -80,6 +116,7 @@ def make_step(obj: Objective, opt, gradient: str = "reverse") -> Callable:
     value_and_grad = jax.vmap(one, in_axes=(0, None))
 
     def update(g, state, u, u_low, u_high):
+        g = jnp.where(u_low == u_high, 0.0, g)       # a number held fixed (low = high) has no say in a clip
         updates, state = opt.update(g, state, u)
         return optax.projections.projection_box(optax.apply_updates(u, updates), u_low, u_high), state
 
@@ -175,6 +212,7 @@ def optimise(search: Search, bar: LossBar) -> Result:
     try:
         for k in range(spec.steps + 1):
             p_now = np.asarray(obj.to_p(u))
+            state = with_learning_rate(state, learning_rate_at(spec, k))
             out = search.step(u, state, obj.inputs)
             loss = np.asarray(out.loss)
             u, state = out.u, out.state

@@ -10,7 +10,7 @@
     <out>/best.json         the result alone (best parameters, loss, step, restart)
     <out>/figures/*.png     loss.png (loss over steps), path.png (parameter path), fit.png (traces)
     <out>/report.html       the page `sweep report` writes
-    <out>/steady.csv, steady.json, steady_traces.parquet, forward.toml, figures/steady.png
+    <out>/steady.csv, steady.json, steady_traces.parquet, forward.toml, holdout.csv, figures/steady.png
                             the steady objective's designs (sweep/tune/designs.py)
 
 Every file is written atomically (sweep/store.py); the manifest last, so a reader sees a finished tune's
@@ -35,8 +35,8 @@ BEST = "best.json"
 REPORT = "report.html"
 FIGURES = ("loss.png", "path.png", "fit.png")
 CURVES = ("initial", "best", "target")  # the `curve` column of traces.parquet
-STEADY_FILES = ("steady.csv", "steady.json", "steady_traces.parquet", "forward.toml")  # the steady objective's
-# (designs.py)
+# the steady objective's (designs.py; holdout.csv with [tune.holdout])
+STEADY_FILES = ("steady.csv", "steady.json", "steady_traces.parquet", "forward.toml", "holdout.csv")
 
 
 def manifest_kind(out: Path) -> str | None:

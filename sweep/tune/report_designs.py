@@ -6,6 +6,10 @@ Table: one row per design (the model's baselines, then the tuned one): the objec
 the residual swing of the first channel, with their units; a design that does not settle in some conditions
 says so in place of its settling times (they are NaN then: no number stands for "never").
 
+With [tune.holdout], the held-out tables follow (holdout.csv): per batch (as drawn; with the `without`
+parameters at 0) and design the residual swing and overshoot, the ratios to the reference design and the
+model's limit measures.
+
 Figure (plotly.js, drawn in the browser, offline): the channel over time of every design at one condition of
 the batch, at the nominal one (the middle of every range) or the batch's mean; below, each design's command
 and the condition's trace where the model names them (Model.tune_command_trace, tune_condition_trace: the
@@ -165,6 +169,36 @@ def _label(name: str, unit: str) -> str:
     return f"{name} [{unit}]" if unit and unit != "-" else name
 
 
+def holdout_table(table: pd.DataFrame, record: dict) -> str:
+    """The held-out tables (HTML), one per batch (as drawn; with the `without` parameters at 0): per design
+    the residual swing and overshoot (mean, worst), their ratios to the reference design's, and the limit
+    measures the model gives (the tether's reference speed peak and PID P-term peak against its force
+    limit); one <tr data-holdout=... data-design=...> per row."""
+    unit, ref = record.get("unit", ""), record.get("holdout", {}).get("reference")
+    res = [c for c in table.columns if c.startswith("residual_swing_") and not c.endswith("_ratio")]
+    over = [c for c in table.columns if c.startswith("overshoot_")]
+    limits = [c for c in ("ref_speed_peak_m_per_s", "pid_p_force_peak_n", "pid_force_max_n_limit") if c in table]
+    labels = {"ref_speed_peak_m_per_s": "reference speed peak [m/s]", "pid_p_force_peak_n": "PID P-term peak [N]",
+              "pid_force_max_n_limit": "PID force limit [N]"}
+    parts = []
+    for batch, g in table.groupby("batch", sort=False):
+        head = ("<tr><th>design</th>" + "".join(f"<th>residual swing {s} [{_e(unit)}]</th>" for s in ("mean", "worst"))
+                + "".join(f"<th>/ {_e(ref)} ({s})</th>" for s in ("mean", "worst"))
+                + "".join(f"<th>overshoot {s} [{_e(unit)}]</th>" for s in ("mean", "worst"))
+                + "".join(f"<th>{_e(labels[c])}</th>" for c in limits) + "</tr>")
+        rows = []
+        for _, r in g.iterrows():
+            cells = [f"<td style='text-align:left'>{_e(r['design'])}</td>"]
+            cells += [f"<td>{_num(float(r[c]))}</td>" for c in sorted(res, key=lambda c: not c.endswith('mean'))]
+            cells += [f"<td>{_num(float(r[f'residual_swing_{s}_ratio']))}x</td>" for s in ("mean", "worst")]
+            cells += [f"<td>{_num(float(r[c]))}</td>" for c in sorted(over, key=lambda c: not c.endswith('mean'))]
+            cells += [f"<td>{_num(float(r[c]))}</td>" for c in limits]
+            rows.append(f"<tr data-holdout='{_e(batch)}' data-design='{_e(r['design'])}'>" + "".join(cells) + "</tr>")
+        parts.append(f"<h3>{_e(batch)}</h3><table class='holdout'><thead>{head}</thead><tbody>{''.join(rows)}"
+                     f"</tbody></table>")
+    return "".join(parts)
+
+
 def design_section(out: Path, manifest: dict, loss_unit: str = "") -> tuple[str, str]:
     """(the section's HTML, its data and drawing scripts; plotly.js comes before them on the page)."""
     out = Path(out)
@@ -205,6 +239,17 @@ def design_section(out: Path, manifest: dict, loss_unit: str = "") -> tuple[str,
         "<div id='designs-figure' data-plot='designs' style='width:100%;min-height:420px'></div>",
         "<div id='designs-note' class='muted'></div>",
     ]
+    held = record.get("holdout")
+    if held and (out / "holdout.csv").is_file():
+        ranges = "; ".join(f"{_label(k, batch_units.get(k, ''))} in [{lo:g}, {hi:g}]"
+                           for k, (lo, hi) in held.get("ranges", {}).items())
+        html_ += [
+            "<h2>Held-out conditions</h2>",
+            f"<p id='holdout-about'>Every design over {held.get('n')} conditions not tuned on ({_e(ranges)}; seed "
+            f"{_e(held.get('seed'))})" + (f", as drawn and again with {_e(', '.join(held['without']))} at 0"
+                                          if held.get("without") else "") +
+            f"; the ratios are each design's residual swing over {_e(held.get('reference'))}'s.</p>",
+            holdout_table(pd.read_csv(out / "holdout.csv"), record)]
     scripts = [f"<script type='application/json' id='designs-data'>{script_json(data)}</script>",
                f"<script>{DESIGNS_JS}</script>"]
     return "\n".join(h for h in html_ if h), "\n".join(scripts)

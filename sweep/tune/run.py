@@ -186,7 +186,7 @@ def finish(out: Path, manifest: dict, study: Study, spec: TuneSpec, search: Sear
         from .designs import steady_outputs
 
         best_p = np.array([manifest["result"]["best"][n] for n in spec.names], float)
-        steady_outputs(out, study, spec, search.obj, best_p)
+        steady_outputs(out, study, spec, search.obj, best_p, search)
         manifest["files"].update(output.listed(out, output.STEADY_FILES))
         manifest["figures"] = [*manifest["figures"], *(["steady.png"] if (out / "figures" / "steady.png").is_file()
                                                        else [])]

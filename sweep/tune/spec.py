@@ -12,12 +12,15 @@ from .objectives import OBJECTIVES
 from .steady import check_no_steady_keys
 
 COMMON_KEYS = {"optimizer", "learning_rate", "steps", "restarts", "seed", "objective", "channels", "params",
-               "gradient"}
+               "gradient", "lr_schedule", "lr_final_fraction", "clip_norm"}
+# the learning rate over the steps k = 0 .. steps (optimise.learning_rate_at): constant, a cosine from
+# learning_rate down to lr_final_fraction of it, or an exponential decay to that fraction
+LR_SCHEDULES = ("constant", "cosine", "exponential")
 GRADIENTS = ("auto", "forward", "reverse")
 # gradient = "auto" is forward mode up to this many tuned numbers: one jvp per number, a program about a
 # third the size of reverse mode's, and no slower per step for so few (bench/NOTES.md, "Tune compile time")
 FORWARD_MAX_NUMBERS = 2
-PARAM_KEYS = {"init", "low", "high", "log"}
+PARAM_KEYS = {"init", "low", "high", "log", "scale"}
 
 
 def tune_keys() -> set[str]:
@@ -38,6 +41,7 @@ class TunedParam:
     log: bool
     param: str = ""
     index: int | None = None
+    scale: float = 1.0      # linear parameters: optimised as p / scale (the learning rate's unit is scale)
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,10 @@ class TuneSpec:
                                                        # None for a float parameter); () = names are floats
     extra: Mapping | None = None  # the validated keys of an objective defined outside this module
     gradient: str = "auto"        # "forward", "reverse" or "auto" (see `gradient_mode`)
+    lr_schedule: str = "constant"   # LR_SCHEDULES
+    lr_final_fraction: float = 1.0  # the schedule's last learning rate / learning_rate
+    clip_norm: float | None = None  # the gradient's global norm (optimisation space) is clipped to this; None: not
+    scale: np.ndarray | None = None  # [P] per tuned number: u = p / scale where not log (None: all 1)
 
     def gradient_mode(self) -> str:
         """The differentiation mode of the tune's program: "forward" (a jvp per tuned number) or "reverse"."""
@@ -142,8 +150,20 @@ def parse_vector(study: Study, name: str, spec, where: str) -> list[TunedParam]:
     log = spec.get("log", min(low) > 0)
     if not isinstance(log, bool) or (log and min(low) <= 0):
         raise InputError(f"{where}: log = {log!r}: log space needs low > 0 for every element")
-    return [TunedParam(f"{name}_{i}", float(init[i]), float(low[i]), float(high[i]), log, name, i)
+    scale = parse_scale(spec, log, where)
+    return [TunedParam(f"{name}_{i}", float(init[i]), float(low[i]), float(high[i]), log, name, i, scale)
             for i in range(k)]
+
+
+def parse_scale(spec: Mapping, log: bool, where: str) -> float:
+    """The optional scale of a linear tuned parameter: it is optimised as p / scale, so that one learning
+    rate suits parameters of different magnitudes (a log-space parameter's steps are relative already)."""
+    if "scale" not in spec:
+        return 1.0
+    scale = float(number(spec["scale"], f"{where}.scale", positive=True))
+    if log:
+        raise InputError(f"{where}: scale = {scale!r} is for a parameter tuned in linear space (log = false)")
+    return scale
 
 
 def parse_param(study: Study, name: str, spec) -> list[TunedParam]:
@@ -165,7 +185,7 @@ def parse_param(study: Study, name: str, spec) -> list[TunedParam]:
     log = spec.get("log", low > 0)
     if not isinstance(log, bool) or (log and low <= 0):
         raise InputError(f"{where}: log = {log!r}: log space needs low > 0")
-    return [TunedParam(name, init, low, high, log, name)]
+    return [TunedParam(name, init, low, high, log, name, scale=parse_scale(spec, log, where))]
 
 
 def parse_params(study: Study, params) -> list[TunedParam]:
@@ -224,6 +244,24 @@ def parse_gradient(gradient, src: str) -> str:
     return gradient
 
 
+def parse_schedule(raw: Mapping, src: str) -> tuple[str, float, float | None]:
+    """(lr_schedule, lr_final_fraction, clip_norm) of [tune]."""
+    schedule = raw.get("lr_schedule", "constant")
+    if schedule not in LR_SCHEDULES:
+        raise InputError(f"{src}: lr_schedule = {schedule!r} must be one of {list(LR_SCHEDULES)}")
+    fraction = raw.get("lr_final_fraction")
+    if fraction is not None and schedule == "constant":
+        raise InputError(f"{src}: lr_final_fraction = {fraction!r} is for lr_schedule 'cosine' or 'exponential'")
+    fraction = float(number(0.1 if fraction is None else fraction, f"{src}: lr_final_fraction", positive=True))
+    if fraction > 1.0:
+        raise InputError(f"{src}: lr_final_fraction = {fraction!r} must be in (0, 1] (the last learning rate over "
+                         f"the first)")
+    clip = raw.get("clip_norm")
+    if clip is not None:
+        clip = float(number(clip, f"{src}: clip_norm", positive=True))
+    return schedule, (1.0 if schedule == "constant" else fraction), clip
+
+
 def parse_objective(model, raw: Mapping, src: str) -> str:
     objective = raw.get("objective", "fit_trace")
     if not isinstance(objective, str) or objective not in OBJECTIVES:
@@ -250,11 +288,16 @@ def parse_tune(study: Study) -> TuneSpec:
     if objective != "steady":
         check_no_steady_keys(raw, src)
     extra = kind.parse(study, raw, src) if kind.parse else None
+    schedule, final_fraction, clip = parse_schedule(raw, src)
+    check = getattr(study.model, "tune_check", None)
+    if check is not None:
+        check(study.fixed, [p.param for p in params])
     return TuneSpec(
         names=tuple(p.name for p in params), elements=tuple((p.param, p.index) for p in params),
         init=np.array([p.init for p in params], float),
         low=np.array([p.low for p in params], float), high=np.array([p.high for p in params], float),
         log=np.array([p.log for p in params]), optimizer=optimizer,
+        scale=(np.array([p.scale for p in params], float) if any(p.scale != 1.0 for p in params) else None),
         learning_rate=float(number(raw.get("learning_rate", 0.05), f"{src}: learning_rate", positive=True)),
         steps=int(number(raw.get("steps", 50), f"{src}: steps", positive=True, integer=True)),
         restarts=int(number(raw.get("restarts", 1), f"{src}: restarts", positive=True, integer=True)),
@@ -262,4 +305,5 @@ def parse_tune(study: Study) -> TuneSpec:
         channels=channels, target=target,
         penalty_weight=float(number(raw.get("penalty_weight", 0.0), f"{src}: penalty_weight")),
         settle_to=None if settle_to is None else float(number(settle_to, f"{src}: settle_to")), extra=extra,
-        gradient=parse_gradient(raw.get("gradient", "auto"), src))
+        gradient=parse_gradient(raw.get("gradient", "auto"), src), lr_schedule=schedule,
+        lr_final_fraction=final_fraction, clip_norm=clip)

@@ -6,8 +6,21 @@ after a manoeuvre, robust over a batch of conditions sampled inside the objectiv
     channels = ["pitch_deg", "roll_deg"]
     steady_after_s = 6.0        # the manoeuvre's end: deviations count from here on
     overshoot_weight = 1.0      # weight of the largest squared deviation after steady_after_s
-    robust = "mean"             # "mean" or "worst" (the largest) loss over the batch
+    robust = "mean"             # "mean", "worst" (the largest) or "cvar" (the mean of the worst fraction)
+    cvar_fraction = 0.25        # robust = "cvar": the fraction of the batch whose losses are averaged
     baselines = ["step", "zvd"] # designs of the model's own (Model.tune_baselines) evaluated beside the result
+    [tune.alone.zvd_feedback]   # a design tuned over some of the tuned parameters alone, from a baseline,
+    start = "zvd"               #   the others held at the baseline's values (sweep/tune/alone.py), by the
+    params = ["swing_k_angle_m_per_s_per_rad"]   # tune's own program
+    steps = 10                  # default: the tune's steps and learning rate
+    learning_rate = 0.5
+    [tune.holdout]              # a second batch (own seed and ranges), evaluated after the search
+    n = 32
+    seed = 7
+    without = ["gust_amplitude_m_per_s"]   # evaluated again with these sampled parameters at 0
+    reference = "zvd"           # each design's measures also relative to this design's (default: zvd)
+    [tune.holdout.ranges]       # default: the batch's ranges
+    wind_speed = [-7.5, -3.5]
     [tune.batch]                # the conditions, drawn once per run (Sobol, seed) and shared by every step
     n = 16
     seed = 0
@@ -22,7 +35,9 @@ at t >= steady_after_s:
 
     loss_c = sum_y [ mean_A (y - y_ss)^2 + overshoot_weight max_A (y - y_ss)^2 ]     (unit^2)
 
-and the loss is the mean (robust = "mean") or the largest (robust = "worst") loss_c over the batch. The
+and the loss is the mean (robust = "mean"), the largest (robust = "worst") or the CVaR (robust = "cvar": the
+mean of the largest cvar_fraction n of the loss_c, the last one weighted by its fraction where cvar_fraction n
+is not whole) of the loss_c over the batch. The
 manoeuvre time and the final speed are the model's to hold by construction (the tether's speed profile ends
 at profile_duration_s at flight_speed); `steady_after_s` says where the objective starts looking.
 
@@ -49,9 +64,12 @@ import numpy as np
 from ..errors import InputError
 from ..study import Study, check_keys
 
-STEADY_KEYS = {"steady_after_s", "overshoot_weight", "robust", "batch", "baselines"}
+STEADY_KEYS = {"steady_after_s", "overshoot_weight", "robust", "cvar_fraction", "batch", "baselines", "alone",
+               "holdout"}
 BATCH_KEYS = {"n", "seed", "ranges"}
-ROBUST = ("mean", "worst")
+HOLDOUT_KEYS = {"n", "seed", "ranges", "without", "reference"}
+ALONE_KEYS = {"start", "params", "steps", "learning_rate"}
+ROBUST = ("mean", "worst", "cvar")
 SETTLE_BAND = 0.5      # settling band of the design table, in the first channel's unit (deg for the tether)
 TAIL = 0.2             # y_ss: the mean over this last fraction of the samples
 ELEMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])+)?$")
@@ -83,12 +101,34 @@ class Batch:
 
 
 @dataclass(frozen=True)
+class Holdout:
+    """The held-out batch: its own conditions, evaluated as drawn and with the `without` parameters at 0;
+    every design's measures are also given relative to those of the design `reference`."""
+    batch: Batch
+    without: tuple[Key, ...]
+    reference: str | None = None
+
+
+@dataclass(frozen=True)
+class Alone:
+    """A design tuned over `params` (model parameters among the tuned ones) alone, from the design `start`."""
+    label: str
+    start: str
+    params: tuple[str, ...]
+    steps: int | None
+    learning_rate: float | None
+
+
+@dataclass(frozen=True)
 class SteadySpec:
     after_s: float
     overshoot_weight: float
     robust: str
     batch: Batch
     baselines: tuple[str, ...]
+    cvar_fraction: float = 1.0
+    alone: tuple[Alone, ...] = ()
+    holdout: Holdout | None = None
 
 
 def _number(v, where: str) -> float:
@@ -121,23 +161,25 @@ def parse_key(study: Study, text: str, where: str) -> Key:
     return Key(p.name, index)
 
 
-def parse_batch(study: Study, raw, src: str) -> Batch:
-    where = f"{src} [tune.batch]"
+def parse_batch(study: Study, raw, src: str, table: str = "batch", keys=BATCH_KEYS, default_ranges=None) -> Batch:
+    where = f"{src} [tune.{table}]"
     if not isinstance(raw, dict):
-        raise InputError(f"{where} must be a table with n, seed and [tune.batch.ranges]")
-    check_keys(raw, BATCH_KEYS, where)
+        raise InputError(f"{where} must be a table with n, seed and [tune.{table}.ranges]")
+    check_keys(raw, keys, where)
     n, seed = raw.get("n", 16), raw.get("seed", 0)
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 4096:
         raise InputError(f"{where}: n = {n!r} must be an integer in [1, 4096] (conditions per loss)")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise InputError(f"{where}: seed = {seed!r} must be an integer >= 0")
     ranges_raw = raw.get("ranges")
+    if ranges_raw is None and default_ranges is not None:
+        return Batch(n, seed, dict(default_ranges))
     if not isinstance(ranges_raw, dict) or not ranges_raw:
-        raise InputError(f"{where}: [tune.batch.ranges] must name at least one parameter, e.g. "
+        raise InputError(f"{where}: [tune.{table}.ranges] must name at least one parameter, e.g. "
                          f"wind_speed = [-7.0, -3.0]")
     ranges = {}
     for name, r in ranges_raw.items():
-        w = f"{src} [tune.batch.ranges] {name}"
+        w = f"{src} [tune.{table}.ranges] {name}"
         key = parse_key(study, name, w)
         if not isinstance(r, list) or len(r) != 2:
             raise InputError(f"{w} = {r!r} must be [low, high]")
@@ -165,6 +207,13 @@ def parse_steady(study: Study, raw: Mapping, src: str) -> SteadySpec:
     robust = raw.get("robust", "mean")
     if robust not in ROBUST:
         raise InputError(f"{src}: robust = {robust!r} must be one of {list(ROBUST)}")
+    fraction = raw.get("cvar_fraction")
+    if fraction is not None and robust != "cvar":
+        raise InputError(f"{src}: cvar_fraction = {fraction!r} is for robust = 'cvar' (here {robust!r})")
+    fraction = _number(0.25 if fraction is None else fraction, f"{src}: cvar_fraction")
+    if not 0.0 < fraction <= 1.0:
+        raise InputError(f"{src}: cvar_fraction = {fraction!r} must be in (0, 1] (the fraction of the batch "
+                         f"whose worst losses are averaged)")
     if "batch" not in raw:
         raise InputError(f"{src}: objective = 'steady' needs a [tune.batch] table (n, seed, ranges)")
     baselines = raw.get("baselines", [])
@@ -172,14 +221,79 @@ def parse_steady(study: Study, raw: Mapping, src: str) -> SteadySpec:
     if not isinstance(baselines, list) or any(b not in known for b in baselines):
         raise InputError(f"{src}: baselines = {baselines!r} must be a list of the designs of model "
                          f"{study.model.name!r}: {known or 'none (the model offers none)'}")
-    return SteadySpec(after, weight, robust, parse_batch(study, raw["batch"], src), tuple(baselines))
+    batch = parse_batch(study, raw["batch"], src)
+    if robust == "cvar" and fraction * batch.n < 1.0:
+        raise InputError(f"{src}: cvar_fraction = {fraction!r} of n = {batch.n} conditions is less than one "
+                         f"condition; raise it to >= {1.0 / batch.n:.4g} or use robust = 'worst'")
+    return SteadySpec(after, weight, robust, batch, tuple(baselines), fraction if robust == "cvar" else 1.0,
+                      parse_alone(study, raw, tuple(baselines), src), parse_holdout(study, raw, batch, tuple(baselines), src))
+
+
+def parse_holdout(study: Study, raw: Mapping, batch: Batch, baselines: tuple[str, ...], src: str) -> Holdout | None:
+    """[tune.holdout]: n, seed, ranges (default: the batch's), without (sampled parameters set to 0 in a second
+    evaluation); it must differ from the tuning batch in its seed or its ranges."""
+    if "holdout" not in raw:
+        return None
+    h = raw["holdout"]
+    held = parse_batch(study, h, src, "holdout", HOLDOUT_KEYS, batch.ranges)
+    if held.seed == batch.seed and held.ranges == batch.ranges:
+        raise InputError(f"{src} [tune.holdout]: seed = {held.seed} and the ranges are the tuning batch's: the "
+                         f"held-out conditions would be tuned on; give another seed or other ranges")
+    without = h.get("without", [])
+    if not isinstance(without, list) or not all(isinstance(w, str) for w in without):
+        raise InputError(f"{src} [tune.holdout]: without = {without!r} must be a list of sampled parameter names")
+    keys = []
+    for w in without:
+        key = parse_key(study, w, f"{src} [tune.holdout] without")
+        if key not in held.ranges:
+            raise InputError(f"{src} [tune.holdout]: without names {w!r}, which the held-out batch does not "
+                             f"sample; it samples {[str(k) for k in held.ranges]}")
+        keys.append(key)
+    reference = h.get("reference", "zvd" if "zvd" in baselines else (baselines[0] if baselines else None))
+    if reference is not None and reference not in (*baselines, "tuned", "start", *(raw.get("alone") or {})):
+        raise InputError(f"{src} [tune.holdout]: reference = {reference!r} must name a design of the table: "
+                         f"{[*baselines, *(raw.get('alone') or {}), 'tuned']}")
+    return Holdout(held, tuple(keys), reference)
+
+
+def parse_alone(study: Study, raw: Mapping, baselines: tuple[str, ...], src: str) -> tuple[Alone, ...]:
+    """[tune.alone.<label>]: a design tuned over some tuned parameters from a baseline (or "start")."""
+    tables = raw.get("alone", {})
+    if not isinstance(tables, dict):
+        raise InputError(f"{src}: [tune.alone] must hold tables [tune.alone.<label>] with start and params")
+    tuned = list(raw.get("params") or {})
+    out = []
+    for label, t in tables.items():
+        where = f"{src} [tune.alone.{label}]"
+        if not isinstance(t, dict):
+            raise InputError(f"{where} must be a table with start and params")
+        check_keys(t, ALONE_KEYS, where)
+        if label in (*baselines, "tuned", "start"):
+            raise InputError(f"{where}: the label {label!r} is taken by a design of the table; choose another")
+        start = t.get("start")
+        if start not in (*baselines, "start"):
+            raise InputError(f"{where}: start = {start!r} must be one of the study's baselines {list(baselines)} "
+                             f"or 'start' (the tuned parameters' init)")
+        params = t.get("params")
+        if not isinstance(params, list) or not params or any(p not in tuned for p in params):
+            raise InputError(f"{where}: params = {params!r} must be a non-empty list of the tuned parameters "
+                             f"{tuned}")
+        steps, lr = t.get("steps"), t.get("learning_rate")
+        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+            raise InputError(f"{where}: steps = {steps!r} must be an integer >= 1")
+        if lr is not None and (_number(lr, f"{where}: learning_rate") <= 0):
+            raise InputError(f"{where}: learning_rate = {lr!r} must be > 0")
+        out.append(Alone(label, start, tuple(params), steps, None if lr is None else float(lr)))
+    return tuple(out)
 
 
 def parse(study: Study, raw: Mapping, src: str) -> SteadySpec:
     """The steady objective's TuneSpec.extra; a parameter may be tuned or sampled, not both."""
     steady = parse_steady(study, raw, src)
     tuned = set(raw.get("params") or {})
-    both = sorted({k.param for k in steady.batch.ranges} & tuned)
+    sampled = {k.param for k in steady.batch.ranges} | ({k.param for k in steady.holdout.batch.ranges}
+                                                         if steady.holdout else set())
+    both = sorted(sampled & tuned)
     if both:
         raise InputError(f"{src}: {both} are both tuned and sampled in [tune.batch.ranges]")
     return steady
@@ -215,9 +329,24 @@ def condition_loss(traces: Mapping, channels, time: str, after_s: float, weight:
     return total
 
 
-def reduce(losses, robust: str):
+def cvar(losses, fraction, xp=None):
+    """The mean of the largest fraction n of the losses [n] (the last one weighted by what is left of
+    fraction n): the conditional value at risk of the batch; fraction 1 is the mean, 1/n the largest."""
     import jax.numpy as jnp
 
+    xp = jnp if xp is None else xp
+    n = losses.shape[-1]
+    worst_first = -xp.sort(-losses, axis=-1)
+    k = fraction * n
+    weights = xp.clip(k - xp.arange(n), 0.0, 1.0)
+    return xp.sum(weights * worst_first, axis=-1) / k
+
+
+def reduce(losses, robust: str, fraction: float = 1.0):
+    import jax.numpy as jnp
+
+    if robust == "cvar":
+        return cvar(losses, fraction)
     return jnp.max(losses) if robust == "worst" else jnp.mean(losses)
 
 
@@ -241,7 +370,8 @@ def batch_loss(simulate, traced: Mapping, values: Mapping[Key, np.ndarray], stea
     import jax
 
     traces = jax.vmap(simulate)(batched_traced(traced, values))
-    return reduce(condition_loss(traces, channels, time, steady.after_s, steady.overshoot_weight), steady.robust)
+    return reduce(condition_loss(traces, channels, time, steady.after_s, steady.overshoot_weight), steady.robust,
+                  steady.cvar_fraction)
 
 
 # ---- the design table (numpy, from traces) ----
@@ -268,11 +398,18 @@ def design_metrics(traces: Mapping, channels, time: str, after_s: float, weight:
     return {"loss": loss, "residual": resid, "overshoot": over, "settling_time_s": settle}
 
 
-def design_row(label: str, m: Mapping[str, np.ndarray], robust: str, unit: str) -> dict:
+def reduce_host(losses: np.ndarray, robust: str, fraction: float = 1.0) -> float:
+    """reduce() of host arrays."""
+    if robust == "cvar":
+        return float(cvar(np.asarray(losses, float), fraction, np))
+    return float(np.max(losses) if robust == "worst" else np.mean(losses))
+
+
+def design_row(label: str, m: Mapping[str, np.ndarray], robust: str, unit: str, fraction: float = 1.0) -> dict:
     """One row of the design table: the objective's loss over the batch, and the mean and worst of each
     measure."""
     loss = m["loss"]
-    row = {"design": label, "loss": float(np.max(loss) if robust == "worst" else np.mean(loss)),
+    row = {"design": label, "loss": reduce_host(loss, robust, fraction),
            "loss_mean": float(np.mean(loss)), "loss_worst": float(np.max(loss))}
     for k, name in (("residual", f"residual_swing_{unit}"), ("overshoot", f"overshoot_{unit}")):
         row[f"{name}_mean"], row[f"{name}_worst"] = float(np.mean(m[k])), float(np.max(m[k]))
@@ -287,10 +424,12 @@ def design_row(label: str, m: Mapping[str, np.ndarray], robust: str, unit: str) 
 
 def _data(spec) -> dict:
     """The numbers of the steady loss: the batch's conditions {Key: [n]} (drawn once per run), the start of
-    the window, the overshoot weight and the reduction (worst = 1.0: the largest loss, 0.0: the mean)."""
+    the window, the overshoot weight and the reduction (worst = 1.0: the largest loss; cvar = 1.0: the CVaR
+    of cvar_fraction; both 0.0: the mean)."""
     steady = spec.extra
     return {"batch": steady.batch.draw(), "after_s": steady.after_s, "overshoot_weight": steady.overshoot_weight,
-            "worst": 1.0 if steady.robust == "worst" else 0.0}
+            "worst": 1.0 if steady.robust == "worst" else 0.0, "cvar": 1.0 if steady.robust == "cvar" else 0.0,
+            "cvar_fraction": steady.cvar_fraction}
 
 
 def _simulate(evaluate, traced: Mapping, data: Mapping):
@@ -303,7 +442,8 @@ def _loss(ctx, traces: Mapping, p, data: Mapping):
     import jax.numpy as jnp
 
     losses = condition_loss(traces, ctx.channels, ctx.time, data["after_s"], data["overshoot_weight"])
-    return jnp.where(data["worst"] > 0.5, jnp.max(losses), jnp.mean(losses))
+    return jnp.where(data["worst"] > 0.5, jnp.max(losses),
+                     jnp.where(data["cvar"] > 0.5, cvar(losses, data["cvar_fraction"]), jnp.mean(losses)))
 
 
 def _shown(traces: Mapping) -> dict:
@@ -317,8 +457,8 @@ def _register() -> None:
         "steady", _loss, _data, keys=frozenset(STEADY_KEYS), needs_time=True, parse=parse, simulate=_simulate,
         shown=_shown,
         doc="mean over the window after steady_after_s of the squared deviation from each channel's steady "
-            "value, plus overshoot_weight times its largest, per condition of the batch; the mean or worst "
-            "over the batch (unit^2)"))
+            "value, plus overshoot_weight times its largest, per condition of the batch; the mean, worst or "
+            "CVaR over the batch (unit^2)"))
 
 
 _register()
