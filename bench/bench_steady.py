@@ -11,6 +11,12 @@ seconds of each.
     python bench/bench_steady.py --links 3 --duration 9 --winds 16 --feedback --tune gains --gradient forward --run
     python bench/bench_steady.py --links 3 --duration 9 --winds 16 --feedback --gradient none --run  # the loss alone
 
+    python bench/bench_steady.py --links 3 --duration 9 --winds 4 --feedback --optimise 12 \
+        --variant constant --variant cosine --variant clip   # loss curves of the optimiser's variants
+
+--optimise N runs N Adam steps (the tune's compiled step, sweep/tune/optimise.py) from the same start once per
+--variant: constant (learning_rate throughout), cosine (to lr_final_fraction of it), exponential, clip
+(constant, the gradient's global norm clipped to --clip-norm), cosine+clip; the loss of every step is printed.
 --feedback is the steady_feedback study's problem (the gust ranges, the swing feedback through its sensor,
 the knots and the feedback's gains and washout tuned); --tune gains tunes the feedback's three numbers alone
 (the knots fixed: the ZVD + feedback design's search); --gradient none times the loss alone (one forward
@@ -71,8 +77,8 @@ gust_duration_s = 2.0
 FEEDBACK_RANGES = """gust_amplitude_m_per_s = [-2.0, 0.0]
 gust_onset_s = [0.5, 3.0]
 """
-FEEDBACK_PARAMS = """swing_k_angle_m_per_s_per_rad = { init = 4.0, low = -20.0, high = 40.0, scale = 10.0 }
-swing_k_rate_m_per_rad = { init = 1.0, low = -20.0, high = 20.0, scale = 10.0 }
+FEEDBACK_PARAMS = """swing_k_angle_m_per_s_per_rad = { init = 0.0, low = -20.0, high = 40.0, scale = 10.0 }
+swing_k_rate_m_per_rad = { init = 0.0, low = -20.0, high = 20.0, scale = 10.0 }
 swing_washout_s = { init = 2.0, low = 0.5, high = 10.0 }
 """
 
@@ -140,6 +146,57 @@ def count_eqns(jaxpr) -> int:
     return n
 
 
+def optimiser_variants(a, spec, obj) -> int:
+    """The loss curve of each variant of the optimiser: one compiled step, the same start."""
+    import dataclasses
+
+    import jax
+    import numpy as np
+
+    from sweep import devices as dev
+    from sweep.tune.optimise import Search, learning_rate_at, with_learning_rate
+
+    t, c = time.perf_counter(), cpu_s()
+    search = Search(dataclasses.replace(spec, learning_rate=a.learning_rate), obj)
+    search.compile()
+    out = {"winds": a.winds, "steps": a.optimise, "learning_rate": a.learning_rate, "tuned": list(spec.names),
+           "trace_s": round(search.trace_s, 1), "compile_s": round(search.compile_s, 1),
+           "compile_cpu_s": round(cpu_s() - c, 1), "variants": {}, "versions": dev.versions(),
+           "device": dev.describe(jax.devices())}
+    for variant in a.variant or ["constant"]:
+        schedule = variant.split("+")[0] if variant != "clip" else "constant"
+        v = dataclasses.replace(spec, steps=a.optimise, learning_rate=a.learning_rate, lr_schedule=schedule,
+                                lr_final_fraction=a.lr_final_fraction if schedule != "constant" else 1.0)
+        clip = a.clip_norm if "clip" in variant else float("inf")
+        u, state = search.u0, search.state0
+        inner = state.inner_state
+        state = state._replace(inner_state=inner._replace(
+            hyperparams={**inner.hyperparams, "clip_norm": jax.numpy.full_like(inner.hyperparams["clip_norm"], clip)}))
+        losses, norms, lrs = [], [], []
+        t, c = time.perf_counter(), cpu_s()
+        for k in range(a.optimise + 1):
+            lr = learning_rate_at(v, k)
+            state = with_learning_rate(state, lr)
+            step = search.step(u, state, obj.inputs)
+            losses.append(float(np.asarray(step.loss)[0]))
+            norms.append(float(np.asarray(step.grad_norm)[0]))
+            lrs.append(lr)
+            u, state = step.u, step.state
+            print(f"{variant} step {k} loss {losses[-1]:.4f} grad_norm {norms[-1]:.3g} lr {lr:.3g}", file=sys.stderr,
+                  flush=True)
+        best = int(np.argmin(losses))
+        out["variants"][variant] = {
+            "loss": [round(x, 5) for x in losses], "grad_norm": [round(x, 4) for x in norms],
+            "learning_rate": [round(x, 5) for x in lrs], "best_step": best, "best_loss": round(losses[best], 5),
+            "last_loss": round(losses[-1], 5),
+            "up_steps": int(sum(b > a_ for a_, b in zip(losses, losses[1:]))),
+            "largest_rise": round(max([b / a_ for a_, b in zip(losses, losses[1:])] + [0.0]), 3),
+            "wall_s": round(time.perf_counter() - t, 1), "cpu_s": round(cpu_s() - c, 1),
+            "load_avg_1min": os.getloadavg()[0]}
+    print(json.dumps(out, indent=1, default=str))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--links", type=int, default=4, help="main tether links")
@@ -161,6 +218,12 @@ def main(argv=None) -> int:
     ap.add_argument("--tune", choices=("all", "gains"), default="all", help="with --feedback: tune the knots and "
                     "the feedback's numbers, or the feedback's numbers alone")
     ap.add_argument("--repeats", type=int, default=1, help="with --run: timed evaluations (the median is reported)")
+    ap.add_argument("--optimise", type=int, default=0, help="run this many optimiser steps per --variant")
+    ap.add_argument("--variant", action="append", default=[],
+                    choices=("constant", "cosine", "exponential", "clip", "cosine+clip"))
+    ap.add_argument("--learning-rate", type=float, default=0.2)
+    ap.add_argument("--lr-final-fraction", type=float, default=0.1)
+    ap.add_argument("--clip-norm", type=float, default=1.0, help="the clip variants' bound (optimisation space)")
     ap.add_argument("--remat-steps", action="store_true", help="the tether's remat_steps = true (jax.checkpoint "
                     "of each MuJoCo step inside each sample's)")
     ap.add_argument("--xla", action="append", default=[], help="XLA compile option NAME=VALUE (repeatable)")
@@ -180,6 +243,8 @@ def main(argv=None) -> int:
     study = parse_study(study_text(a))
     spec = parse_tune(study)
     obj = make_objective(study, spec, expand(study))
+    if a.optimise:
+        return optimiser_variants(a, spec, obj)
     u = obj.to_u(jnp.asarray(spec.init, jnp.float32))
     rss = {"objective": rss_bytes()}
     if a.gradient == "none":
