@@ -73,7 +73,7 @@ def gust_floor(study, spec, obj, tuned: dict, values: dict, without: str = GUST,
         raise InputError(f"--without {without}: not a range of [tune.batch.ranges] ({[str(k) for k in values]})")
     calm = {**values, key: np.zeros_like(values[key])}
     one, over_batch = design_programs(obj.sim)
-    designs, _, _ = design_set(study, spec, obj, tuned, one)
+    designs, _, _, _ = design_set(study, spec, obj, tuned, one)   # no search: no designs tuned alone
     out, parts = {}, {}
     for label, traced in designs.items():
         w, c = host(over_batch(traced, values)), host(over_batch(traced, calm))

@@ -5,6 +5,10 @@ The study's [fixed] table gives the one configuration; [tune] names what to tune
     [tune]
     optimizer = "adam"          # any optax factory taking learning_rate: adam, adamw, sgd, ...
     learning_rate = 0.05
+    lr_schedule = "cosine"      # "constant" (default), "cosine" or "exponential" down to lr_final_fraction of
+    lr_final_fraction = 0.1     #   learning_rate at the last update (set on the optimiser state by the host)
+    clip_norm = 1.0             # the gradient's global norm (optimisation space) clipped to this before the
+                                #   optimizer (default: no clip)
     steps = 60
     restarts = 4                # run in parallel (vmapped); restart 0 starts at init, the others spread
     seed = 0                    #   uniformly (in log space where log = true) inside the bounds
@@ -21,6 +25,7 @@ The study's [fixed] table gives the one configuration; [tune] names what to tune
     [tune.params]
     damping = { init = 5.0, low = 0.5, high = 100.0, log = true }
     # a vector parameter: { init = [...], low = . or [...], high = . or [...] }, tuned element by element
+    # scale = 10.0: a linear parameter optimised as p / scale (one learning rate for numbers of other sizes)
 
 Parameters are optimised in log space where log = true (the default for positive bounds) and projected
 back into [low, high] after every step (optax.projections.projection_box). A non-finite loss or gradient
@@ -44,7 +49,8 @@ output (sweep/tune/output.py lists the files).
 Modules: objectives (the registry of objectives: add one there), spec (the [tune] table -> TuneSpec),
 target (a target file; the simulated target), objective (the loss and its program inputs), steady (the
 steady objective, registered in objectives: its keys, the batch of conditions, the loss), designs (its
-outputs: the design table against the model's baselines, forward.toml), optimise (the compiled step and the
+outputs: the design table against the model's baselines, the held-out table, forward.toml), alone (its
+designs tuned over some of the parameters alone, by the tune's program), optimise (the compiled step and the
 optax loop), progress (the bar), xla_log (XLA's alarms off the terminal), output (the folder and its
 manifest), figure (loss.png, path.png, fit.png), summary (show, ls, compare), report (the page), run (the
 command).
