@@ -153,7 +153,7 @@ def optimiser_variants(a, spec, obj) -> int:
     import jax
     import numpy as np
 
-    from sweep import devices as dev
+    from sweep.compute import devices as dev
     from sweep.tune.optimise import Search, learning_rate_at, with_learning_rate
 
     t, c = time.perf_counter(), cpu_s()

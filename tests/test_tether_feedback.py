@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sweep.batch import static_values
+from sweep.compute.batch import static_values
 from sweep.model import ParamError
 from sweep_models.tether import MODEL, feedback, geometry
 from sweep_models.tether.build import build

@@ -13,7 +13,7 @@ import pytest
 
 from sweep.errors import InputError
 from sweep.model import ParamError
-from sweep.study import parse_study
+from sweep.input.study import parse_study
 from sweep.tune.spec import parse_tune
 from test_tune_steady import TINY_FEEDBACK
 
@@ -91,7 +91,7 @@ def test_the_optimiser_clips_and_takes_the_host_learning_rate():
 
 
 def test_a_scaled_parameter_is_optimised_in_its_scale():
-    from sweep.space import expand
+    from sweep.input.space import expand
     from sweep.tune.objective import make_objective
     import jax.numpy as jnp
 
@@ -153,7 +153,7 @@ def test_the_joint_design_with_a_design_tuned_alone_and_a_holdout(tmp_path):
     import pandas as pd
 
     import sweep
-    from sweep.study import load_study
+    from sweep.input.study import load_study
     from sweep.tune import tune
     from sweep.tune.designs import forward_loss
 
