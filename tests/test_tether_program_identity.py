@@ -43,11 +43,11 @@ CASES = {
 
 # (jax, mujoco, platform) -> {case: sha256 of the lowered text}
 HASHES = {
-    ('0.7.0', '3.3.7', 'cpu'): {
-        'smoke-connect': 'e2f6cecf2829eb539f8c92d3bb73768552f96b513bd48702ddd94fe0641d9f36',
-        'smoke-rigid': 'ca6f298bcd844146f58c9a91ef86ee0fd57280baa44e07cb44c74e123ac698cf',
-        'paper-1s-connect': '4c3c7a0a8898075ae4203c40188361b3cac4d1a8989f533f13f41fb22a51fb87',
-        'paper-1s-rigid': '3e739cae53fbfdc4b0856e01d29585de1662f41de9da323dec70dd3494a3c93e',
+    ('0.11.2', '4.0.1', 'cpu'): {
+        'smoke-connect': '466e2cad3eeebc80e0b49651c2cdf77554bbac0379638bd482bb09cc6969c8bd',
+        'smoke-rigid': '2bc0b65ff6b47bd2a77d7835abfce49dad8f283d381060d07489aadcd7180dae',
+        'paper-1s-connect': '7040fedaa3cc636b0beac9e90e93d067ceb8c7b87998186d3a551b94b14aae34',
+        'paper-1s-rigid': '2e9f4d50e7020083d721ea3d89c6c2646d9b47a3e7f2dd38d0c92bae011e5558',
     },
 }
 
