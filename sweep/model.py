@@ -225,6 +225,8 @@ class Program:
     evaluate: pure function (traced-params dict, prepared) -> Output, for ONE configuration; always called
         with two arguments, prepared = None when the program has no prepare step.
     bytes_per_config: rough device-memory need of one configuration while evaluating (for chunk sizing).
+    max_chunk (optional): the most configurations one evaluation may take, where the implementation has a
+        known limit (chunks are sized at most this; a larger --chunk is refused, naming it).
     shared / prepare (optional): work that depends only on the traced parameters named in `shared`
         (e.g. robot posture) is done once per distinct combination in a chunk instead of once per row:
         the engine calls `prepare({name: value for name in shared}) -> pytree` on the distinct
@@ -237,6 +239,7 @@ class Program:
     shared: tuple[str, ...] = ()
     prepare: Callable[[Mapping[str, Any]], Any] | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
+    max_chunk: int | None = None
 
 
 class Model(Protocol):

@@ -132,3 +132,19 @@ def test_warp_above_nv_60_uses_the_sparse_jacobian_and_the_plan_says_so():
     assert not any("nv =" in w for w in MODEL.plan_warnings(rows.assign(backend="jax")))
     program = MODEL.build(static_values(MODEL, paper))
     assert program.info["nv"] == 112 and program.info["jacobian"] == "sparse"
+
+
+@needs_warp
+def test_warp_chunks_stay_at_or_below_2048_and_a_larger_chunk_is_refused(tmp_path):
+    from sweep.errors import InputError
+    from sweep.execute.plan import plan_study
+
+    study = {"model": "tether", "name": "warp_chunks", "fixed": {**SMALL, "backend": "warp"},
+             "sample": {"method": "random", "n": 4096, "seed": 0, "ranges": {"damping": [5.0, 40.0]}}}
+    plan = plan_study(study, tmp_path / "out", device="cpu")
+    assert [b["chunk_size"] for b in plan["buckets"]] == [2048], plan["buckets"]
+    with pytest.raises(InputError, match=r"--chunk 4096 is above what bucket 1 runs at once: at most 2048 .*"
+                                         r"crashed at 4096"):
+        plan_study(study, tmp_path / "out", device="cpu", chunk=4096)
+    jax_plan = plan_study({**study, "fixed": {**SMALL, "backend": "jax"}}, tmp_path / "out", device="cpu")
+    assert jax_plan["buckets"][0]["chunk_size"] == 4096

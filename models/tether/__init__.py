@@ -421,8 +421,11 @@ class Tether(ModelBase):
         data_bytes = sum(int(np.prod(x.shape)) * 4 for x in jax.tree_util.tree_leaves(
             jax.eval_shape(lambda: backend.make_data(b.mj, mx, step_impl))))
         trace_bytes = n_samples * len(TRACES) * 4
+        warp = step_impl is Backend.WARP
         return Program(evaluate=evaluate, bytes_per_config=int(12 * data_bytes + 2 * trace_bytes + 65536),
-                       info={**b.info, "n_samples": n_samples, "decim": decim, "xml": b.xml})
+                       info={**b.info, "n_samples": n_samples, "decim": decim, "xml": b.xml,
+                             **({"max_chunk_why": backend.WARP_MAX_CHUNK_WHY} if warp else {})},
+                       max_chunk=backend.WARP_MAX_CHUNK if warp else None)
 
 
 MODEL = Tether()

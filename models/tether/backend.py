@@ -59,6 +59,9 @@ def problem(backend: Backend) -> str:
     return ""
 
 
+WARP_MAX_CHUNK = 2048    # configurations per evaluation: MuJoCo Warp 3.17 crashed at 4096 on an H100
+WARP_MAX_CHUNK_WHY = ("backend = 'warp': MuJoCo Warp through MJX 3.17 ran 256-2048 configurations of the paper "
+                      "structure on an H100 and crashed at 4096 (free(): invalid size, then a hang)")
 WARP_DENSE_NV_MAX = 60   # MuJoCo Warp refuses opt.jacobian = dense above this nv (its Newton solver's tiles)
 
 

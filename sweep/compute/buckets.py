@@ -78,13 +78,14 @@ def _plain(v):
 
 
 def choose_chunk_size(n_rows: int, bytes_per_config: int, budget_bytes: int, n_devices: int = 1,
-                      override: int | None = None) -> int:
+                      override: int | None = None, max_chunk: int | None = None) -> int:
     """Override if given; else the largest power of two that fits the memory budget, capped at
-    MAX_CHUNK and at the bucket size rounded up to a power of two. Always a multiple of n_devices."""
+    MAX_CHUNK, at the program's own max_chunk and at the bucket size rounded up to a power of two. Always a
+    multiple of n_devices."""
     if override is not None:
         size = int(override)
     else:
         fit = max(1, budget_bytes * n_devices // max(1, bytes_per_config))
-        size = 1 << int(np.floor(np.log2(min(fit, MAX_CHUNK))))
+        size = 1 << int(np.floor(np.log2(min(fit, MAX_CHUNK, max_chunk or MAX_CHUNK))))
         size = min(size, 1 << int(np.ceil(np.log2(max(1, n_rows)))))
     return max(n_devices, -(-size // n_devices) * n_devices)

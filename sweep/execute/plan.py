@@ -105,8 +105,13 @@ def plan_buckets(model, table, devices, chunk: int | None, carried_ids=frozenset
     programs = [quiet_import(lambda b=b: shared_program(model, b.static, devices=devices)) for b in buckets]
     budget = dev.memory_budget_bytes(devices)
     for b, prog in zip(buckets, programs):
+        limit = getattr(prog.program, "max_chunk", None)
+        if chunk is not None and limit is not None and chunk > limit:
+            raise InputError(f"--chunk {chunk} is above what bucket {b.index + 1} runs at once: at most {limit} "
+                             f"configurations ({prog.program.info.get('max_chunk_why', 'a limit of the model')}); "
+                             f"give --chunk {limit} or less")
         b.chunk_size = (earlier_sizes or {}).get(b.index) or choose_chunk_size(
-            len(b.rows), prog.program.bytes_per_config, budget, len(devices), chunk)
+            len(b.rows), prog.program.bytes_per_config, budget, len(devices), chunk, limit)
     return buckets, programs
 
 
