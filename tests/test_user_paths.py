@@ -73,6 +73,9 @@ SKIPPED = {
                    "gradient tuning at CPU size is tests/test_tune_tether.py",
     "steady_profile": "a [tune] study: it runs through `sweep tune`, not `sweep run` (its compile alone is minutes "
                       "on a 2-core CPU); the design by gradient at CPU size is tests/test_tune_steady.py",
+    "steady_feedback": "a [tune] study: it runs through `sweep tune`, not `sweep run` (the joint design of the "
+                       "profile and the swing feedback: minutes on a 2-core CPU); at CPU size in "
+                       "tests/test_tune_feedback.py",
 }
 
 
