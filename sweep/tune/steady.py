@@ -61,7 +61,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, whole_number
 from ..input.study import Study, check_keys
 
 STEADY_KEYS = {"steady_after_s", "overshoot_weight", "robust", "cvar_fraction", "batch", "baselines", "alone",
@@ -166,11 +166,8 @@ def parse_batch(study: Study, raw, src: str, table: str = "batch", keys=BATCH_KE
     if not isinstance(raw, dict):
         raise InputError(f"{where} must be a table with n, seed and [tune.{table}.ranges]")
     check_keys(raw, keys, where)
-    n, seed = raw.get("n", 16), raw.get("seed", 0)
-    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 4096:
-        raise InputError(f"{where}: n = {n!r} must be an integer in [1, 4096] (conditions per loss)")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise InputError(f"{where}: seed = {seed!r} must be an integer >= 0")
+    n = whole_number(raw.get("n", 16), f"{where}: n", high=4096, meaning="conditions per loss")
+    seed = whole_number(raw.get("seed", 0), f"{where}: seed", low=0)
     ranges_raw = raw.get("ranges")
     if ranges_raw is None and default_ranges is not None:
         return Batch(n, seed, dict(default_ranges))
