@@ -292,7 +292,7 @@ def test_readme_synopsis_commands_work_as_written(fresh_folder, capsys):
                       "results/demo_copy", "--dry-run"],
                 ["run", "studies/demo.toml", "grid.n_steps=200", "grid.zeta=0.0,0.1", "--out", "results/b",
                  "--chunk", "4", "--device", "cpu", "--max-rows", "100", "--no-progress", "--no-figures",
-                 "--no-report", "--backend", "local"]],
+                 "--no-report", "--backend", "local", "--stall-after", "600"]],
         "show": [["show", "results/demo", "--sort", "-energy_final_j_per_kg", "--top", "3", "--columns",
                   "zeta,omega_rad_s,energy_final_j_per_kg"], ["show", "results/demo", "--sort", "x_min_m"]],
         "ls": [["ls"], ["ls", "results"]],
