@@ -48,7 +48,8 @@ def _parser() -> argparse.ArgumentParser:
                    "manifest)")
     r.add_argument("--stall-after", type=float, default=3600.0, metavar="S", help="stop the run (exit 3, the "
                    "finished chunks kept) when a chunk is still running after the larger of S seconds and 20x "
-                   "the slowest chunk of its bucket so far: a device or kernel that hangs (default 3600)")
+                   "the slowest chunk of its bucket so far: a device or kernel that hangs (default 3600; the "
+                   "local backend: Ray retries its own tasks)")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     r.add_argument("--no-figures", action="store_true", help="skip the study's figures")
     r.add_argument("--no-report", action="store_true", help="skip <out>/report.html")
@@ -203,7 +204,7 @@ def _dispatch(args) -> int:
             common = dict(overrides=args.overrides, resume=True if args.resume else None, force=args.force,
                           chunk=args.chunk, max_rows=args.max_rows, progress=not args.no_progress,
                           figures=not args.no_figures, report=not args.no_report,
-                          allow_changed_code=args.allow_changed_code, stall_after_s=args.stall_after)
+                          allow_changed_code=args.allow_changed_code)
             from .execute import runlog
 
             with runlog.capture():  # <out>/run.log: what this command shows, once the run's manifest is written
@@ -214,7 +215,7 @@ def _dispatch(args) -> int:
                 else:
                     from .api import run
 
-                    run(args.study, args.out, device=args.device, **common)
+                    run(args.study, args.out, device=args.device, stall_after_s=args.stall_after, **common)
     elif args.cmd in ("show", "report", "compare") and _tune_outputs(args):
         _dispatch_tune_output(args)
     elif args.cmd == "show":

@@ -6,9 +6,11 @@ for the dtype), so that the comparison is about the code, not about the CPU: flo
 between x86 CPUs by ~1e-6 of a column's scale (other vector widths, other XLA code), and quantities that
 are zero by symmetry (the tether's roll, lateral offsets, the bridle gap) differ there by their whole
 value. In float64 the stored tables (tests/golden/, written by `python tests/test_smoke_tables.py --write`
-on jax 0.7.0, mujoco 3.3.7) are bit-identical on the machine that wrote them; the one stack (jax 0.11.2,
-mujoco 4.0.1, mujoco-mjx 3.17.0) reproduces them to 3.1e-12 (the tether's bridle gap, mm), 1.7e-13 relative
-(lobes), 1.6e-15 relative (chatter) and exactly (oscillator), so they are kept; and
+on jax 0.11.2, mujoco 4.0.1, mujoco-mjx 3.17.0) are bit-identical on the machine that wrote them (the tables
+written before on jax 0.7.0 / mujoco 3.3.7 differed from them by at most 3.1e-12 in the tether's bridle gap
+(mm), 1.7e-13 relative in the lobes, 1.6e-15 relative in the chatter, nothing in the oscillator; rewritten
+for the tether's swing-feedback parameters, new columns at their defaults, the old columns equal within the
+tolerance below, the tether's config_id new with its new parameters), and
 the comparison allows rtol 1e-7 plus 1e-9 x max(1, the column's largest magnitude), in the column's
 unit: far above float64 rounding carried through a 5 s tether run (the GPU's float64 agrees with the CPU's
 to 2e-9 deg after 60 s), far below any change of the code's results. Non-float columns (configuration ids,
