@@ -144,6 +144,7 @@ class BatchedProgram:
     program: Any
     devices: Sequence
     compile_s: float = 0.0
+    trace_s: float = 0.0     # the part of compile_s spent tracing and lowering to StableHLO (the rest is XLA's)
     _compiled: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -185,9 +186,12 @@ class BatchedProgram:
 
     def _compile(self, key, args, shardings):
         if key not in self._compiled:
-            t = time.perf_counter()
-            self._compiled[key] = self._lower(args, shardings).compile()
-            self.compile_s += time.perf_counter() - t
+            t0 = time.perf_counter()
+            lowered = self._lower(args, shardings)
+            t1 = time.perf_counter()
+            self._compiled[key] = lowered.compile()
+            self.trace_s += t1 - t0
+            self.compile_s += time.perf_counter() - t0
         return self._compiled[key]
 
     def _lower(self, args, shardings):
@@ -244,16 +248,10 @@ class BatchedProgram:
     def compile_split(self, traced: Mapping[str, np.ndarray]) -> tuple[float, float]:
         """Compile for a batch like `traced`, as compile() does; returns (seconds tracing and lowering to
         StableHLO, seconds in XLA's compiler): (0, 0) when compiled before."""
-        key, args, shardings = self._arguments(traced)
-        if key in self._compiled:
-            return 0.0, 0.0
-        t0 = time.perf_counter()
-        lowered = self._lower(args, shardings)
-        t1 = time.perf_counter()
-        self._compiled[key] = lowered.compile()
-        t2 = time.perf_counter()
-        self.compile_s += t2 - t0
-        return t1 - t0, t2 - t1
+        t0, c0 = self.trace_s, self.compile_s
+        self._executable(traced)
+        trace = self.trace_s - t0
+        return trace, self.compile_s - c0 - trace
 
     def compile(self, traced: Mapping[str, np.ndarray]) -> float:
         """Compile for a batch like `traced` (its size a multiple of the device count) without running it;
