@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 import warnings
 from pathlib import Path
 
@@ -130,14 +131,28 @@ def main(argv=None) -> int:
     """The command line; Ctrl-C and SIGTERM at any moment end with one line and exit 130 / 143."""
     installed = signals.install()
     try:
-        return _main(argv)
+        rc = _main(argv)
     except KeyboardInterrupt as e:  # before the command's own handling began (imports, parsing)
-        return _stopped(e, argv)
+        rc = _stopped(e, argv)
     finally:
         if installed:
             signals.uninstall()
         if argv is None:  # the program itself: its command is done (the line is printed), and a signal
             signals.ignore_until_exit()  # while Python shuts down would only end it with -2 / -15
+    if argv is None:
+        leave_now_if_computing(rc)
+    return rc
+
+
+def leave_now_if_computing(rc: int) -> None:
+    """End the process at once when a computation's thread is still running (a chunk left behind by a signal
+    or a stall). At the interpreter's exit Python ends such a thread by unwinding it through XLA's C++ frames,
+    which aborts the process (exit -6, "FATAL: exception not rethrown") after the command's line was printed;
+    nothing of the command is left to finish (its files are written and closed)."""
+    if any(t.daemon and t.is_alive() for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
 
 
 def _stopped(e: KeyboardInterrupt, argv) -> int:
@@ -168,12 +183,9 @@ def _main(argv) -> int:
         rc = _dispatch(args)
         signals.check()  # a signal a callback swallowed still ends the command as stopped
         return rc
-    except Stalled as e:
-        # a computation that hangs keeps its device thread: leave without waiting for it at the interpreter's exit
+    except Stalled as e:  # its computation's thread is left running: main() ends the process at once
         print(describe(e), file=sys.stderr)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(e.exit_code)
+        return e.exit_code
     except USER_ERRORS as e:
         print(describe(e), file=sys.stderr)
         return 2

@@ -9,7 +9,8 @@ Fault injection for the tests lives here, not in the product: with DIE_ONCE_ENV 
 first process that traces the model's program creates that file and exits at once (a worker dying while
 compiling); every later trace (Ray's retry) runs normally. With HANG_X0_ENV set to a number, a configuration
 whose x0_m equals it never finishes: a host callback inside the computation sleeps (a device or kernel that
-hangs).
+hangs). With SLOW_X0_ENV set to a number, such a configuration takes 5 s, its callback waking every 10 ms (a
+long chunk still running when the command ends).
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ PACKAGE = "ext_decay_model"
 NAME = "ext_decay"
 DIE_ONCE_ENV = "EXT_DECAY_DIE_ONCE"
 HANG_X0_ENV = "EXT_DECAY_HANG_X0"
+SLOW_X0_ENV = "EXT_DECAY_SLOW_X0"
 
 _SOURCE = f'''
 import os
@@ -47,6 +49,10 @@ def _hang_at(x0):
     hang = os.environ.get({HANG_X0_ENV!r})
     if hang is not None and np.any(np.asarray(x0) == float(hang)):
         time.sleep(3600)
+    slow = os.environ.get({SLOW_X0_ENV!r})
+    if slow is not None and np.any(np.asarray(x0) == float(slow)):
+        for _ in range(500):
+            time.sleep(0.01)
     return np.asarray(x0)
 
 
@@ -92,7 +98,7 @@ class Decay:
             _die_once()  # at trace time: only when the test sets the variable
             t = jnp.linspace(0.0, 1.0, n) * traced["duration_s"]
             x0 = traced["x0_m"]
-            if os.environ.get({HANG_X0_ENV!r}) is not None:
+            if os.environ.get({HANG_X0_ENV!r}) is not None or os.environ.get({SLOW_X0_ENV!r}) is not None:
                 x0 = jax.pure_callback(_hang_at, jax.ShapeDtypeStruct(jnp.shape(x0), x0.dtype), x0,
                                        vmap_method="broadcast_all")
             x = x0 * jnp.exp(-t / traced["tau_s"])

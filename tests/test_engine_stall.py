@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -68,3 +69,35 @@ def test_a_hanging_chunk_stops_the_run_and_the_rerun_resumes(tmp_path):
 def test_stall_bound_outside_its_range_is_refused_naming_it(bad):
     with pytest.raises(InputError, match=r"stall_after_s = .* must be a number of seconds in \(0, 604800\]"):
         check_stall(bad)
+
+
+@pytest.mark.parametrize("sig, code, word", [(signal.SIGINT, 130, "Ctrl-C"), (signal.SIGTERM, 143, "SIGTERM")])
+def test_a_signal_while_a_chunk_still_computes_ends_the_process_cleanly(tmp_path, sig, code, word):
+    """The chunk's thread is still inside the computation when the command has saved its rows and printed its
+    line: the process ends with the signal's code, never with an abort of that thread at the interpreter's exit."""
+    site = ext.install(tmp_path / "site")
+    study = tmp_path / "stall.toml"
+    study.write_text(STUDY)
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), str(ROOT), os.environ.get("PYTHONPATH", "")]),
+           ext.SLOW_X0_ENV: "3.0"}
+    env.pop(ext.HANG_X0_ENV, None)
+    p = subprocess.Popen([sys.executable, "-m", "sweep.cli", "run", str(study), "--out", str(out), "--chunk", "2",
+                          "--no-progress", "--no-report", "--no-figures"], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and not _chunk_done(out, "b000-c00000"):
+        time.sleep(0.05)
+    time.sleep(0.5)    # the second chunk (x0 3.0) is inside its 5 s callback
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    assert f"sweep: stopped by {word}" in err and "2 of 6 rows are saved" in err, err
+    assert "terminate called" not in err and "FATAL" not in err and "Traceback" not in err, err
+
+
+def _chunk_done(out: Path, name: str) -> bool:
+    try:
+        return json.loads((out / "manifest.json").read_text())["chunks"][name]["state"] == "done"
+    except (OSError, ValueError, KeyError):
+        return False
