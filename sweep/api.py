@@ -499,7 +499,8 @@ def column_docs(model) -> dict:
     doc = lambda x: {"name": x.name, "unit": x.unit, "doc": x.doc}  # noqa: E731
     return {"params": [{**doc(p), "static": p.static, "kind": p.kind} for p in model.params],
             "metrics": [{**doc(m), "nan_ok": m.nan_ok, "dtype": getattr(m, "dtype", "float"),
-                         "auxiliary": getattr(m, "auxiliary", False),
+                         "auxiliary": getattr(m, "auxiliary", False), "better": getattr(m, "better", "none"),
+                         "inf_at": getattr(m, "inf_at", ""),
                          "non_finite": {k: v for k, v in (("inf", getattr(m, "inf_means", "")),
                                                           ("-inf", getattr(m, "neg_inf_means", "")),
                                                           ("NaN", getattr(m, "nan_means", ""))) if v}}

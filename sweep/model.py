@@ -191,7 +191,13 @@ class Metric:
 
     For the report: auxiliary metrics (e.g. coordinates of a shape) are listed and drawn on demand, the
     others are the headline; inf_means / neg_inf_means / nan_means say what a non-finite value of this
-    metric means (e.g. inf_means="stable up to the search limit"), shown wherever such values are counted."""
+    metric means (e.g. inf_means="stable up to the search limit"), shown wherever such values are counted;
+    inf_at names the parameter whose value an inf stands for (the search limit, e.g. depth_max_mm): figures
+    draw an inf there, marked.
+
+    better: what a better value is, for the best rows of `sweep show` and the report (BETTER): "smaller",
+    "larger", "zero" (closer to zero: a residual, an offset) or "none" (no better value: a frequency, a
+    coordinate; such a metric has no best rows). The default is "none": a direction is a claim the model makes."""
 
     name: str
     unit: str
@@ -202,6 +208,20 @@ class Metric:
     inf_means: str = ""
     neg_inf_means: str = ""
     nan_means: str = ""
+    inf_at: str = ""
+    better: str = "none"
+
+    def __post_init__(self):
+        if self.better not in BETTER:
+            raise TypeError(f"Metric {self.name}: better = {self.better!r}; allowed: "
+                            + "; ".join(f"{k!r} ({v})" for k, v in BETTER.items()))
+        if self.better != "none" and self.dtype == "bool":
+            raise TypeError(f"Metric {self.name}: a bool metric ranks nothing; its better must be 'none'")
+
+
+# What a better value of a metric is (Metric.better): the order of its best rows.
+BETTER = {"smaller": "smaller is better", "larger": "larger is better", "zero": "closer to zero is better",
+          "none": "no value is better than another"}
 
 
 class Output(NamedTuple):

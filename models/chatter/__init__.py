@@ -134,44 +134,47 @@ def _params():
 
 _F = dict(nan_ok=True)
 METRICS = (
-    Metric("margin_x", "N/m", "Eq. 12 x row, left minus right, worst over the tooth angle", **_F, auxiliary=True),
-    Metric("margin_y", "N/m", "Eq. 12 y row, worst over the tooth angle", **_F, auxiliary=True),
-    Metric("margin_z", "N/m", "Eq. 12 z row, worst over the tooth angle", **_F, auxiliary=True),
-    Metric("margin_x_mean", "N/m", "Eq. 12 x row, mean over the tooth period (exact)", **_F, auxiliary=True),
-    Metric("margin_y_mean", "N/m", "Eq. 12 y row, mean over the tooth period", **_F, auxiliary=True),
-    Metric("margin_z_mean", "N/m", "Eq. 12 z row, mean over the tooth period", **_F, auxiliary=True),
-    Metric("margin_min", "N/m", "smallest worst-case margin over the active rows (decides stable_eq12)", **_F),
+    Metric("margin_x", "N/m", "Eq. 12 x row, left minus right, worst over the tooth angle", **_F, auxiliary=True,
+           better="larger"),
+    Metric("margin_y", "N/m", "Eq. 12 y row, worst over the tooth angle", **_F, auxiliary=True, better="larger"),
+    Metric("margin_z", "N/m", "Eq. 12 z row, worst over the tooth angle", **_F, auxiliary=True, better="larger"),
+    Metric("margin_x_mean", "N/m", "Eq. 12 x row, mean over the tooth period (exact)", **_F, auxiliary=True,
+           better="larger"),
+    Metric("margin_y_mean", "N/m", "Eq. 12 y row, mean over the tooth period", **_F, auxiliary=True, better="larger"),
+    Metric("margin_z_mean", "N/m", "Eq. 12 z row, mean over the tooth period", **_F, auxiliary=True, better="larger"),
+    Metric("margin_min", "N/m", "smallest worst-case margin over the active rows (decides stable_eq12)", **_F,
+           better="larger"),
     Metric("stable_eq12", "-", "worst-case margins of all active rows > 0 (see eq12_min_amplitude)",
-           dtype="bool"),
+           dtype="bool", better="none"),
     Metric("depth_lim_mm", "mm", "critical axial depth by Eq. 12 (inf: never violated by depth)", **_F,
-           inf_means="stable at every depth (Eq. 12 never violated)"),
+           inf_means="stable at every depth (Eq. 12 never violated)", better="larger"),
     Metric("limiting_row", "-", "active Eq. 12 row with the smallest margin: 0 x, 1 y, 2 z (-1: row not ok)",
-           dtype="int", auxiliary=True),
-    Metric("a_x", "-", "deformation ratio A_X (unit vector A)", **_F, auxiliary=True),
-    Metric("a_y", "-", "deformation ratio A_Y", **_F, auxiliary=True),
-    Metric("a_z", "-", "deformation ratio A_Z", **_F, auxiliary=True),
-    Metric("kc_xx", "N/m", "tool-tip stiffness xx, cutting frame", **_F, auxiliary=True),
-    Metric("kc_xy", "N/m", "tool-tip stiffness xy, cutting frame", **_F, auxiliary=True),
-    Metric("kc_xz", "N/m", "tool-tip stiffness xz, cutting frame", **_F, auxiliary=True),
-    Metric("kc_yy", "N/m", "tool-tip stiffness yy, cutting frame", **_F, auxiliary=True),
-    Metric("kc_yz", "N/m", "tool-tip stiffness yz, cutting frame", **_F, auxiliary=True),
-    Metric("kc_zz", "N/m", "tool-tip stiffness zz, cutting frame", **_F, auxiliary=True),
+           dtype="int", auxiliary=True, better="none"),
+    Metric("a_x", "-", "deformation ratio A_X (unit vector A)", **_F, auxiliary=True, better="none"),
+    Metric("a_y", "-", "deformation ratio A_Y", **_F, auxiliary=True, better="none"),
+    Metric("a_z", "-", "deformation ratio A_Z", **_F, auxiliary=True, better="none"),
+    Metric("kc_xx", "N/m", "tool-tip stiffness xx, cutting frame", **_F, auxiliary=True, better="none"),
+    Metric("kc_xy", "N/m", "tool-tip stiffness xy, cutting frame", **_F, auxiliary=True, better="none"),
+    Metric("kc_xz", "N/m", "tool-tip stiffness xz, cutting frame", **_F, auxiliary=True, better="none"),
+    Metric("kc_yy", "N/m", "tool-tip stiffness yy, cutting frame", **_F, auxiliary=True, better="none"),
+    Metric("kc_yz", "N/m", "tool-tip stiffness yz, cutting frame", **_F, auxiliary=True, better="none"),
+    Metric("kc_zz", "N/m", "tool-tip stiffness zz, cutting frame", **_F, auxiliary=True, better="none"),
     Metric("eq12_premise", "-", "a_i > 0 and b_i > 0 in all rows (after the sign convention)", dtype="bool",
-           auxiliary=True),
-    Metric("stable_eig", "-", "Routh-Hurwitz: all 6 eigenvalues in the left half plane", dtype="bool"),
-    Metric("max_real_eig", "1/s", "largest real part of the 6 eigenvalues (spectral abscissa)", **_F),
+           auxiliary=True, better="none"),
+    Metric("stable_eig", "-", "Routh-Hurwitz: all 6 eigenvalues in the left half plane", dtype="bool", better="none"),
+    Metric("max_real_eig", "1/s", "largest real part of the 6 eigenvalues (spectral abscissa)", **_F, better="smaller"),
     Metric("reachable", "-", "the posture exists within the joint limits (status neither unreachable nor "
-           "joint_limit; always true in matrix mode)", dtype="bool", auxiliary=True),
+           "joint_limit; always true in matrix mode)", dtype="bool", auxiliary=True, better="none"),
     Metric("ik_branch", "-", "IK branch the row uses, 0-7 = 4 shoulder + 2 elbow + wrist bits (see README); "
-           "-1: not tcp mode, or no branch ok", dtype="int", auxiliary=True),
+           "-1: not tcp mode, or no branch ok", dtype="int", auxiliary=True, better="none"),
     Metric("ik_branches_ok", "-", "number of IK branches that reach the target within the joint limits and are "
-           "ok (tcp mode; 0 otherwise)", dtype="int", auxiliary=True),
-    Metric("radial_depth_mm", "mm", "immersion x diameter", **_F, auxiliary=True),
+           "ok (tcp mode; 0 otherwise)", dtype="int", auxiliary=True, better="none"),
+    Metric("radial_depth_mm", "mm", "immersion x diameter", **_F, auxiliary=True, better="none"),
 ) + tuple(Metric(f"q{i}_sol_deg", "deg", f"joint {i} of the posture (NaN: matrix mode or unreachable)", **_F,
-                 auxiliary=True)
+                 auxiliary=True, better="none")
           for i in range(1, 7)) + tuple(
     Metric(f"tip_{a}_m", "m", f"tool tip {a}, base frame (NaN: matrix mode or unreachable)", **_F,
-           auxiliary=True)
+           auxiliary=True, better="none")
     for a in "xyz")
 
 BOOL_METRICS = frozenset(m.name for m in METRICS if m.dtype == "bool")

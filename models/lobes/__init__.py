@@ -110,37 +110,43 @@ def _params():
 _F = dict(nan_ok=True)
 METRICS = (
     Metric("rho", "-", "spectral radius of the SD monodromy matrix (NaN for ZOA)", **_F,
-           nan_means="ZOA (no monodromy matrix)"),
-    Metric("rho_upper", "-", "|Phi^m|_F^(1/m), an upper bound of rho (NaN for ZOA)", **_F, auxiliary=True),
-    Metric("stable", "-", "SD: rho < 1; ZOA: depth below the critical depth", dtype="bool"),
+           nan_means="ZOA (no monodromy matrix)", better="smaller"),
+    Metric("rho_upper", "-", "|Phi^m|_F^(1/m), an upper bound of rho (NaN for ZOA)", **_F, auxiliary=True,
+           better="smaller"),
+    Metric("stable", "-", "SD: rho < 1; ZOA: depth below the critical depth", dtype="bool", better="none"),
     Metric("floquet_exponent_1_per_s", "1/s", "ln(rho) / T: growth rate of the dominant Floquet mode", **_F,
-           auxiliary=True),
+           auxiliary=True, better="smaller"),
     Metric("multiplier_angle_deg", "deg", "angle of the dominant multiplier in [0, 180] (180: flip)", **_F,
-           auxiliary=True),
-    Metric("flip", "-", "dominant multiplier real negative (period doubling)", dtype="bool"),
+           auxiliary=True, better="none"),
+    Metric("flip", "-", "dominant multiplier real negative (period doubling)", dtype="bool", better="none"),
     Metric("rho_converged", "-", "the Ritz step found the dominant multiplier (else rho = rho_upper)",
-           dtype="bool", auxiliary=True),
+           dtype="bool", auxiliary=True, better="none"),
     Metric("chatter_freq_hz", "Hz", "SD: alias of the dominant multiplier nearest ref_freq_hz; ZOA: at the "
-           "critical root", **_F),
+           "critical root", **_F, better="none"),
     Metric("critical_depth_mm", "mm", "smallest unstable depth at this speed (inf: none up to depth_max_mm)", **_F,
-           inf_means="stable up to the search limit depth_max_mm"),
-    Metric("critical_freq_hz", "Hz", "chatter frequency at the critical depth", **_F, auxiliary=True),
-    Metric("depth_ratio", "-", "depth / critical depth", **_F),
-    Metric("tooth_freq_hz", "Hz", "tooth passing frequency N rpm / 60", **_F, auxiliary=True),
-    Metric("ref_freq_hz", "Hz", "natural frequency of the most flexible in-plane mode", **_F, auxiliary=True),
-    Metric("f1_hz", "Hz", "lowest natural frequency of the structure", **_F, auxiliary=True),
+           inf_means="stable up to the search limit depth_max_mm", inf_at="depth_max_mm", better="larger"),
+    Metric("critical_freq_hz", "Hz", "chatter frequency at the critical depth", **_F, auxiliary=True, better="none"),
+    Metric("depth_ratio", "-", "depth / critical depth", **_F, better="smaller"),
+    Metric("tooth_freq_hz", "Hz", "tooth passing frequency N rpm / 60", **_F, auxiliary=True, better="none"),
+    Metric("ref_freq_hz", "Hz", "natural frequency of the most flexible in-plane mode", **_F, auxiliary=True,
+           better="none"),
+    Metric("f1_hz", "Hz", "lowest natural frequency of the structure", **_F, auxiliary=True, better="none"),
     Metric("reachable", "-", "the posture exists within the joint limits (always true for modes / matrix)",
-           dtype="bool", auxiliary=True),
-) + tuple(Metric(f"tip_{a}_m", "m", f"tool tip {a}, robot base frame (NaN unless robot)", **_F, auxiliary=True)
+           dtype="bool", auxiliary=True, better="none"),
+) + tuple(Metric(f"tip_{a}_m", "m", f"tool tip {a}, robot base frame (NaN unless robot)", **_F, auxiliary=True,
+                 better="none")
           for a in "xyz") \
-  + tuple(Metric(f"q{i}_sol_deg", "deg", f"joint {i} of the posture (NaN unless robot)", **_F, auxiliary=True)
+  + tuple(Metric(f"q{i}_sol_deg", "deg", f"joint {i} of the posture (NaN unless robot)", **_F, auxiliary=True,
+                 better="none")
           for i in range(1, 7))
 EQ12_METRICS = (
-    Metric("stable_eq12", "-", "chatter model: Eq. 12 verdict at this posture, cut and depth", dtype="bool"),
+    Metric("stable_eq12", "-", "chatter model: Eq. 12 verdict at this posture, cut and depth", dtype="bool",
+           better="none"),
     Metric("depth_lim_eq12_mm", "mm", "chatter model: Eq. 12 critical depth", **_F,
-           inf_means="stable at every depth (Eq. 12 never violated)"),
-    Metric("stable_eig_mean", "-", "chatter model: averaged-force 6x6 eigenvalue check", dtype="bool", auxiliary=True),
-    Metric("max_real_eig_mean", "1/s", "chatter model: its largest real part", **_F, auxiliary=True),
+           inf_means="stable at every depth (Eq. 12 never violated)", better="larger"),
+    Metric("stable_eig_mean", "-", "chatter model: averaged-force 6x6 eigenvalue check", dtype="bool", auxiliary=True,
+           better="none"),
+    Metric("max_real_eig_mean", "1/s", "chatter model: its largest real part", **_F, auxiliary=True, better="smaller"),
 )
 ALL_METRICS = METRICS + EQ12_METRICS
 EQ12_MIN_AMPLITUDE = CHATTER.param("eq12_min_amplitude").default   # the chatter model's default

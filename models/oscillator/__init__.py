@@ -60,11 +60,11 @@ class Oscillator(ModelBase):
         Param("tag", "-", "a", "free label, static (used to test bucketing)", kind="str"),
     )
     metrics = (
-        Metric("x_final_m", "m", "x(duration) by RK4"),
-        Metric("x_exact_m", "m", "x(duration) in closed form"),
-        Metric("v_final_m_s", "m/s", "x'(duration) by RK4"),
-        Metric("energy_final_j_per_kg", "J/kg", "0.5·v^2 + 0.5·omega^2·x^2 at the end"),
-        Metric("x_min_m", "m", "smallest x over the run"),
+        Metric("x_final_m", "m", "x(duration) by RK4", better="none"),
+        Metric("x_exact_m", "m", "x(duration) in closed form", better="none"),
+        Metric("v_final_m_s", "m/s", "x'(duration) by RK4", better="none"),
+        Metric("energy_final_j_per_kg", "J/kg", "0.5·v^2 + 0.5·omega^2·x^2 at the end", better="none"),
+        Metric("x_min_m", "m", "smallest x over the run", better="none"),
     )
     traces = (
         Metric("t_s", "s", "time"),

@@ -36,27 +36,32 @@ TRACES = (
 )
 
 METRICS = (
-    Metric("pitch_final_deg", "deg", "mean pitch over the final window (last 5 s)"),
-    Metric("roll_final_deg", "deg", "mean roll over the final window"),
-    Metric("yaw_final_deg", "deg", "mean yaw over the final window"),
+    Metric("pitch_final_deg", "deg", "mean pitch over the final window (the last final_window_s of the run)", better="zero"),
+    Metric("roll_final_deg", "deg", "mean roll over the final window", better="zero"),
+    Metric("yaw_final_deg", "deg", "mean yaw over the final window", better="zero"),
     Metric("pitch_overshoot_deg", "deg", "largest excursion of pitch past its final value, in the direction of "
-           "travel from the initial pitch"),
+           "travel from the initial pitch", better="smaller"),
     Metric("settling_time_s", "s", "time after which pitch stays within 0.5 deg of its final value; NaN if never",
-           nan_ok=True, nan_means="never settles"),
+           nan_ok=True, nan_means="never settles", better="smaller"),
     Metric("trail_offset_m", "m", "attachment x minus antenna x over the final window (> 0: antenna behind a "
-           "drone flying along +x)"),
-    Metric("lateral_offset_m", "m", "antenna y minus attachment y over the final window"),
-    Metric("tension_top_n", "N", "tension at the attachment point, mean over the final window"),
-    Metric("top_angle_deg", "deg", "top-link angle from vertical (x-z plane), mean over the final window"),
-    Metric("pitch_std_final_deg", "deg", "standard deviation of pitch over the final window"),
-    Metric("bridle_gap_max_mm", "mm", "largest bridle closure error over the run", auxiliary=True),
+           "drone flying along +x)", better="none"),
+    Metric("lateral_offset_m", "m", "antenna y minus attachment y over the final window", better="zero"),
+    Metric("tension_top_n", "N", "tension at the attachment point, mean over the final window", better="none"),
+    Metric("top_angle_deg", "deg", "top-link angle from vertical (x-z plane), mean over the final window",
+           better="none"),
+    Metric("pitch_std_final_deg", "deg", "standard deviation of pitch over the final window", better="smaller"),
+    Metric("bridle_gap_max_mm", "mm", "largest bridle closure error over the run", auxiliary=True, better="smaller"),
     Metric("diverged_at_s", "s", "time of the recorded sample at which a divergence test first tripped (the "
-           "status names the test); NaN for a configuration that did not diverge", nan_ok=True, auxiliary=True),
-    Metric("antenna_x_m", "m", "final antenna centre relative to the attachment point, x", auxiliary=True),
-    Metric("antenna_y_m", "m", "final antenna centre relative to the attachment point, y", auxiliary=True),
-    Metric("antenna_z_m", "m", "final antenna centre relative to the attachment point, z", auxiliary=True),
+           "status names the test); NaN for a configuration that did not diverge", nan_ok=True, auxiliary=True,
+           better="none"),
+    Metric("antenna_x_m", "m", "final antenna centre relative to the attachment point, x", auxiliary=True,
+           better="none"),
+    Metric("antenna_y_m", "m", "final antenna centre relative to the attachment point, y", auxiliary=True,
+           better="none"),
+    Metric("antenna_z_m", "m", "final antenna centre relative to the attachment point, z", auxiliary=True,
+           better="none"),
 ) + tuple(Metric(f"shape_{c}{i:02d}_m", "m", f"final main-tether point {i}/10 of its length, {c}, relative to "
-                 "the attachment point", auxiliary=True) for i in range(11) for c in "xyz")
+                 "the attachment point", auxiliary=True, better="none") for i in range(11) for c in "xyz")
 
 P = Param
 PARAMS = (

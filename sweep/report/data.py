@@ -4,7 +4,11 @@ the headline metrics with their non-finite values counted and explained, the bes
 
 Non-finite values are data: they travel unchanged in the typed arrays (IEEE inf and NaN, no JSON number),
 are counted per metric with what the model says they mean (Metric.inf_means, ...), and are left out of
-every scale, mean and rank.
+every scale and mean; a rank orders an inf where it belongs (beyond every finite value: a critical depth
+that is inf is stable up to the search limit, the best), NaN is not ranked.
+
+Rows whose status is not ok (diverged, joint_limit, ...) are no results: their values enter no summary, no
+rank and no colour scale; the summaries say how many rows were left out and why (`not_ok_text`).
 """
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..figstyle import axis_label, distinct_labels, fmt_sig
+from ..model import BETTER
 
 NON_FINITE = ("inf", "-inf", "NaN")
 MAX_CATEGORIES = 24  # a text metric with more distinct values is listed, not drawn
@@ -29,6 +34,8 @@ class Column:
     auxiliary: bool = False
     doc: str = ""
     non_finite: dict = field(default_factory=dict)   # {"inf": "what it means", ...} as the model declares
+    better: str = "none"   # Metric.better: "smaller" | "larger" | "zero" | "none"
+    inf_at: str = ""       # Metric.inf_at: the parameter whose value an inf stands for
 
     def label(self) -> str:
         return axis_label(self.name, {self.name: self.unit})
@@ -94,7 +101,8 @@ def columns_of(df: pd.DataFrame, manifest: dict, swept: list[str]) -> list[Colum
         if n not in df or n in swept:
             continue
         out.append(Column(n, c.get("unit", ""), "metric", is_categorical(df[n]), bool(c.get("auxiliary")),
-                          c.get("doc", ""), dict(c.get("non_finite") or {})))
+                          c.get("doc", ""), dict(c.get("non_finite") or {}), better_of(c),
+                          str(c.get("inf_at") or "") if c.get("inf_at") in df else ""))
     if "status" in df:
         out.append(Column("status", "", "status", True, doc="the row's status (ok, or why not)"))
     return out
@@ -105,7 +113,7 @@ def encode(df: pd.DataFrame, col: Column) -> dict | None:
     missing) with their labels; None for a text metric with too many distinct values to draw."""
     s = df[col.name]
     rec = {"name": col.name, "unit": col.unit, "label": col.label(), "role": col.role, "aux": col.auxiliary,
-           "doc": col.doc, "means": col.non_finite}
+           "doc": col.doc, "means": col.non_finite, "better": col.better}
     if col.categorical:
         cats = categories(s, col.role)
         if len(cats) > MAX_CATEGORIES and col.role != "param":
@@ -116,6 +124,8 @@ def encode(df: pd.DataFrame, col: Column) -> dict | None:
         return rec
     v = s.to_numpy(float)
     rec.update(kind="num", data=typed(v), non_finite=non_finite_counts(v))
+    if col.inf_at and np.isposinf(v).any():  # where an inf is drawn: the row's search limit
+        rec.update(inf_at=col.inf_at, inf_at_data=typed(df[col.inf_at].to_numpy(float)))
     if col.role == "param":
         vals = np.unique(v[np.isfinite(v)])
         rec.update(values=vals.tolist(), ticktext=distinct_labels(vals))
@@ -128,14 +138,38 @@ def dataset(df: pd.DataFrame, manifest: dict, swept: list[str], default: dict) -
     return {"n": len(df), "columns": cols, "swept": swept, "view": default}
 
 
+def better_of(meta: dict) -> str:
+    """A metric's declared direction from its manifest entry ("none" where a manifest records none)."""
+    b = meta.get("better")
+    return b if b in BETTER else "none"
+
+
+def ok_rows(df: pd.DataFrame) -> pd.DataFrame:
+    """The rows whose status is ok: the results (every row where the table has no status)."""
+    return df[df["status"].astype(str) == "ok"] if "status" in df else df
+
+
+def not_ok_text(df: pd.DataFrame) -> str:
+    """'3 rows not ok left out (diverged 2, joint_limit 1)'; '' where every row is ok."""
+    if "status" not in df:
+        return ""
+    counts = df["status"].astype(str).value_counts()
+    bad = [(k, int(n)) for k, n in counts.items() if k != "ok"]
+    if not bad:
+        return ""
+    n = sum(x for _, x in bad)
+    return f"{n:,} row{'s' if n != 1 else ''} not ok left out (" + ", ".join(f"{k} {x:,}" for k, x in bad) + ")"
+
+
 def headline(df: pd.DataFrame, cols: list[Column]) -> pd.DataFrame:
-    """Per headline (non-auxiliary) metric: min, median and max of the finite values, rows ok, and the
+    """Per headline (non-auxiliary) metric over the ok rows: min, median and max of the finite values and the
     non-finite values counted with their meaning; categorical metrics as counts per category."""
+    ok = ok_rows(df)
     rows = []
     for c in cols:
         if c.role != "metric" or c.auxiliary:
             continue
-        rows.append(metric_facts(df[c.name], c))
+        rows.append(metric_facts(ok[c.name], c))
     return pd.DataFrame(rows)
 
 
@@ -164,11 +198,23 @@ def status_lines(df: pd.DataFrame, manifest: dict) -> tuple[int, list[tuple[str,
     return int(counts.get("ok", 0)), [(k, int(n), doc.get(k, "")) for k, n in counts.items() if k != "ok"]
 
 
-def best_rows(df: pd.DataFrame, metric: str, largest: bool, k: int, columns: list[str]) -> pd.DataFrame:
-    """The k ok rows with the smallest (largest) finite value of the metric; a non-finite value is not a
-    best one (it is counted where the metric is summarised)."""
-    ok = df[df["status"] == "ok"] if "status" in df else df
+def rank(df: pd.DataFrame, metric: str, order: str) -> pd.DataFrame:
+    """The ok rows ordered by the metric: "smaller" / "larger" first, or "zero" (closest to zero first);
+    inf and -inf rank beyond every finite value where they belong, NaN is not ranked; ties keep table order."""
+    ok = ok_rows(df)
     v = ok[metric]
-    if v.dtype.kind in "iuf":
-        ok = ok[np.isfinite(v.to_numpy(float))]
-    return ok.sort_values(metric, ascending=not largest, kind="stable").head(k)[columns]
+    if v.dtype.kind not in "iuf":
+        return ok.sort_values(metric, ascending=order != "larger", kind="stable")
+    x = v.to_numpy(float)
+    ok = ok[~np.isnan(x)]
+    key = np.abs(x[~np.isnan(x)]) if order == "zero" else x[~np.isnan(x)]
+    idx = np.argsort(-key if order == "larger" else key, kind="stable")
+    return ok.iloc[idx]
+
+
+def best_rows(df: pd.DataFrame, metric: str, order: str, k: int, columns: list[str]) -> pd.DataFrame:
+    """The first k ok rows of `rank` (order "smaller", "larger" or "zero")."""
+    return rank(df, metric, order).head(k)[columns]
+
+
+ORDER_WORDS = {"smaller": "smallest", "larger": "largest", "zero": "closest to zero"}

@@ -23,7 +23,9 @@ import numpy as np
 import pandas as pd
 
 from ..figstyle import axis_label, distinct_labels, fmt_sig, fmt_value
-from .data import Column, best_rows, columns_of, dataset, headline, metric_facts, status_lines
+from ..model import BETTER
+from .data import (ORDER_WORDS, Column, best_rows, columns_of, dataset, headline, metric_facts, not_ok_text, ok_rows,
+                   status_lines)
 from .opening_view import Swept, default_view
 from ..store.files import REPORT, atomic_write_bytes
 from ..store.folder import Store
@@ -200,25 +202,34 @@ def swept_html(swept: list[Swept]) -> str:
            f"<th class='l'>values</th></tr>{rows}</table>"
 
 
-def sort_metric(df: pd.DataFrame, cols: list[Column], sort: str | None) -> tuple[str | None, bool]:
+def sort_metric(df: pd.DataFrame, cols: list[Column], sort: str | None) -> tuple[str | None, str]:
+    """(metric, order) of the best-rows table: `--sort [-]METRIC` as given (largest first with '-'),
+    else the first headline metric (then auxiliary) that declares what better is and has a ranked value
+    among the ok rows, in its declared order; (None, "") where no metric says what better is."""
     if sort:
-        return sort.lstrip("-"), sort.startswith("-")
+        return sort.lstrip("-"), "larger" if sort.startswith("-") else "smaller"
+    ok = ok_rows(df)
     for aux in (False, True):
         for c in cols:
-            if c.role == "metric" and c.auxiliary == aux and not c.categorical and np.isfinite(
-                    df[c.name].to_numpy(float)).any():
-                return c.name, False
-    return None, False
+            if c.role == "metric" and c.auxiliary == aux and not c.categorical and c.better != "none" and \
+                    (~np.isnan(ok[c.name].to_numpy(float))).any():
+                return c.name, c.better
+    return None, ""
 
 
 def best_html(df, swept, cols, sort, top, table_id) -> str:
-    key, largest = sort_metric(df, cols, sort)
+    key, order = sort_metric(df, cols, sort)
     if key is None:
-        return ""
+        return ("<p class='muted' id='no-best'>No best rows: no metric of this model declares what a better value "
+                "is (`sweep report --sort [-]METRIC` ranks the rows by one).</p>" if table_id == "best" else "")
     columns = list(dict.fromkeys([key] + [s.name for s in swept] + [c for c in ("status",) if c in df]))
-    best = best_rows(df, key, largest, top, columns)
-    word = "largest" if largest else "smallest"
-    return f"<h3>Best rows: {word} {_e(key)} (status ok, finite)</h3>" + table_html(best, table_id, ("status",))
+    best = best_rows(df, key, order, top, columns)
+    col = next((c for c in cols if c.name == key), None)
+    better = col.better if col is not None else "none"
+    declared = BETTER[better] if better != "none" else "the model declares no better value"
+    what = "Best rows" if better == order else "Rows ranked"
+    return (f"<h3>{what}: {ORDER_WORDS[order]} {_e(key)} first ({_e(declared)}; status ok, NaN not ranked)</h3>"
+            + table_html(best, table_id, ("status",)))
 
 
 def view_html(view_id: str, data: dict) -> tuple[str, str]:
@@ -252,19 +263,26 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
                f"<p class='muted'>{len(df):,} of {m.get('n_rows', 0):,} rows; finished "
                f"{_e(m.get('finished_at') or '(not finished)')}</p>",
                "<h3>What was swept</h3>", swept_html(swept), "<h3>Rows</h3>", status_html(df, m)]
+    left_out = not_ok_text(df)
     if len(heads):
         shown = heads.drop(columns=[c for c in ("other values",) if not (heads[c] != "").any()])
-        summary += ["<h3>Headline metrics</h3>", table_html(shown, "headline", ("metric", "unit", "other values"))]
+        summary += ["<h3>Headline metrics</h3>",
+                    f"<p class='muted' id='headline-rows'>Over the {len(ok_rows(df)):,} ok rows"
+                    + (f"; {_e(left_out)}" if left_out else "") + ".</p>",
+                    table_html(shown, "headline", ("metric", "unit", "other values"))]
     if aux_cols:
         summary.append(f"<p class='muted'>{len(aux_cols)} auxiliary metrics (listed below, in the figure's "
                        f"metric selector).</p>")
     summary.append(best_html(df, swept, cols, sort, min(top, TOP_FIRST_SCREEN), "best"))
     body = [f"<div class='top'><section id='summary'>{''.join(summary)}</section>{el}</div>" if el else
             f"<section id='summary'>{''.join(summary)}</section>"]
-    body.append("<h2>Every metric</h2>" + table_html(
-        pd.DataFrame([{**metric_facts(df[c.name], c), "role": "auxiliary" if c.auxiliary else "headline",
-                       "meaning": c.doc} for c in cols if c.role == "metric"]),
-        "metrics", ("metric", "unit", "other values", "role", "meaning")))
+    ok = ok_rows(df)
+    body.append("<h2>Every metric</h2>" + (f"<p class='muted'>Over the {len(ok):,} ok rows; {_e(left_out)}.</p>"
+                                            if left_out else "") + table_html(
+        pd.DataFrame([{**metric_facts(ok[c.name], c), "role": "auxiliary" if c.auxiliary else "headline",
+                       "better": c.better if c.better != "none" else "", "meaning": c.doc}
+                      for c in cols if c.role == "metric"]),
+        "metrics", ("metric", "unit", "other values", "role", "better", "meaning")))
     times = bucket_times(m)
     if len(times):
         body.append("<h2>Compile and run time per bucket</h2><p class='muted'>One bucket per combination of "

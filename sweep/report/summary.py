@@ -13,7 +13,8 @@ from ..store.manifest import read_manifest
 from ..store.reading import open_run
 from ..tune.output import is_tune_output
 from ..tune.summary import ls_row as tune_ls_row
-from .data import best_rows, column_meta, non_finite_counts, non_finite_text
+from ..model import BETTER
+from .data import best_rows, better_of, column_meta, non_finite_counts, non_finite_text, not_ok_text, ok_rows
 from .page import metric_names, swept_params, units, values_text
 from .table_text import columns_option, table_text, when
 
@@ -50,22 +51,35 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
     lines.append("status    " + ", ".join(f"{k} {v:,}" for k, v in df["status"].value_counts().items()))
     metrics = metric_names(df, m)
     meta = column_meta(m)
-    nf = {n: non_finite_text(non_finite_counts(df[n].to_numpy(float)), meaning(meta, n)) for n in metrics
+    ok = ok_rows(df)
+    left_out = not_ok_text(df)
+    nf = {n: non_finite_text(non_finite_counts(ok[n].to_numpy(float)), meaning(meta, n)) for n in metrics
           if df[n].dtype.kind == "f"}
     nf = {k: v for k, v in nf.items() if v}
-    lines.append("non-finite " + (non_finite_line(nf) if nf else "none"))
+    lines.append("non-finite " + (non_finite_line(nf) if nf else "none") + (" (in the ok rows)" if left_out else ""))
     u = units(m)
     if sort is not None:
         key = sort.lstrip("-")
         if key not in df:
             raise InputError(f"--sort {sort!r}: not a column of the table; metrics are {metrics}")
         cols = columns_option(columns, df) or [s.name for s in swept] + [key, "status"]
-        best = best_rows(df, key, sort.startswith("-"), top, list(dict.fromkeys(cols)))
-        ok = df[df["status"] == "ok"] if "status" in df else df
-        skipped = non_finite_text(non_finite_counts(ok[key].to_numpy(float)), meaning(meta, key)) \
-            if df[key].dtype.kind == "f" else ""
+        largest = sort.startswith("-")
+        best = best_rows(df, key, "larger" if largest else "smaller", top, list(dict.fromkeys(cols)))
+        nan = int(np.isnan(ok[key].to_numpy(float)).sum()) if df[key].dtype.kind == "f" else 0
+        skipped = non_finite_text({"NaN": nan} if nan else {}, meaning(meta, key))
+        better = better_of(meta.get(key, {}))
+        if key in meta and key in metrics:
+            lines.append(f"ranking   {key}: " + (BETTER[better] if better != "none" else
+                                                 "the model declares no better value (a ranking, not the best)"
+                                                 if "better" in meta[key] else
+                                                 "no direction recorded (a manifest of an earlier engine)")
+                         + ("; this list puts the worst first" if better in ("smaller", "larger") and
+                            (better == "larger") != largest else "") +
+                         ("; inf ranks beyond every finite value" if df[key].dtype.kind == "f" and
+                          np.isinf(ok[key].to_numpy(float)).any() else "")
+                         + (f"; {left_out}" if left_out else ""))
         lines.append(f"top {len(best)} by {key}" + (f" [{u[key]}]" if u.get(key) else "") +
-                     (" (largest first)" if sort.startswith("-") else " (smallest first)") + ", status ok" +
+                     (" (largest first)" if largest else " (smallest first)") + ", status ok" +
                      (f"; not ranked: {skipped}" if skipped else "") + ":")
         lines.append(table_text(best))
     else:
@@ -76,17 +90,20 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
             with np.errstate(all="ignore"):
                 rows = []
                 for name in metrics:
-                    col = df[name]
+                    col = ok[name]
                     if col.dtype.kind != "f":
                         continue
                     fin = col[np.isfinite(col)]
+                    better = better_of(meta.get(name, {}))
                     rows.append({"metric": name, "unit": u.get(name, ""), "min": fin.min() if len(fin) else np.nan,
                                  "median": fin.median() if len(fin) else np.nan,
                                  "max": fin.max() if len(fin) else np.nan,
+                                 "better": better if better != "none" else "-",
                                  "non-finite": non_finite_text(non_finite_counts(col.to_numpy(float)),
                                                                meaning(meta, name)) or "0"})
             if rows:
-                lines.append("metrics (finite values; `--sort METRIC` lists the best rows):")
+                lines.append(f"metrics (finite values of the {len(ok):,} ok rows" + (f"; {left_out}" if left_out else "")
+                             + "; better: what the model says a better value is; `--sort [-]METRIC` ranks the rows):")
                 lines.append(table_text(pd.DataFrame(rows)))
     return "\n".join(lines)
 
