@@ -115,7 +115,12 @@ def test_the_first_screen_states_what_happened(tmp_path):
     assert "450 rows: 437 ok, 13 not ok: unreachable 13." in summary
     head = re.search(r"<table id='headline'>(.*?)</table>", summary, re.S).group(1)
     assert "critical_depth_mm" in head and "stable" in head and "shape_x" not in head, "auxiliary: not headline"
-    assert "180 inf (stable up to the search limit)" in head and "false 137, true 313" in head
+    # over the ok rows only: the 13 unreachable rows are no results (counted where the rows are)
+    ok = df[df.status == "ok"]
+    n_inf, n_false = int(np.isinf(ok.critical_depth_mm).sum()), int((~ok.stable).sum())
+    assert f"{n_inf} inf (stable up to the search limit)" in head and f"false {n_false}, true {len(ok) - n_false}" \
+        in head, head
+    assert "Over the 437 ok rows; 13 rows not ok left out (unreachable 13)." in summary
     assert "3 auxiliary metrics" in summary
     every = re.search(r"<table id='metrics'>(.*?)</table>", page, re.S).group(1)
     assert all(f"shape_x{i:02d}_m" in every for i in range(3)), "auxiliary metrics are listed"

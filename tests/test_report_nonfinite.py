@@ -18,7 +18,7 @@ from sweep.store.folder import Store
 MEANS = {"inf": "stable up to the search limit"}
 MANIFEST = {"study": {"name": "nonfinite"}, "model": "synthetic", "n_rows": 0,
             "columns": {"params": [{"name": n, "unit": u} for n, u in (("a_m", "m"), ("b_s", "s"), ("c", "-"))],
-                        "metrics": [{"name": "depth_mm", "unit": "mm", "non_finite": MEANS},
+                        "metrics": [{"name": "depth_mm", "unit": "mm", "non_finite": MEANS, "better": "larger"},
                                     {"name": "other_mm", "unit": "mm"},
                                     {"name": "stable", "unit": "-", "dtype": "bool"}],
                         "status": {"0": "ok", "1": "unreachable"}}}
@@ -60,8 +60,10 @@ def test_the_page_carries_non_finite_values_inside_typed_arrays_not_json(tmp_pat
     assert col["non_finite"] == {"inf": 3, "-inf": 2, "NaN": 1} and col["means"] == MEANS
     # the first screen counts them, with their meaning, and ranks only finite values
     assert "3 inf (stable up to the search limit), 2 -inf, 1 NaN" in page
+    # an inf (stable up to the search limit) is the best of a larger-is-better metric; NaN is not ranked
     best = re.search(r"<table id='best'>(.*?)</table>", page, re.S).group(1)
-    assert "inf" not in best and "NaN" not in best
+    assert [r.split("</td>")[0].rsplit(">", 1)[1] for r in best.split("<tr>")[2:]][:3] == ["inf"] * 3, best
+    assert "NaN" not in best and "-inf" not in best.split("</tr>")[3]
 
 
 FRAGMENTS = {  # (kind, the trace types drawn, colour)
@@ -111,14 +113,15 @@ def test_every_figure_kind_draws_the_finite_points_and_counts_the_rest(tmp_path)
         if metric == "depth_mm" and kind != "pareto":
             assert view["data-non-finite"] == {"inf": 3, "-inf": 2, "NaN": 1}, fragment
             assert "3 inf (stable up to the search limit)" in note, (fragment, note)
-        if kind in ("heatmap", "lines") and metric == "depth_mm":
-            assert view["data-drawn"] == len(df) - 6, fragment
-        if kind == "heatmap" and metric == "depth_mm":  # the colour range: finite cell means only
-            y = df["depth_mm"].where(np.isfinite(df["depth_mm"]))
+        if kind in ("heatmap", "lines") and metric == "depth_mm":  # and row 5 (unreachable): no result
+            assert view["data-drawn"] == len(df) - 6 - 1 and view["data-not-ok"] == 1, fragment
+        if kind == "heatmap" and metric == "depth_mm":  # the colour range: finite cell means of ok rows only
+            y = df["depth_mm"].where(np.isfinite(df["depth_mm"]) & (df["status"] == "ok"))
             means = y.groupby([df["a_m"], df["b_s"], df["c"]]).mean().dropna()
             np.testing.assert_allclose(view["data-zrange"], [means.min(), means.max()], rtol=1e-5)
         if kind == "pareto":  # rows with a non-finite coordinate are counted, not drawn
-            assert view["data-drawn"] == len(df) - 6 and "Not drawn (no finite position): 6 rows" in note
+            assert view["data-drawn"] == len(df) - 6 - 1 and "Not drawn (no finite position): 6 rows" in note
+            assert "Left out (status not ok, no result): 1 row (unreachable 1)" in note, note
     assert "inf: stable up to the search limit (no finite value in the cell)" in dom  # the all-inf cell marked
 
 
@@ -154,8 +157,9 @@ def test_show_and_compare_count_and_explain_non_finite_values(monkeypatch):
     text = show("a")
     assert "depth_mm: 3 inf (stable up to the search limit), 2 -inf, 1 NaN" in text
     top = show("a", sort="-depth_mm", top=3)
-    assert "not ranked: 3 inf (stable up to the search limit), 2 -inf, 1 NaN" in top and " inf " not in \
-        top.split("not ranked")[1].split("\n", 1)[1]
+    # inf is the largest value (stable up to the search limit): ranked first; NaN alone is not ranked
+    assert "not ranked: 1 NaN" in top, top
+    assert [line.split()[3] for line in top.split("not ranked: 1 NaN:\n")[1].splitlines()[1:]] == ["inf"] * 3, top
     cmp = compare("a", "b")
     row = next(line for line in cmp.splitlines() if line.strip().startswith("depth_mm"))
     # the same inf, -inf or NaN in both runs is no difference: 2 rows differ, one of them non-finite

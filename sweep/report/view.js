@@ -9,7 +9,11 @@
    at real values, coloured by any column).
 
    Non-finite values are drawn nowhere and counted under the figure, with what the model says they mean;
-   every colour scale and axis range is computed from the finite values. A positive colour field over more
+   every colour scale and axis range is computed from the finite values. An inf of a metric that names its
+   search limit (Metric.inf_at) is drawn in the lines view at that limit, marked. Rows whose status is not ok
+   (diverged, joint_limit, ...) are no results: a metric's means, colours and scales leave them out (counted
+   under the figure, by status); a categorical metric shows them as categories of their own ("not ok:
+   joint_limit"), never as one of its values. Each status has its own colour (ok green, diverged red, ...). A positive colour field over more
    than two decades is coloured by its log10 (ticks at powers of ten). Axes never use SI prefixes.
    The view records on its element what it drew (data-kind, data-traces, data-colour, data-drawn,
    data-non-finite) and the boxes of its title, toolbar and axis titles (data-boxes), for the page's tests.
@@ -18,7 +22,10 @@
 'use strict';
 var PAL=['#1f77b4','#d62728','#2ca02c','#ff7f0e','#9467bd','#8c564b','#e377c2','#7f7f7f','#bcbd22','#17becf',
 '#aec7e8','#ff9896','#98df8a','#ffbb78','#c5b0d5','#c49c94','#f7b6d2','#c7c7c7','#dbdb8d','#9edae5'];
-var BOOL={'false':'#d62728','true':'#1f77b4'}, OK='#2ca02c', GREY='rgb(170,170,170)';
+var BOOL={'false':'#d62728','true':'#1f77b4'}, GREY='rgb(170,170,170)';
+var STATUS={ok:'#2ca02c',diverged:'#d62728',joint_limit:'#ff7f0e',unreachable:'#9467bd'};
+var STATUS_MORE=['#8c564b','#e377c2','#17becf','#bcbd22','#1f77b4','#7f7f7f','#aec7e8','#c49c94'];
+var NOTOK=['rgb(120,120,120)','rgb(175,175,175)','rgb(95,95,95)','rgb(200,200,200)','rgb(145,145,145)'];
 var SCALE='Viridis', MAXPTS=5000, MAXLINES=1000, MAXFACETS=8, MAXGROUPS=12, LOGDEC=2, BIGCELLS=20000, MAXGRID=1024;
 var KINDS={heatmap:'heat map',lines:'lines',scatter:'parameters scatter',pareto:'metric vs metric',
 parallel:'parallel coordinates'};
@@ -31,7 +38,12 @@ if(x===0)return '0';var a=Math.abs(x);
 if(a>=1e-4&&a<1e6){return String(parseFloat(x.toPrecision(d)));}
 var s=x.toExponential(d-1).split('e');return s[0].replace(/\.?0+$/,'')+'e'+parseInt(s[1],10);}
 function esc(s){return String(s).replace(/[&<>"']/g,function(c){return '&#'+c.charCodeAt(0)+';';});}
-function catColour(col,k){var c=col.cats[k];if(col.role==='status')return c==='ok'?OK:PAL[(k+1)%PAL.length];
+// a category's colour: a status by its name (others in turn from colours no named status uses), a metric's
+// not-ok categories (k beyond its own) in greys, booleans false red / true blue
+function catColour(col,k){var c=col.cats[k];
+if(col.role==='status'){if(STATUS[c])return STATUS[c];var j=0;for(var i=0;i<k;i++)if(!STATUS[col.cats[i]])j++;
+return STATUS_MORE[j%STATUS_MORE.length];}
+if(k>=col.cats.length)return NOTOK[(k-col.cats.length)%NOTOK.length];
 if(col.cats.length<=2&&BOOL[c])return BOOL[c];return PAL[k%PAL.length];}
 function niceTicks(lo,hi,n){if(!(hi>lo))return [lo];var step=Math.pow(10,Math.floor(Math.log10((hi-lo)/n)));
 var err=(hi-lo)/n/step;step*=err>=7.5?10:err>=3.5?5:err>=1.5?2:1;var out=[];
@@ -44,7 +56,21 @@ this.params=data.swept.filter(function(p){return self.cols[p];});
 this.metrics=data.columns.filter(function(c){return c.role!=='param';}).map(function(c){return c.name;});
 this.numMetrics=this.metrics.filter(function(m){return self.cols[m].kind==='num';});
 this.state=Object.assign({},data.view);
+this.okMask();
 this.build();}
+// which rows are results (status ok; every row without a status column) and the labels of the others
+View.prototype.okMask=function(){var st=this.cols.status,ok=new Uint8Array(this.n);this.bad=new Int16Array(this.n).fill(-1);
+this.badLabels=[];if(!st){ok.fill(1);this.ok=ok;return;}var v=decode(st.data),map={},self=this;
+st.cats.forEach(function(c,k){if(c!=='ok'){map[k]=self.badLabels.length;self.badLabels.push(c);}});
+for(var i=0;i<this.n;i++){if(st.cats[v[i]]==='ok')ok[i]=1;else if(v[i] in map)this.bad[i]=map[v[i]];}
+this.ok=ok;};
+// a metric's rows count only where the status is ok; parameters and the status itself count everywhere
+View.prototype.counts=function(name){var c=this.cols[name];return !c||c.role!=='metric'?null:this.ok;};
+View.prototype.notOkNote=function(rows){var c={},n=0,self=this;
+for(var j=0;j<rows.length;j++){var b=this.bad[rows[j]];if(b<0)continue;c[b]=(c[b]||0)+1;n++;}
+if(!n)return '';return 'Left out (status not ok, no result): '+n.toLocaleString('en')+(n===1?' row (':' rows (')+
+Object.keys(c).map(function(b){return self.badLabels[b]+' '+c[b].toLocaleString('en');}).join(', ')+').';};
+View.prototype.notOkRows=function(filter){var out=[];for(var i=0;i<this.n;i++)if(!this.ok[i]&&(!filter||filter(i)))out.push(i);return out;};
 
 View.prototype.values=function(name){if(!this.cache[name])this.cache[name]=decode(this.cols[name].data);
 return this.cache[name];};
@@ -120,6 +146,8 @@ el.setAttribute('data-traces',out.data.map(function(t){return t.type||'scatter';
 el.setAttribute('data-colour',out.colour||'');el.setAttribute('data-drawn',String(out.drawn));
 el.setAttribute('data-non-finite',JSON.stringify(out.nonFinite||{}));
 if(out.zrange)el.setAttribute('data-zrange',JSON.stringify(out.zrange));
+el.setAttribute('data-bands',JSON.stringify(out.bands||[]));if(out.cells)el.setAttribute('data-cells',JSON.stringify(out.cells));el.setAttribute('data-not-ok',String(out.notOk||0));
+el.setAttribute('data-inf-drawn',String(out.infDrawn||0));
 return Plotly.react(this.plot,out.data,layout,{displaylogo:false,responsive:true}).then(function(){
 self.boxes();return self.plot.querySelector('.main-svg')?1:0;},function(){return 0;});};
 View.prototype.boxes=function(){var r=function(e){var b=e.getBoundingClientRect();
@@ -182,20 +210,26 @@ if(y&&!this.isGrid(x,y))return {error:x+' and '+y+' do not form a full grid here
 if(facet&&this.index(facet).nv>MAXFACETS)return {error:'facets: '+facet+' has '+this.index(facet).nv+' values (at most '+MAXFACETS+')'};
 var X=this.index(x),Y=y?this.index(y):{idx:new Int32Array(this.n),nv:1,ticks:[''],coord:[0],cat:true},pos=cellCoord;
 var F=facet?this.index(facet):{idx:new Int32Array(this.n),nv:1,ticks:['']};
-var nx=X.nv,ny=Y.nv,nf=F.nv,N=nx*ny*nf,v=this.values(m),cat=mc.kind==='cat',nc=cat?mc.cats.length:0;
+var okOnly=mc.role==='metric',labels=mc.kind==='cat'?mc.cats.concat(okOnly?this.badLabels.map(function(l){return 'not ok: '+l;}):[]):[];
+var nx=X.nv,ny=Y.nv,nf=F.nv,N=nx*ny*nf,v=this.values(m),cat=mc.kind==='cat',nc=labels.length,nown=cat?mc.cats.length:0,left=[];
 var sum=new Float64Array(N),cnt=new Float64Array(N),infc=new Int32Array(N),ninf=new Int32Array(N),cc=cat?new Int32Array(N*nc):null;
 var counts={},drawn=0,i,k;
 for(i=0;i<this.n;i++){var a=X.idx[i],b=Y.idx[i],f=F.idx[i];if(a<0||b<0||f<0)continue;k=(f*ny+b)*nx+a;var val=v[i];
-if(cat){if(val<nc){cc[k*nc+val]++;drawn++;}else counts.missing=(counts.missing||0)+1;continue;}
+if(okOnly&&!this.ok[i]){if(cat&&this.bad[i]>=0){cc[k*nc+nown+this.bad[i]]++;drawn++;}else if(!cat)left.push(i);continue;}
+if(cat){if(val<nown){cc[k*nc+val]++;drawn++;}else counts.missing=(counts.missing||0)+1;continue;}
 if(val===Infinity){infc[k]++;counts.inf=(counts.inf||0)+1;}else if(val===-Infinity){ninf[k]++;counts['-inf']=(counts['-inf']||0)+1;}
 else if(val!==val){counts.NaN=(counts.NaN||0)+1;}else{sum[k]+=val;cnt[k]++;drawn++;}}
-var z=new Float64Array(N),hov=[];for(k=0;k<N;k++){if(cat){var best=-1,bn=0,tot=0;
+var z=new Float64Array(N),hov=[],cells={};for(k=0;k<N;k++){if(cat){var best=-1,bn=0,tot=0;
 for(var c=0;c<nc;c++){tot+=cc[k*nc+c];if(cc[k*nc+c]>bn){bn=cc[k*nc+c];best=c;}}z[k]=best<0?NaN:best;
-hov.push(best<0?'no rows':mc.cats[best]+' '+bn+' of '+tot);}else z[k]=cnt[k]?sum[k]/cnt[k]:NaN;}
+hov.push(best<0?'no rows':labels[best]+' '+bn+' of '+tot);if(best>=0)cells[labels[best]]=(cells[labels[best]]||0)+1;}
+else z[k]=cnt[k]?sum[k]/cnt[k]:NaN;}
 var field=cat?null:colourField(z),data=[],layout={},cols=nf<=4?nf:Math.ceil(nf/2),rows=Math.ceil(nf/cols),gap=0.04,ann=[];
-var colorscale,cmin,cmax,bar;
-if(cat){colorscale=[];for(c=0;c<nc;c++){colorscale.push([c/nc,catColour(mc,c)]);colorscale.push([(c+1)/nc,catColour(mc,c)]);}
-cmin=-0.5;cmax=nc-0.5;bar={tickvals:mc.cats.map(function(_,j){return j;}),ticktext:mc.cats,title:{text:mc.label,side:'right'}};}
+var colorscale,cmin,cmax,bar,bands=null;
+// categories: one band of the colour bar each, of its own colour, its label at the band's centre
+if(cat){colorscale=[];bands=[];for(c=0;c<nc;c++){var col=catColour(mc,c);colorscale.push([c/nc,col]);colorscale.push([(c+1)/nc,col]);
+bands.push({label:labels[c],colour:col,lo:c-0.5,hi:c+0.5,tick:c});}
+cmin=-0.5;cmax=nc-0.5;bar={tickmode:'array',tickvals:labels.map(function(_,j){return j;}),ticktext:labels,ticks:'',
+len:Math.min(1,0.12*nc+0.1),title:{text:mc.label,side:'right'}};}
 else{colorscale=SCALE;cmin=field.lo;cmax=field.hi;bar=Object.assign({title:{text:mc.label+(field.log?' (log scale)':''),side:'right'}},field.bar);}
 layout.coloraxis={colorscale:colorscale,cmin:cmin,cmax:cmax,colorbar:bar};
 var fmtv=cat?null:function(q){return fmt(q);},shownMk={},big=N>BIGCELLS,PX=pos(X),PY=pos(Y);
@@ -224,8 +258,10 @@ layout.annotations=ann;layout.legend={orientation:'h',x:0,y:-0.12*(facet?1:1.4),
 var used=[x];if(y)used.push(y);if(facet)used.push(facet);
 var title=esc(mc.label)+' over '+esc(x)+(y?' and '+esc(y):'')+(facet?', facets: '+esc(facet):'');
 return {data:data,layout:layout,height:facet?Math.max(520,300*rows+120):520,title:title,colour:cat?'categorical':'continuous',
-drawn:drawn,nonFinite:counts,zrange:cat?null:[field.log?Math.pow(10,field.lo):field.lo,field.log?Math.pow(10,field.hi):field.hi],
-notes:[this.drawnNote(m,drawn,this.n,counts),cat?'Colour: '+mc.name+' (the most common value per cell).':'',this.restNote(used,cat?maxOf(rowsPer(cc,nc)):maxOf(cnt))]};};
+drawn:drawn,nonFinite:counts,bands:bands,cells:cat?cells:null,notOk:left.length,zrange:cat?null:[field.log?Math.pow(10,field.lo):field.lo,field.log?Math.pow(10,field.hi):field.hi],
+notes:[this.drawnNote(m,drawn,this.n,counts),this.notOkNote(left),
+cat?'Colour: '+mc.name+' (the most common value per cell)'+(okOnly&&this.badLabels.length?'; rows whose status is not ok are categories of their own (grey), not values of '+mc.name:'')+'.':'',
+this.restNote(used,cat?maxOf(rowsPer(cc,nc)):maxOf(cnt))]};};
 function rowsPer(cc,nc){var out=new Int32Array(cc.length/nc);for(var k=0;k<out.length;k++)for(var c=0;c<nc;c++)out[k]+=cc[k*nc+c];return out;}
 
 // ---- lines ----
@@ -233,22 +269,32 @@ View.prototype.lines=function(){var s=this.state,m=s.metric,mc=this.cols[m],x=s.
 if(g===x)g=null;if(g&&this.index(g).nv>MAXGROUPS)return {error:'lines per '+g+': '+this.index(g).nv+' values (at most '+MAXGROUPS+'); use the heat map'};
 if(mc.kind==='cat'){var out=this.heatmap({x:x,y:g||null,noFacet:true});if(!out.error)out.title+=' (a strip per value: categories are not lines)';return out;}
 var X=this.index(x),G=g?this.index(g):{idx:new Int32Array(this.n),nv:1,ticks:['']},v=this.values(m),nx=X.nv,ng=G.nv;
-var sum=new Float64Array(nx*ng),cnt=new Float64Array(nx*ng),counts={},drawn=0;
+var sum=new Float64Array(nx*ng),cnt=new Float64Array(nx*ng),counts={},drawn=0,left=[],okOnly=mc.role==='metric';
+// an inf of a metric with a search limit (Metric.inf_at) is drawn at the row's limit, marked
+var lim=mc.inf_at_data?decode(mc.inf_at_data):null,isum=new Float64Array(nx*ng),icnt=new Float64Array(nx*ng),infDrawn=0;
 for(var i=0;i<this.n;i++){var a=X.idx[i],b=G.idx[i];if(a<0||b<0)continue;var val=v[i];
-if(val===Infinity)counts.inf=(counts.inf||0)+1;else if(val===-Infinity)counts['-inf']=(counts['-inf']||0)+1;
+if(okOnly&&!this.ok[i]){left.push(i);continue;}
+if(val===Infinity&&lim&&lim[i]===lim[i]){isum[b*nx+a]+=lim[i];icnt[b*nx+a]++;infDrawn++;drawn++;}
+else if(val===Infinity)counts.inf=(counts.inf||0)+1;else if(val===-Infinity)counts['-inf']=(counts['-inf']||0)+1;
 else if(val!==val)counts.NaN=(counts.NaN||0)+1;else{sum[b*nx+a]+=val;cnt[b*nx+a]++;drawn++;}}
-var data=[],gc=g?this.cols[g]:null;
-for(var b2=0;b2<ng;b2++){var ys=[];for(var a2=0;a2<nx;a2++){var k=b2*nx+a2;ys.push(cnt[k]?sum[k]/cnt[k]:null);}
+var data=[],gc=g?this.cols[g]:null,infName='inf: '+((mc.means||{}).inf||'no finite value')+' (drawn at '+(mc.inf_at||'the limit')+', marked)';
+for(var b2=0;b2<ng;b2++){var ys=[],ix=[],iy=[];for(var a2=0;a2<nx;a2++){var k=b2*nx+a2;
+// a point of only inf rows sits at their limit (the line goes through it); a point with finite rows at their mean
+ys.push(cnt[k]?sum[k]/cnt[k]:icnt[k]?isum[k]/icnt[k]:null);if(icnt[k]){ix.push(X.coord[a2]);iy.push(isum[k]/icnt[k]);}}
 var colour=!g?PAL[0]:G.cat?PAL[b2%PAL.length]:seqColour(ng>1?b2/(ng-1):0.5);
 data.push({type:'scatter',mode:X.cat?'markers':'lines+markers',x:X.coord,y:ys,name:g?G.ticks[b2]:mc.label,connectgaps:false,
 line:{color:colour,width:1.6},marker:{size:X.cat?10:6,color:colour},
-hovertemplate:esc(x)+' %{x}<br>'+esc(m)+' %{y:.4~g}'+(g?'<br>'+esc(g)+' '+esc(G.ticks[b2]):'')+'<extra></extra>'});}
-var layout={xaxis:this.axis(x),yaxis:{title:{text:mc.label}},showlegend:!!g,
+hovertemplate:esc(x)+' %{x}<br>'+esc(m)+' %{y:.4~g}'+(g?'<br>'+esc(g)+' '+esc(G.ticks[b2]):'')+'<extra></extra>'});
+if(ix.length)data.push({type:'scatter',mode:'markers',x:ix,y:iy,name:infName,legendgroup:'inf',showlegend:!data.some(function(t){return t.legendgroup==='inf';}),
+marker:{symbol:'triangle-up',size:11,color:'white',line:{color:colour,width:2}},
+hovertemplate:esc(x)+' %{x}<br>'+esc(m)+' inf: '+esc((mc.means||{}).inf||'')+' (drawn at '+esc(mc.inf_at||'')+' %{y:.4~g})<extra></extra>'});}
+var layout={xaxis:this.axis(x),yaxis:{title:{text:mc.label}},showlegend:!!g||infDrawn>0,
 legend:{title:{text:g?gc.label:''},x:1.02,y:1,xanchor:'left'}};
 var used=[x];if(g)used.push(g);
 return {data:data,layout:layout,title:esc(mc.label)+' against '+esc(x)+(g?', a line per value of '+esc(g):''),
-colour:g?(G.cat?'categorical':'sequential'):'',drawn:drawn,nonFinite:counts,
-notes:[this.drawnNote(m,drawn,this.n,counts),this.restNote(used,maxOf(cnt))]};};
+colour:g?(G.cat?'categorical':'sequential'):'',drawn:drawn,nonFinite:counts,notOk:left.length,infDrawn:infDrawn,
+notes:[this.drawnNote(m,drawn,this.n,counts),infDrawn?infDrawn.toLocaleString('en')+' of them inf ('+((mc.means||{}).inf||'')+
+'), drawn at '+mc.inf_at+' (triangles; a point of only such rows sits at the limit).':'',this.notOkNote(left),this.restNote(used,maxOf(cnt))]};};
 function seqColour(t){var stops=[[68,1,84],[59,82,139],[33,145,140],[94,201,98],[253,231,37]];t=0.85*t;
 var p=t*(stops.length-1),i=Math.min(stops.length-2,Math.floor(p)),f=p-i,c=stops[i],d=stops[i+1];
 return 'rgb('+[0,1,2].map(function(j){return Math.round(c[j]+(d[j]-c[j])*f);}).join(',')+')';}
@@ -258,10 +304,17 @@ View.prototype.points=function(xn,yn,cn,title){var self=this,xv=this.values(xn),
 xc=this.cols[xn],yc=this.cols[yn],cc=this.cols[cn],cv=this.values(cn),rows=[],counts={},i;
 var xi=xc.role==='param'?this.index(xn):null,yi=yc.role==='param'?this.index(yn):null;
 function fin(x){return x===x&&x!==Infinity&&x!==-Infinity;}
-var all=[];for(i=0;i<this.n;i++){if(!fin(xv[i])||!fin(yv[i]))continue;all.push(i);}
-var pairsLost=this.n-all.length;
+// a metric on an axis places only the ok rows; a metric as the colour greys the others (no result)
+var posOk=xc.role==='metric'||yc.role==='metric',colOk=cc.role==='metric',left=[];
+var all=[];for(i=0;i<this.n;i++){if(posOk&&!this.ok[i]){left.push(i);continue;}if(!fin(xv[i])||!fin(yv[i]))continue;all.push(i);}
+var pairsLost=this.n-left.length-all.length,greyed=colOk?all.filter(function(i){return !self.ok[i];}):[];
+if(colOk)all=all.filter(function(i){return self.ok[i];});
 var nfColour=cc.kind==='num'?this.countNonFinite(cv,all):{};
 var shown=this.sample(all,MAXPTS),data=[],cx=function(i){return xi&&xi.cat?xi.idx[i]:xv[i];},cy=function(i){return yi&&yi.cat?yi.idx[i]:yv[i];};
+var greyShown=this.sample(greyed,MAXPTS);
+if(greyShown.length)this.badLabels.forEach(function(lab,b){var r=greyShown.filter(function(i){return self.bad[i]===b;});if(!r.length)return;
+data.push({type:'scatter',mode:'markers',x:r.map(cx),y:r.map(cy),name:'status '+lab+' (no '+cn+')',
+marker:{size:6,symbol:'square-open',color:NOTOK[b%NOTOK.length]}});});
 var colour;
 if(cc.kind==='cat'){colour='categorical';cc.cats.forEach(function(lab,k){var r=shown.filter(function(i){return cv[i]===k;});
 if(!r.length)return;data.push({type:'scatter',mode:'markers',x:r.map(cx),y:r.map(cy),name:cc.name+': '+lab,
@@ -276,14 +329,15 @@ return kind==='inf'?c===Infinity:kind==='-inf'?c===-Infinity:c!==c;});if(!r.leng
 var mean=(cc.means||{})[kind];data.push({type:'scatter',mode:'markers',x:r.map(cx),y:r.map(cy),
 name:cn+' '+kind+(mean?': '+mean:''),marker:{size:7,symbol:['triangle-up','triangle-down','x'][j],color:GREY}});});}
 var ax=function(n,idx){return n&&idx?self.axis(n):{title:{text:self.cols[n].label}};};
-var notes=['Points drawn: '+shown.length.toLocaleString('en')+' of '+this.n.toLocaleString('en')+' rows'+
-(shown.length<all.length?' (a fixed random sample of the '+all.length.toLocaleString('en')+' drawable)':'')+'.'];
+var notes=['Points drawn: '+(shown.length+greyShown.length).toLocaleString('en')+' of '+this.n.toLocaleString('en')+' rows'+
+(shown.length<all.length?' (a fixed random sample of the '+all.length.toLocaleString('en')+' drawable)':'')+'.',this.notOkNote(left),
+greyShown.length?'Drawn grey (status not ok: no '+cn+'): '+greyShown.length.toLocaleString('en')+' rows.':''];
 if(pairsLost){var lost={};[xn,yn].forEach(function(n){if(self.cols[n].kind==='num'){var c=self.countNonFinite(self.values(n));
 if(Object.keys(c).length)lost[n]=self.nfText(n,c);}});
 notes.push('Not drawn (no finite position): '+pairsLost.toLocaleString('en')+' rows; '+Object.keys(lost).map(function(n){return n+': '+lost[n];}).join('; ')+'.');}
 if(Object.keys(nfColour).length)notes.push('Drawn grey (non-finite '+cn+'): '+this.nfText(cn,nfColour)+'.');
 return {data:data,layout:{xaxis:ax(xn,xi),yaxis:ax(yn,yi),legend:{orientation:'h',x:0,y:-0.16,yanchor:'top'}},title:title,colour:colour,
-drawn:shown.length,nonFinite:cc.kind==='num'?nfColour:{},notes:notes};};
+drawn:shown.length+greyShown.length,nonFinite:cc.kind==='num'?nfColour:{},notOk:left.length+greyed.length,notes:notes};};
 View.prototype.scatter=function(){var s=this.state;return this.points(s.x,s.y,s.metric,
 esc(s.y)+' against '+esc(s.x)+', coloured by '+esc(this.cols[s.metric].label));};
 View.prototype.pareto=function(){var s=this.state,a=this.cols[s.metric].kind==='num'?s.metric:this.numMetrics[0];s.metric=a;
@@ -299,6 +353,7 @@ axes.forEach(function(name,j){var c=self.cols[name],v=self.values(name),f,ticks=
 if(c.kind==='cat'){var nc=Math.max(1,c.cats.length-1);pos=function(x){return x>=c.cats.length?NaN:c.cats.length>1?x/nc:0.5;};
 ticks=c.cats.map(function(t,k){return [pos(k),t.slice(0,14)];});}
 else{var lo=Infinity,hi=-Infinity,posv=true;for(var i=0;i<self.n;i++){var x=v[i];if(x!==x||x===Infinity||x===-Infinity)continue;
+if(c.role==='metric'&&!self.ok[i])continue;
 if(x<lo)lo=x;if(x>hi)hi=x;if(x<=0)posv=false;}if(lo===Infinity){lo=0;hi=1;}
 var log=posv&&hi/lo>Math.pow(10,LOGDEC),L=log?Math.log10(lo):lo,H=log?Math.log10(hi):hi;if(H===L){H=L+1;L=L-0;}
 pos=function(x){if(x===Infinity){extra[j+'inf']=1;return 1.08;}if(x===-Infinity){extra[j+'-inf']=1;return -0.08;}
@@ -306,7 +361,7 @@ if(x!==x)return NaN;return ((log?Math.log10(x):x)-L)/(H-L);};
 var tv=log?niceTicks(L,H,5).filter(function(t){return Math.abs(t-Math.round(t))<1e-9;}).map(function(t){return Math.pow(10,t);}):niceTicks(lo,hi,5);
 if(c.role==='param'&&c.values.length<=8)tv=c.values;
 ticks=tv.map(function(t){return [pos(t),c.role==='param'&&c.values.length<=8?c.ticktext[c.values.indexOf(t)]:fmt(t,3)];});}
-scaled.push(rows.map(function(i){return pos(v[i]);}));
+scaled.push(rows.map(function(i){return c.role==='metric'&&!self.ok[i]?NaN:pos(v[i]);}));
 ticks.forEach(function(t){if(t[0]<-0.01||t[0]>1.01)return;ann.push({x:j,y:t[0],text:esc(t[1]),showarrow:false,xanchor:'right',xshift:-4,font:{size:10},xref:'x',yref:'y'});
 shapes.push({type:'line',x0:j-0.03,x1:j,y0:t[0],y1:t[0],line:{color:'#222',width:1},xref:'x',yref:'y'});});
 if(extra[j+'inf'])ann.push({x:j,y:1.08,text:'inf',showarrow:false,xanchor:'right',xshift:-4,font:{size:10}});
@@ -314,24 +369,29 @@ if(extra[j+'-inf'])ann.push({x:j,y:-0.08,text:'-inf',showarrow:false,xanchor:'ri
 shapes.push({type:'line',x0:j,x1:j,y0:0,y1:1,line:{color:'#222',width:1.2},xref:'x',yref:'y'});});
 var cc=this.cols[cn],cv=this.values(cn),data=[],bands,colour;
 if(cc.kind==='cat'){colour='categorical';bands=cc.cats.map(function(lab,k){return {name:cn+': '+lab,colour:catColour(cc,k),rows:[]};});
-bands.push({name:cn+': missing',colour:GREY,rows:[]});rows.forEach(function(i,r){var k=cv[i];bands[k<cc.cats.length?k:cc.cats.length].rows.push(r);});}
-else{colour='continuous';var f=colourField(rows.map(function(i){return cv[i];})),NB=16;bands=[];
+bands.push({name:cn+': missing',colour:GREY,rows:[]});var nb=bands.length;
+if(cc.role==='metric')this.badLabels.forEach(function(lab,b){bands.push({name:'status '+lab+' (no '+cn+')',colour:NOTOK[b%NOTOK.length],rows:[]});});
+rows.forEach(function(i,r){if(cc.role==='metric'&&!self.ok[i]&&self.bad[i]>=0){bands[nb+self.bad[i]].rows.push(r);return;}
+var k=cv[i];bands[k<cc.cats.length?k:cc.cats.length].rows.push(r);});}
+else{colour='continuous';var okc=cc.role!=='metric'?null:this.ok,f=colourField(rows.map(function(i){return okc&&!okc[i]?NaN:cv[i];})),NB=16;bands=[];
 for(var b=0;b<NB;b++)bands.push({name:'',colour:seqColour(b/(NB-1)/0.85*0.85),rows:[]});bands.push({name:cn+' non-finite',colour:GREY,rows:[]});
-rows.forEach(function(i,r){var z=f.z[r];if(z!==z||z===Infinity||z===-Infinity){bands[NB].rows.push(r);return;}
+bands.push({name:'status not ok (no '+cn+')',colour:NOTOK[0],rows:[]});
+rows.forEach(function(i,r){if(okc&&!okc[i]){bands[NB+1].rows.push(r);return;}var z=f.z[r];if(z!==z||z===Infinity||z===-Infinity){bands[NB].rows.push(r);return;}
 bands[Math.min(NB-1,Math.max(0,Math.floor((z-f.lo)/(f.hi-f.lo)*NB)))].rows.push(r);});
 data.push({type:'scatter',mode:'markers',x:[0],y:[0.5],hoverinfo:'skip',showlegend:false,marker:{size:1,opacity:0,color:[f.lo],cmin:f.lo,cmax:f.hi,
 colorscale:[[0,seqColour(0)],[0.5,seqColour(0.5)],[1,seqColour(1)]],showscale:true,colorbar:Object.assign({title:{text:cc.label+(f.log?' (log scale)':''),side:'right'}},f.bar)}});}
 bands.forEach(function(bd){if(!bd.rows.length)return;var xs=[],ys=[];bd.rows.forEach(function(r){for(var j=0;j<na;j++){xs.push(j);ys.push(scaled[j][r]);}xs.push(null);ys.push(null);});
 data.push({type:'scatter',mode:'lines',x:xs,y:ys,line:{color:bd.colour,width:0.8},opacity:0.6,hoverinfo:'skip',name:bd.name,showlegend:!!bd.name});});
-var counts=this.cols[m].kind==='num'?this.countNonFinite(this.values(m),rows):{};
-var layout={shapes:shapes,annotations:ann,showlegend:colour==='categorical'||bands[bands.length-1].rows.length>0,
+var okm=rows.filter(function(i){return self.cols[m].role!=='metric'||self.ok[i];});
+var counts=this.cols[m].kind==='num'?this.countNonFinite(this.values(m),okm):{};
+var layout={shapes:shapes,annotations:ann,showlegend:bands.some(function(b){return b.name&&b.rows.length>0;}),
 legend:{orientation:'h',x:0,y:-0.14,yanchor:'top'},
 xaxis:{tickmode:'array',tickvals:axes.map(function(_,j){return j;}),ticktext:axes.map(function(n){return esc(self.cols[n].label);}),
 range:[-0.5,na-0.7],showgrid:false,zeroline:false,showline:false,ticks:'',side:'top',automargin:true},
 yaxis:{visible:false,range:[-0.12,1.12]}};
 return {data:data,layout:layout,margin:{l:40,r:30,t:80,b:40},title:'Parallel coordinates: the swept parameters and '+esc(this.cols[m].label)+', coloured by '+esc(cn),
 colour:colour,drawn:rows.length,nonFinite:counts,notes:['Rows drawn: '+rows.length.toLocaleString('en')+' of '+this.n.toLocaleString('en')+
-(rows.length<this.n?' (a fixed random sample)':'')+'.',Object.keys(counts).length?m+' non-finite (drawn at the ends of its axis, marked inf / -inf; NaN: the line stops): '+this.nfText(m,counts)+'.':'']};};
+(rows.length<this.n?' (a fixed random sample)':'')+'.',this.cols[m].role==='metric'?this.notOkNote(rows).replace('Left out','Off the '+m+' axis'):'',Object.keys(counts).length?m+' non-finite (drawn at the ends of its axis, marked inf / -inf; NaN: the line stops): '+this.nfText(m,counts)+'.':'']};};
 
 function fromHash(){var h={};(location.hash||'').replace(/^#/,'').split('&').forEach(function(p){var kv=p.split('=');
 if(kv[0])h[decodeURIComponent(kv[0])]=decodeURIComponent(kv[1]||'');});return h;}
