@@ -241,6 +241,11 @@ def test_export_csv_to_stdout_and_to_a_file(capsys, finished, tmp_path):
     assert rc == 0, err
     df = sweep.load(finished)
     got = pd.read_csv(io.StringIO(out), dtype={"config_id": str})
+    # every column that declares a unit is headed NAME [UNIT]; the README's line reads the names back
+    units = df.attrs["units"]
+    assert list(got.columns) == [f"{c} [{units[c]}]" if units.get(c) else c for c in df.columns], list(got.columns)
+    assert "x_final_m [m]" in got.columns and "zeta [-]" in got.columns and "config_id" in got.columns
+    got.columns = got.columns.str.replace(r" \[.*\]$", "", regex=True)
     assert list(got.columns) == list(df.columns) and len(got) == len(df)
     np.testing.assert_allclose(got["x_final_m"], df["x_final_m"], rtol=1e-12)
     assert list(got["config_id"]) == list(df["config_id"])
@@ -264,9 +269,29 @@ def test_export_writes_infinite_values_as_inf(tmp_path, capsys):
     header, cells = rows[0], rows[1:]
     assert list(df["status"]) == ["diverged", "ok"]
     for name in ("x_final_m", "x_exact_m", "energy_final_j_per_kg"):
-        v, cell = df[name].iat[0], cells[0][header.index(name)]
+        v, cell = df[name].iat[0], cells[0][header.index(f"{name} [{df.attrs['units'][name]}]")]
         assert cell == ("" if np.isnan(v) else repr(float(v))), (name, v, cell)
     assert any(np.isinf(df[n].iat[0]) for n in ("x_final_m", "x_exact_m", "energy_final_j_per_kg"))
+
+
+def test_units_travel_with_the_data_parquet_fields_dataframe_attrs(finished):
+    """The unit of every parameter, metric and trace channel is in the parquet files' field metadata and in
+    DataFrame.attrs["units"] of what the load API returns (the CSV header: the export test above)."""
+    import pyarrow.parquet as pq
+
+    from sweep.store.manifest import read_manifest
+
+    man = read_manifest(finished)
+    declared = {c["name"]: c["unit"] for role in ("params", "metrics", "traces") for c in man["columns"][role]}
+    for kind in ("metrics", "traces"):
+        part = sorted((finished / kind).glob("part-*.parquet"))[0]
+        schema = pq.read_schema(part)
+        got = {f.name: f.metadata[b"unit"].decode() for f in schema if f.metadata and b"unit" in f.metadata}
+        assert got == {n: u for n, u in declared.items() if n in schema.names and u}, (kind, got)
+    df, traces = sweep.load(finished), sweep.load_traces(finished)
+    assert df.attrs["units"]["x_final_m"] == "m" and df.attrs["units"]["omega_rad_s"] == "rad/s"
+    assert df.attrs["units"] == {n: u for n, u in declared.items() if n in df}
+    assert traces.attrs["units"] == {n: u for n, u in declared.items() if n in traces} and "t_s" in traces.attrs["units"]
 
 
 # ---- the oscillator's README ----

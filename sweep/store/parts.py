@@ -28,18 +28,28 @@ def ids_digest(config_ids) -> str:
     """What the manifest records of a chunk's rows: a digest of its config_ids in order."""
     return table_hash(config_ids)[:IDS_DIGITS]
 
-def parquet_bytes(df: pd.DataFrame) -> bytes:
+def column_units(manifest: dict) -> dict[str, str]:
+    """{column: unit} of the parameters, metrics and traces a manifest declares ("-": dimensionless)."""
+    cols = manifest.get("columns") if isinstance(manifest, dict) else None
+    return {c["name"]: str(c.get("unit") or "") for role in ("params", "metrics", "traces")
+            for c in ((cols or {}).get(role) or []) if isinstance(c, dict) and isinstance(c.get("name"), str)}
+
+def parquet_bytes(df: pd.DataFrame, units: dict[str, str] | None = None) -> bytes:
     """Dictionary encoding only for the text columns (status labels, tags repeat; an attempt on float columns
-    of distinct values costs half the write time and saves nothing)."""
+    of distinct values costs half the write time and saves nothing). units: {column: unit}, stored as each
+    field's metadata `unit` (pyarrow: `pq.read_schema(path).field(name).metadata[b"unit"]`)."""
     table = pa.Table.from_pandas(df, preserve_index=False)
+    if units:
+        table = table.cast(pa.schema([f.with_metadata({"unit": units[f.name]}) if units.get(f.name) else f
+                                      for f in table.schema], metadata=table.schema.metadata))
     text = [f.name for f in table.schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
     buf = pa.BufferOutputStream()
     pq.write_table(table, buf, use_dictionary=text)
     return buf.getvalue().to_pybytes()
 
-def atomic_write_parquet(path: Path, df: pd.DataFrame) -> dict:
+def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str] | None = None) -> dict:
     """Write one parquet file atomically; return what the manifest records of it."""
-    data = parquet_bytes(df)
+    data = parquet_bytes(df, units)
     atomic_write_bytes(path, data)
     return {"file": path.name, "rows": len(df), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
@@ -104,9 +114,10 @@ class Parts:
     def write_parts(self, name: str, metrics: pd.DataFrame, traces: pd.DataFrame | None) -> dict:
         """Traces first, metrics last; returns the parts' manifest entries."""
         parts = {"metrics": None, "traces": None}
+        units = column_units(self.manifest)
         if traces is not None and len(traces):
-            parts["traces"] = atomic_write_parquet(self.part("traces", name), traces)
-        parts["metrics"] = atomic_write_parquet(self.part("metrics", name), metrics)
+            parts["traces"] = atomic_write_parquet(self.part("traces", name), traces, units)
+        parts["metrics"] = atomic_write_parquet(self.part("metrics", name), metrics, units)
         return parts
 
     def verify_chunk(self, name: str, entry: dict | None, config_ids: list[str],

@@ -10,7 +10,7 @@ import pyarrow as pa
 from ..errors import InputError
 from .files import MANIFEST, check_out_arg, check_out_path, only_leftovers
 from .manifest import read_manifest, suggest_output
-from .parts import Parts, _read_verified
+from .parts import Parts, _read_verified, column_units
 
 
 class RunReader(Parts):
@@ -74,12 +74,14 @@ class RunReader(Parts):
         df, bad = self._load("metrics")
         if damaged is not None:
             damaged.update(bad)
+        df.attrs["units"] = {c: u for c, u in column_units(self.manifest).items() if c in df}
         return df
 
     def load_traces(self, damaged: dict | None = None) -> pd.DataFrame | None:
         df, bad = self._load("traces")
         if damaged is not None:
             damaged.update(bad)
+        df.attrs["units"] = {c: u for c, u in column_units(self.manifest).items() if c in df}
         return df if len(df) else None
 
 
