@@ -135,3 +135,49 @@ def test_the_tune_hooks_a_model_has_are_of_the_declared_kind(model):
     for h in ("tune_command_trace", "tune_condition_trace"):
         if h in has:
             assert getattr(model, h) in channels, (h, getattr(model, h), sorted(channels))
+
+
+def test_metrics_declare_what_better_is_and_where_an_inf_is_drawn(model):
+    from sweep.model import BETTER
+
+    params = {p.name for p in model.params}
+    for m in model.metrics:
+        assert m.better in BETTER, m.name
+        assert m.better == "none" or m.dtype != "bool", f"{m.name}: a bool metric ranks nothing"
+        assert not m.inf_at or m.inf_at in params, f"{m.name}: inf_at {m.inf_at!r} is no parameter"
+
+
+def test_every_builtin_metric_declares_better_explicitly():
+    """A direction is a claim: every metric a built-in model declares says it (better=...), "none" included."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "models"
+    for name in ("chatter", "lobes", "oscillator", "tether"):
+        names = {m.name for m in registry.get_model(name).metrics}
+        src = (root / name / "__init__.py").read_text()
+        tree = ast.parse(src)
+        in_traces = {id(c) for a in ast.walk(tree) if isinstance(a, ast.Assign) and any(
+            getattr(t, "id", "").lower() == "traces" for t in a.targets) for c in ast.walk(a.value)}
+        calls = [c for c in ast.walk(tree) if isinstance(c, ast.Call) and getattr(c.func, "id", "") == "Metric"
+                 and id(c) not in in_traces]
+        for c in calls:
+            first = ast.get_source_segment(src, c.args[0])
+            label = first.strip('"')
+            if label in names or first.startswith("f"):  # a metric (f-strings: the shape / joint families)
+                if first.startswith("f") and not any(n for n in names if n.startswith(label.split("{")[0])):
+                    continue
+                assert any(k.arg == "better" for k in c.keywords), f"{name}: Metric {first} declares no better"
+
+
+def test_metric_docs_name_the_settings_not_their_default_values(model):
+    """A metric's doc must hold for every setting: "the last final_window_s", never "the last 5 s" (the
+    default), which a run with final_window_s = 1 contradicts."""
+    import re
+
+    for p in model.params:
+        if p.kind not in ("float", "int") or not p.unit or p.unit == "-":
+            continue
+        said = re.compile(rf"(?<![\d.]){re.escape(f'{p.default:g}')} ?{re.escape(p.unit)}\b")
+        for m in model.metrics:
+            assert not said.search(m.doc), f"{m.name}: doc {m.doc!r} states {p.name}'s default ({p.default} {p.unit})"
