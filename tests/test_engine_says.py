@@ -294,6 +294,23 @@ def test_units_travel_with_the_data_parquet_fields_dataframe_attrs(finished):
     assert traces.attrs["units"] == {n: u for n, u in declared.items() if n in traces} and "t_s" in traces.attrs["units"]
 
 
+def test_the_oscillators_rk4_warning_gives_the_amplitude_the_run_loses():
+    """The loss is 1 - |R(i h)|^n (a fraction below 100 %; the small-step series n h^6 / 144 said 888.9 % at
+    h = 2, 20 steps), the same as the RK4 rollout's own amplitude after n steps."""
+    import jax.numpy as jnp
+
+    from models.oscillator import MODEL, _rk4_rollout
+
+    table = pd.DataFrame({"omega_rad_s": [2.0, 2.0], "duration_s": [20.0, 1.0], "n_steps": [20, 200],
+                          "zeta": 0.0, "x0_m": 1.0})
+    (text,) = MODEL.plan_warnings(table)
+    lost = float(re.search(r"RK4 loses (\d+\.\d)% of the amplitude", text).group(1))
+    (x, v), _ = _rk4_rollout(jnp.float32(2.0), jnp.float32(0.0), jnp.float32(1.0), jnp.float32(20.0), 20)
+    amplitude = float(np.hypot(x, v / 2.0))  # of x0 = 1: sqrt(x^2 + (v / omega)^2)
+    assert lost == round(100 * (1 - amplitude), 1) and lost < 100, text
+    assert f"{amplitude:.3g} of it is left" in text, text
+
+
 # ---- the oscillator's README ----
 def test_the_oscillator_readme_describes_every_parameter_and_output():
     from sweep.registry import get_model

@@ -82,17 +82,20 @@ class Oscillator(ModelBase):
                              f"row {i}")
 
     def plan_warnings(self, table) -> list[str]:
-        # RK4 on x'' = -omega^2 x amplifies by |R(i·omega·dt)| = 1 - (omega·dt)^6/144 + O((omega·dt)^8) per
-        # step, so after n_steps the amplitude is off by about n_steps·(omega·dt)^6/144 (relative).
+        # RK4 on x'' = -omega^2 x multiplies the amplitude by |R(i·h)| per step, h = omega·dt, with
+        # R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24: |R(i·h)|^2 = (1 - h^2/2 + h^4/24)^2 + (h - h^3/6)^2
+        # = 1 - h^6/72 + h^8/576 (< 1 for the h <= 2.5 `check` allows), so after n_steps the run keeps
+        # |R|^n_steps of the amplitude and loses 1 - |R|^n_steps of it: a fraction in [0, 1), ~n h^6/144 when small.
         h = table["omega_rad_s"] * table["duration_s"] / table["n_steps"]
-        err = table["n_steps"] * h**6 / 144.0
-        bad = err > 1e-3
+        kept = (1.0 - h**6 / 72.0 + h**8 / 576.0).clip(lower=0.0) ** (table["n_steps"] / 2.0)
+        lost = 1.0 - kept
+        bad = lost > 1e-3
         if not bad.any():
             return []
-        i = err.idxmax()
-        return [f"{int(bad.sum())} rows have omega_rad_s·duration_s/n_steps up to {h[i]:.2f}: RK4 loses about "
-                f"{err[i]:.1%} of the amplitude over the run (row {i}); raise n_steps for x_final_m to match "
-                f"x_exact_m"]
+        i = lost.idxmax()
+        return [f"{int(bad.sum())} rows have omega_rad_s·duration_s/n_steps up to {h[i]:.2f}: RK4 loses "
+                f"{lost[i]:.1%} of the amplitude over the run by its own damping (row {i}: "
+                f"{kept[i]:.3g} of it is left); raise n_steps for x_final_m to match x_exact_m"]
 
     def build(self, static):
         n_steps = int(static["n_steps"])
