@@ -304,7 +304,7 @@ def test_the_oscillators_rk4_warning_gives_the_amplitude_the_run_loses():
     table = pd.DataFrame({"omega_rad_s": [2.0, 2.0], "duration_s": [20.0, 1.0], "n_steps": [20, 200],
                           "zeta": 0.0, "x0_m": 1.0})
     (text,) = MODEL.plan_warnings(table)
-    lost = float(re.search(r"RK4 loses (\d+\.\d)% of the amplitude", text).group(1))
+    lost = float(re.search(r"RK4 loses about (\d+\.\d)% of the amplitude", text).group(1))
     (x, v), _ = _rk4_rollout(jnp.float32(2.0), jnp.float32(0.0), jnp.float32(1.0), jnp.float32(20.0), 20)
     amplitude = float(np.hypot(x, v / 2.0))  # of x0 = 1: sqrt(x^2 + (v / omega)^2)
     assert lost == round(100 * (1 - amplitude), 1) and lost < 100, text

@@ -93,7 +93,7 @@ class Oscillator(ModelBase):
         if not bad.any():
             return []
         i = lost.idxmax()
-        return [f"{int(bad.sum())} rows have omega_rad_s·duration_s/n_steps up to {h[i]:.2f}: RK4 loses "
+        return [f"{int(bad.sum())} rows have omega_rad_s·duration_s/n_steps up to {h[i]:.2f}: RK4 loses about "
                 f"{lost[i]:.1%} of the amplitude over the run by its own damping (row {i}: "
                 f"{kept[i]:.3g} of it is left); raise n_steps for x_final_m to match x_exact_m"]
 
