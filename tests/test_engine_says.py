@@ -311,6 +311,15 @@ def test_the_oscillators_rk4_warning_gives_the_amplitude_the_run_loses():
     assert f"{amplitude:.3g} of it is left" in text, text
 
 
+@pytest.mark.parametrize("name", ["smoke", "chatter_smoke", "lobes_smoke", "oscillator_demo"])
+def test_the_shipped_smoke_studies_warn_of_nothing_in_their_own_settings(name):
+    """A warning on every run of a shipped study teaches a user to skip warnings (the smoke study's final
+    window was its whole run, and its bridle time constant below the 2 dt_s MuJoCo clamps it to)."""
+    from sweep.execute.plan import plan_study
+
+    assert plan_study(Path(__file__).resolve().parents[1] / "studies" / f"{name}.toml")["warnings"] == []
+
+
 # ---- the oscillator's README ----
 def test_the_oscillator_readme_describes_every_parameter_and_output():
     from sweep.registry import get_model

@@ -32,6 +32,7 @@ SUMMARY = re.compile(r"^sweep: [\d,]+ rows \([\d,]+ new, [\d,]+ resumed, [\d,]+ 
 
 # The smoke study's structure, the one tether program the CPU-size runs share (with --chunk 4).
 TETHER_SHAPE = ["fixed.branch_links=1", "fixed.n_branches=3", "fixed.dt_s=0.002", "fixed.duration_s=5",
+                "fixed.final_window_s=1", "fixed.eq_timeconst_s=0.004",
                 "fixed.record_dt_s=0.02", "--chunk", "4"]
 TETHER_CPU = ["fixed.n_links=3", *TETHER_SHAPE]
 # The chatter studies at CPU size: the smoke study's 32 tooth-angle samples (a compile costs ~10-60 s);
