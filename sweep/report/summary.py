@@ -74,7 +74,9 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
                                                  if "better" in meta[key] else
                                                  "no direction recorded (a manifest of an earlier engine)")
                          + ("; this list puts the worst first" if better in ("smaller", "larger") and
-                            (better == "larger") != largest else "") +
+                            (better == "larger") != largest else
+                            "; this list is by value (the report's best rows: closest to zero first)"
+                            if better == "zero" else "") +
                          ("; inf ranks beyond every finite value" if df[key].dtype.kind == "f" and
                           np.isinf(ok[key].to_numpy(float)).any() else "")
                          + (f"; {left_out}" if left_out else ""))
