@@ -1,4 +1,4 @@
-"""`sweep export RUN --csv [FILE]`: a run's verified metrics (or traces) as one CSV table for a spreadsheet.
+r"""`sweep export RUN --csv [FILE]`: a run's verified metrics (or traces) as one CSV table for a spreadsheet.
 
 Columns as in the parquet tables (config_id, row, [case], every parameter, every metric, status), rows in
 table order; NaN is an empty cell, an infinite value is written `inf` / `-inf`; array-valued parameters
