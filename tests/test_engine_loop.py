@@ -297,7 +297,8 @@ def test_report_renders_in_a_headless_browser(finished, tmp_path):
     dom = render_dom(page, tmp_path / "profile")
     assert f'data-figures-rendered="{n_plots + n_img}/{n_plots + n_img}"' in dom, dom[-500:]
     assert dom.count('class="main-svg"') >= n_plots, "plotly.js drew every plot"
-    for table in ("swept", "status", "headline", "best", "provenance"):
+    # the oscillator declares no better value of any metric: the page says so instead of a best-rows table
+    for table in ("swept", "status", "headline", "no-best", "provenance"):
         assert f'id="{table}"' in dom or f"id='{table}'" in dom
     shot = tmp_path / "report.png"
     subprocess.run(flags + ["--window-size=1280,2400", "--virtual-time-budget=10000", f"--screenshot={shot}",
