@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -12,8 +13,8 @@ from .compute import devices as dev
 from .compute.buckets import TracedRows, chunk_name
 from .errors import InputError, Interrupted, RunError, Stalled
 from .execute import runlog, signals
-from .execute.plan import (check_chunk, default_out, earlier_chunk_sizes, plan_buckets, prepare, say_kept_chunk_sizes,
-                           study_warnings, trace_rows)
+from .execute.plan import (check_chunk, default_out, earlier_chunk_sizes, earlier_shapes, plan_buckets, prepare,
+                           say_kept_chunk_sizes, study_warnings, trace_rows)
 from .execute.progress import Progress
 from .input.space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS
 from .input.study import Study, as_study
@@ -22,10 +23,11 @@ from .store.files import MANIFEST, REPORT, check_out_arg, now, refuse_links, wri
 from .store.folder import Store
 from .store.manifest import FORMAT, read_manifest
 from .store.parts import table_hash
-from .store.growth import grow_line
+from .store.growth import aside_text, grow_line
 from .store.provenance import code_fingerprint, git_commit
 from .store.reading import open_run
-from .store.carry import Carried, carry_over, verify_carried
+from .store.carry import Carried, carry_over, kept_rows, settle_kept, verify_carried
+from .store.parts import _hash_problem
 from .store.resume import mode_of, reconcile
 
 
@@ -48,7 +50,7 @@ def check_stall(stall_after_s) -> float:
 def check_run_args(**args) -> None:
     """The types `sweep.run` takes, checked as the CLI's parser checks its options (force="no" is a str,
     not a yes)."""
-    for name in ("force", "progress", "figures", "report", "allow_changed_code"):
+    for name in ("force", "prune", "progress", "figures", "report", "allow_changed_code"):
         if name in args and not isinstance(args[name], bool):
             raise InputError(f"{name} = {str(args[name])[:60]!r} ({type(args[name]).__name__}) must be True or "
                              f"False")
@@ -95,12 +97,13 @@ class RunContext:
 
 def start(study, out=None, *, resume: bool | None = None, force: bool = False, chunk: int | None = None,
           device: str | None = None, max_rows: int | None = DEFAULT_MAX_ROWS, allow_changed_code: bool = False,
-          overrides=None) -> RunContext:
+          overrides=None, prune: bool = False) -> RunContext:
     """Validate everything, lock the output folder, verify what an earlier run left there (resume it, or
     carry its rows over to a changed study), choose chunk sizes, write the manifest. Nothing is computed
     yet; the caller must end with finish() or abort()."""
     t_start = time.perf_counter()
-    check_run_args(out=out, resume=resume, force=force, device=device, allow_changed_code=allow_changed_code)
+    check_run_args(out=out, resume=resume, force=force, prune=prune, device=device,
+                   allow_changed_code=allow_changed_code)
     check_chunk(chunk)
     study, table, out = prepare(study, out, max_rows=max_rows, overrides=overrides)
     fingerprint = code_fingerprint(study.model)
@@ -115,14 +118,17 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
     try:
         previous = Store.check(out, force)  # again, now that no other run can change it
         if force:
+            rows = (sum(c.get("rows", 0) for c in previous["chunks"].values() if c.get("state") == "done"),
+                    kept_rows(previous)) if previous else (0, 0)
             removed, previous, mode = store.reset(previous), None, "fresh"
             if removed:
-                print(f"sweep: --force: removed {len(removed)} files of the earlier run (its parts, manifest "
-                      f"and figures)", file=sys.stderr)
+                print(f"sweep: --force: deleted {len(removed)} files of the earlier run (its parts: {rows[0]:,} rows "
+                      f"of its study and {rows[1]:,} rows of other studies kept in the folder; its figures and "
+                      f"report); every row of this study is computed again", file=sys.stderr)
         else:
             mode = mode_of(previous, out, study, table, fingerprint, resume, allow_changed_code)
         store.clean_leftovers()
-        ctx = _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_start)
+        ctx = _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_start, prune)
     except BaseException:
         store.abandon()  # a folder this run created and wrote no manifest into is removed; unlocks
         runlog.release()
@@ -130,40 +136,51 @@ def start(study, out=None, *, resume: bool | None = None, force: bool = False, c
     return ctx
 
 
-def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_start) -> RunContext:
+def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_start, prune=False) -> RunContext:
     """With the lock held: what the earlier run contributes (verified, or carried over to a changed study),
     the plan of the rows left (sweep/execute/plan.py), the manifest written."""
     model = study.model
     traces = trace_rows(study, len(table))
     has_traces = bool(model.traces)
     versions = list((previous or {}).get("study_versions", [(previous or {}).get("study")] if previous else []))
-    earlier_damage = []
     if mode == "grow":
         store.manifest = previous
-        earlier_damage = [f"{name}: {problem} (a chunk of the earlier version), its rows recomputed"
-                          for name, problem in store.damaged_chunks().items()]
-        carried = carry_over(store, previous, table, traces, has_traces, gen=len(versions))
+        carried = carry_over(store, previous, table, traces, has_traces, gen=len(versions),
+                             precision=study.precision, prune=prune)
     elif mode == "resume":
         store.manifest = previous
-        carried = verify_carried(store, previous)
+        carried = verify_carried(store, previous, prune=prune)
     else:
         carried = Carried()
     earlier_sizes = earlier_chunk_sizes(previous, mode)
     say_kept_chunk_sizes(earlier_sizes, chunk)
-    buckets, programs = plan_buckets(model, table, devices, chunk, carried.ids, earlier_sizes)
-    chunks, chunk_ids, repairs, delete = reconcile(store, buckets, table, traces, has_traces,
-                                                   (previous or {}).get("chunks", {}) if mode == "resume" else {})
-    # A grow replaces the earlier version's parts by carried ones: those files are expected, not damage.
-    earlier = set((previous or {}).get("chunks", {})) if mode == "grow" else set()
-    repairs = earlier_damage + carried.repairs + [r for r in repairs if r.split(":", 1)[0] not in earlier]
-    run_info = {"started_at": now(), "mode": mode, "git_commit": git_commit(Path(__file__).resolve().parent),
-                "fingerprint": fingerprint, "device": dev.describe(devices), "repairs": repairs}
+    buckets, programs = plan_buckets(model, table, devices, chunk, carried.ids, earlier_sizes,
+                                     earlier_shapes(previous, mode))
     this_version = {"path": str(study.path), "name": study.name, "sha256": study.sha256, "text": study.text,
                     "overrides": list(study.overrides), "effective": study.raw}
+    folder_id = (previous or {}).get("folder_id") or uuid.uuid4().hex
+    # the identity this run's parts are written with: an unrecorded part is adopted only with it
+    store.manifest = {**(previous or {}), "folder_id": folder_id, "study": this_version}
+    chunks, chunk_ids, repairs, delete = reconcile(store, buckets, table, traces, has_traces,
+                                                   (previous or {}).get("chunks", {}) if mode == "resume" else {})
+    for entry in chunks.values():  # a row's precision is part of its identity: every part records it
+        entry.setdefault("precision", study.precision)
+    # A grow replaces the earlier version's parts by carried ones: those files are expected, not damage.
+    earlier = set((previous or {}).get("chunks", {})) if mode == "grow" else set()
+    repairs = carried.repairs + [r for r in repairs if r.split(":", 1)[0] not in earlier]
+    run_info = {"started_at": now(), "mode": mode, "git_commit": git_commit(Path(__file__).resolve().parent),
+                "fingerprint": fingerprint, "device": dev.describe(devices), "repairs": repairs}
     if mode != "resume":
         versions.append(this_version)
+    # every part file the earlier manifest lists that the new one does not (rows carried, kept or pruned):
+    # deleted once the new manifest is in place, each only while its size and sha256 are the recorded ones
+    listed = {**carried.chunks, **chunks, **carried.kept}
+    replaced = [(store.part(kind, name), rec) for sec in ("chunks", "kept")
+                for name, c in ((previous or {}).get(sec) or {}).items() if name not in listed
+                for kind, rec in (c.get("parts") or {}).items() if rec]
     manifest = {
         "format": FORMAT, "kind": "sweep", "config_id_scheme": CONFIG_ID_SCHEME,
+        "folder_id": folder_id, "precision": study.precision,
         "study": this_version, "study_versions": versions,
         "model": model.name, "n_rows": len(table), "table_hash": table_hash(table["config_id"]),
         "fingerprint": fingerprint, "versions": fingerprint["versions"], "git_commit": run_info["git_commit"],
@@ -174,13 +191,15 @@ def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_s
         "chunk_sizes": {str(b.index): b.chunk_size for b in buckets},
         "buckets": [{"index": b.index, "static": b.static, "rows": len(b.rows), "chunk_size": b.chunk_size,
                      "chunks": b.n_chunks} for b in buckets],
-        "carried": {"rows": len(carried.ids), "dropped": carried.dropped, "chunks": sorted(carried.chunks)},
+        "carried": {"rows": len(carried.ids), "dropped": carried.set_aside, "chunks": sorted(carried.chunks),
+                    "kept": carried.kept_rows, "pruned": carried.pruned},
         "columns": column_docs(model),
         "figures": (previous or {}).get("figures", []),
         "report": (previous or {}).get("report"),
         "steps": dict((previous or {}).get("steps", {})) if mode == "resume" else {},
         "chunk_ids": {**carried.ids_digests, **chunk_ids},
         "chunks": {**carried.chunks, **chunks},
+        "kept": carried.kept,
     }
     if (previous or {}).get("timing"):
         manifest["timing"] = previous["timing"]   # the last finished run's, until this one finishes
@@ -188,7 +207,10 @@ def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_s
     runlog.attach(store.out, f"sweep run {study.path or study.name}" + "".join(f" {o}" for o in study.overrides)
                   + f" --out {store.out} ({mode})")
     n_repairs = len(repairs)
-    for f in delete + store.stray_parts(set(manifest["chunks"])):  # only now: the new manifest is in place
+    for f, rec in replaced:  # only now: the new manifest is in place
+        if f.is_file() and not f.is_symlink() and _hash_problem(f, rec) is None:
+            f.unlink()
+    for f in delete + store.stray_parts(set(manifest["chunks"]) | set(manifest["kept"])):
         if f.exists():
             if f not in delete and f.name[5:-8] not in earlier:
                 repairs.append(f"{f.parent.name}/{f.name}: belongs to no chunk of this plan, removed")
@@ -198,9 +220,18 @@ def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_s
     ctx.totals["rows_resumed"] = ctx.rows_saved()
     if mode == "grow":
         print(f"sweep: the study changed since the run in {str(store.out)!r}: "
-              f"{grow_line(len(carried.ids), carried.dropped, len(table) - len(carried.ids))}"
-              + (" (`sweep plan` names the dropped rows; " if carried.dropped else " (")
+              f"{grow_line(len(carried.ids), carried.set_aside, len(table) - len(carried.ids), prune)}"
+              + (" (`sweep plan` names them; " if carried.set_aside else " (")
               + "--force recomputes all)", file=sys.stderr)
+    if carried.pruned:
+        print(f"sweep: --prune: deleted {carried.pruned:,} rows of other studies (other values or precision) "
+              f"that were kept in {str(store.out)!r}"
+              + (f"; {aside_text(carried.aside, table, [q.name for q in model.params], study.precision, True)}"
+                 if carried.set_aside else ""), file=sys.stderr)
+    elif carried.kept_rows and mode == "resume":
+        print(f"sweep: {carried.kept_rows:,} rows of other studies (other values or precision) stay in "
+              f"{str(store.out)!r}, out of this study's view; a study that names them shows them again without "
+              f"computing them (--prune deletes them)", file=sys.stderr)
     for w in study_warnings(study, table, buckets):
         print(f"sweep: warning: {w}", file=sys.stderr)
     for line in repairs:
@@ -265,6 +296,8 @@ def finish(ctx: RunContext, figures: bool = True, report: bool = False) -> pd.Da
             ctx.store.save_manifest(indent=1)
         signals.check()
         df = ctx.store.load_metrics()
+        if m.get("kept") and ctx.totals["rows_new"]:
+            _settle_kept(ctx, set(df["config_id"]))
         redrawn = list(ctx.steps)
         for step in list(ctx.steps):
             ctx.phase = step
@@ -298,6 +331,16 @@ def finish(ctx: RunContext, figures: bool = True, report: bool = False) -> pd.Da
     ctx.store.unlock()
     runlog.release()
     return df
+
+
+def _settle_kept(ctx: RunContext, view_ids: set) -> None:
+    """Kept rows that this run computed again (for their traces) leave the kept parts: no row twice on disk."""
+    old = settle_kept(ctx.store, view_ids, ctx.study.precision, gen=len(ctx.store.manifest["study_versions"]) - 1)
+    if old:
+        ctx.store.save_manifest(indent=1)
+        for f, rec in old:
+            if f.is_file() and not f.is_symlink() and _hash_problem(f, rec) is None:
+                f.unlink()
 
 
 def stop_message(stop: signals.Stopped, ctx: RunContext | None, out: Path | None) -> str:
@@ -338,29 +381,31 @@ def _rows_on_disk(out: Path) -> tuple[int, int] | None:
 def run(study, out=None, *, overrides=None, resume: bool | None = None, force: bool = False,
         chunk: int | None = None, device: str | None = None, max_rows: int | None = DEFAULT_MAX_ROWS,
         progress: bool = True, figures: bool = True, report: bool = False,
-        allow_changed_code: bool = False, stall_after_s: float = DEFAULT_STALL_S) -> pd.DataFrame:
+        allow_changed_code: bool = False, stall_after_s: float = DEFAULT_STALL_S, prune: bool = False) -> pd.DataFrame:
     """Run a study (a .toml path, a dict of the same structure, or a Study) with optional overrides
     (["grid.zeta=0.1,0.2", "fixed.duration_s=5"]); write <out>/metrics, traces, manifest.json, figures
     (and report.html with report=True, the default of `sweep run`); return the metrics table (one row per
     configuration, in table order).
 
     An earlier run of the same study in <out> is resumed after verifying its parts; of a changed version
-    of the study (same name), every row whose config_id is unchanged is kept and only the new rows are
-    computed. resume=True accepts only the first case (an InputError otherwise: nothing to resume there),
-    resume=False only an empty out. force=True deletes the files the engine's manifest there lists (nothing
-    else) and recomputes all. A study without a name (a dict or text) is named by its content.
+    of the study (same name), every row the folder holds with a config_id and precision of the new table is
+    taken (computed no more) and only the others are computed; the folder's rows the new study does not name
+    stay on disk, out of its view, until a study names them again (README "Results you can trust").
+    prune=True deletes those. resume=True accepts only the first case (an InputError otherwise: nothing to
+    resume there), resume=False only an empty out. force=True deletes the files the engine's manifest there
+    lists (nothing else: every kept row too) and recomputes all. A study without a name (a dict or text) is named by its content.
     Ctrl-C / SIGTERM at any moment raise sweep.Interrupted (exit code 130 / 143, a message that says what is
     saved): finished chunks are kept; figures or a report it stopped are drawn by the next run. A chunk still
     running after the larger of stall_after_s and 20x the slowest chunk of its bucket so far raises
     sweep.errors.Stalled (exit code 3): its rows are not saved, the finished chunks are."""
-    check_run_args(out=out, resume=resume, force=force, device=device, progress=progress, figures=figures,
-                   report=report, allow_changed_code=allow_changed_code)
+    check_run_args(out=out, resume=resume, force=force, prune=prune, device=device, progress=progress,
+                   figures=figures, report=report, allow_changed_code=allow_changed_code)
     stall_after_s = check_stall(stall_after_s)
     installed = signals.install()
     ctx = None
     try:
         ctx = start(study, out, resume=resume, force=force, chunk=chunk, device=device, max_rows=max_rows,
-                    allow_changed_code=allow_changed_code, overrides=overrides)
+                    allow_changed_code=allow_changed_code, overrides=overrides, prune=prune)
         ctx.steps = wanted_steps(ctx, figures, report)
         ctx.stall_after_s = stall_after_s
         signals.check()
@@ -565,17 +610,29 @@ def _warn_damaged(out, damaged: dict) -> None:
                       f"rerun the study to recompute them", stacklevel=3)
 
 
-def load(out) -> pd.DataFrame:
-    """The metrics table of a finished or partial run (verified parts only); a run with no finished chunk
-    gives no rows and the declared columns."""
+def load(out, kept: bool = False) -> pd.DataFrame:
+    """The metrics table of a finished or partial run (verified parts only): the rows of the folder's current
+    study; a run with no finished chunk gives no rows and the declared columns. `df.attrs["kept_rows"]` says
+    how many other rows the folder keeps (of other studies: other values or precision); kept=True gives
+    those instead, with their `precision` (their `row` numbers are of the study that computed them)."""
+    if not isinstance(kept, bool):
+        raise InputError(f"kept = {str(kept)[:60]!r} must be True or False")
     damaged: dict = {}
-    df = open_run(out).load_metrics(damaged)
+    reader = open_run(out)
+    df = reader.load_kept(damaged) if kept else reader.load_metrics(damaged)
     _warn_damaged(out, damaged)
+    df.attrs["kept_rows"] = reader.kept_rows()
     return df
 
 
-def load_traces(out) -> pd.DataFrame | None:
+def load_traces(out, kept: bool = False) -> pd.DataFrame | None:
+    """The traces of load(out) (kept=True: of the kept rows); None where there are none."""
+    if not isinstance(kept, bool):
+        raise InputError(f"kept = {str(kept)[:60]!r} must be True or False")
     damaged: dict = {}
-    df = open_run(out).load_traces(damaged)
+    reader = open_run(out)
+    df = reader.load_traces(damaged, kept=kept)
     _warn_damaged(out, damaged)
+    if df is not None:
+        df.attrs["kept_rows"] = reader.kept_rows()
     return df

@@ -16,7 +16,9 @@ EPILOG_RUN = """overrides (Hydra-like, validated like the file; the manifest sto
   sample.n=512  sample.ranges.damping=[1.0,40.0]  output.traces=8  name=other  ~grid.wind_speed (remove)
 
 an earlier run in --out: the same study is resumed (parts verified, damaged ones recomputed); a changed
-study keeps every row whose config_id is unchanged and computes only the new ones; --force recomputes all.
+study keeps every row whose config_id is unchanged and computes only the new ones; the rows it no longer
+names stay in --out (out of its view) and come back, not recomputed, when a study names them again;
+--prune deletes those, --force deletes and recomputes all.
 Ctrl-C / SIGTERM stop with every finished chunk saved (exit 130 / 143); rerun the command to resume."""
 
 EPILOG_TUNE = """overrides (as `sweep run` takes them; the manifest stores the effective study):
@@ -44,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
                    "grow a changed study's run, or start fresh in an empty --out)")
     r.add_argument("--force", action="store_true", help="start afresh: delete the files an earlier run wrote in "
                    "--out (its parts, manifest, report and listed figures; nothing else) and recompute every row")
+    r.add_argument("--prune", action="store_true", help="delete the rows the folder keeps for other studies "
+                   "(rows this study does not name: other values or precision), saying what it deletes; without "
+                   "it they stay in --out and come back, not recomputed, when a study names them again")
     r.add_argument("--allow-changed-code", action="store_true", help="resume although the model's code or "
                    "the package versions changed since the rows in --out were computed (recorded in the "
                    "manifest)")
@@ -211,9 +216,11 @@ def _dispatch(args) -> int:
 
             print(plan_text(args.study, args.out, overrides=args.overrides, chunk=args.chunk, device=args.device,
                             max_rows=args.max_rows, force=getattr(args, "force", False),
+                            prune=getattr(args, "prune", False),
                             resume=True if getattr(args, "resume", False) else None), flush=True)
         else:
             common = dict(overrides=args.overrides, resume=True if args.resume else None, force=args.force,
+                          prune=args.prune,
                           chunk=args.chunk, max_rows=args.max_rows, progress=not args.no_progress,
                           figures=not args.no_figures, report=not args.no_report,
                           allow_changed_code=args.allow_changed_code)

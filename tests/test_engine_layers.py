@@ -85,9 +85,10 @@ def test_the_circle_finder_finds_a_circle(tmp_path):
     assert circles(import_graph(pkg)) == [{"sweep.a.x", "sweep.b"}]
 
 
-def test_the_engine_fingerprint_follows_the_compute_folder(tmp_path, monkeypatch):
-    """A new file in sweep/compute/ changes the engine's code hash without being listed anywhere; an edit of a
-    file that cannot change a row's value (the report, the input layer) does not."""
+def test_the_engine_fingerprint_follows_the_engine_folders(tmp_path, monkeypatch):
+    """Every file that computes or stores values is in the engine's code hash, found by folder (a new file is
+    covered without being listed anywhere): a line changed in the store, the input layer, the plan or the
+    run changes it; an edit of a file that only reads and draws (the report, the tune, the CLI) does not."""
     import shutil
 
     import sweep.store.provenance as prov
@@ -99,15 +100,22 @@ def test_the_engine_fingerprint_follows_the_compute_folder(tmp_path, monkeypatch
     monkeypatch.setattr(prov, "ENGINE", copy)
     before = prov.code_fingerprint(model)
     assert before["engine_files"][0] == "sweep/model.py" and "sweep/compute/batch.py" in before["engine_files"]
-    assert {"sweep/store/parts.py", "sweep/store/carry.py"} <= set(before["engine_files"])
-    (copy / "report" / "page.py").write_text((copy / "report" / "page.py").read_text() + "\n# a comment\n")
-    (copy / "input" / "study.py").write_text((copy / "input" / "study.py").read_text() + "\n# a comment\n")
+    assert {"sweep/store/parts.py", "sweep/store/carry.py", "sweep/store/resume.py", "sweep/store/folder.py",
+            "sweep/input/space.py", "sweep/execute/plan.py", "sweep/api.py"} <= set(before["engine_files"])
+    assert not any(f.startswith(("sweep/report/", "sweep/tune/")) for f in before["engine_files"])
+    for f in ("report/page.py", "tune/run.py", "cli.py"):
+        (copy / f).write_text((copy / f).read_text() + "\n# a comment\n")
     assert prov.code_fingerprint(model)["engine_code_sha256"] == before["engine_code_sha256"]
+    for f in ("store/resume.py", "input/study.py", "execute/plan.py", "api.py"):
+        text = (copy / f).read_text()
+        (copy / f).write_text(text + "\nX = 1\n")
+        assert prov.code_fingerprint(model)["engine_code_sha256"] != before["engine_code_sha256"], f
+        (copy / f).write_text(text)
     (copy / "compute" / "padding.py").write_text("PAD = 1\n")
     after = prov.code_fingerprint(model)
     assert after["engine_code_sha256"] != before["engine_code_sha256"]
     assert "sweep/compute/padding.py" in after["engine_files"]
     assert prov.differences(before, after) == [
-        f"the engine's compute code (sweep/model.py, sweep/compute/*.py, sweep/store/parts.py, "
-        f"sweep/store/carry.py: sha256 {before['engine_code_sha256'][:12]}... then, "
-        f"{after['engine_code_sha256'][:12]}... now)"]
+        f"the engine's compute code (sweep/model.py, sweep/compute/*.py, sweep/execute/*.py, sweep/input/*.py, "
+        f"sweep/store/*.py, sweep/__init__.py, sweep/api.py, sweep/errors.py, sweep/registry.py: sha256 "
+        f"{before['engine_code_sha256'][:12]}... then, {after['engine_code_sha256'][:12]}... now)"]

@@ -107,8 +107,9 @@ def test_plan_and_dry_run_compute_and_write_nothing(capsys, write_study, tmp_pat
     assert cli(capsys, "run", path, "--out", out, "--no-progress", "--no-report")[0] == 0
     rc, text, _ = cli(capsys, "plan", path, "--out", out, "grid.zeta=0.0,0.1,0.5,0.9")
     assert "the study changed: 12 rows kept" in text
-    # the buckets of the rows the grow computes (zeta 0.9: 2 rows a bucket), at the chunk size the run uses
-    assert re.search(r"\n\s+1\s+2\s+2\s+1\s+[\d.]+ MiB\s+(yes|no)\s+n_steps=40", text), text
+    # the buckets of the rows the grow computes (zeta 0.9: 2 rows a bucket), at the chunk size the run uses:
+    # the one the earlier run compiled for this structure (8), not one chosen for 2 rows (no new compile)
+    assert re.search(r"\n\s+1\s+2\s+8\s+1\s+[\d.]+ MiB\s+(yes|no)\s+n_steps=40", text), text
 
 
 def test_plan_warns_of_traps(capsys, write_study):
@@ -219,7 +220,8 @@ def test_a_grown_study_keeps_every_unchanged_row_and_computes_only_the_new_ones(
         sweep.run(path, out=out, progress=False)
     store_faults.install(monkeypatch.setattr, None)
     err = capsys.readouterr().err
-    assert "12 rows kept (same config_id), 0 rows no longer in the study dropped, 4 to compute" in err
+    assert "12 rows kept (same config_id), 0 rows no longer in the study set aside (kept in the folder), " \
+           "4 to compute" in err
     grown = sweep.run(path, out=out, progress=False)
     err = capsys.readouterr().err
     assert "2 new, 14 resumed" in err, err
@@ -230,11 +232,12 @@ def test_a_grown_study_keeps_every_unchanged_row_and_computes_only_the_new_ones(
     m = json.loads((out / "manifest.json").read_text())
     assert len(m["study_versions"]) == 2 and m["carried"]["rows"] == 12
     assert [r["mode"] for r in m["runs"]] == ["fresh", "grow", "resume"]
-    # shrink it: dropped rows are said, the rest kept
+    # shrink it: the rows set aside are said and stay in the folder, out of the view
     path.write_text(STUDY.replace("zeta = [0.0, 0.1, 0.5]", "zeta = [0.1]").replace("traces = 4", "traces = 0"))
     small = sweep.run(path, out=out, progress=False)
-    assert "4 rows kept (same config_id), 12 rows no longer in the study dropped, 0 to compute" in \
-        capsys.readouterr().err
+    assert "4 rows kept (same config_id), 12 rows no longer in the study set aside (kept in the folder), " \
+           "0 to compute" in capsys.readouterr().err
+    assert len(sweep.load(out, kept=True)) == 12 and sweep.load(out).attrs["kept_rows"] == 12
     pd.testing.assert_frame_equal(small.drop(columns="row"),
                                   fresh[fresh["zeta"] == 0.1].reset_index(drop=True).drop(columns="row"))
     assert list(small["row"]) == [0, 1, 2, 3]

@@ -124,8 +124,8 @@ def test_rerun_is_complete_at_once_changed_study_grows_force_restarts(write_stud
     assert "is already complete (30 rows of this study version); nothing to compute" in capsys.readouterr().err
     path.write_text(STUDY.replace("x0_m = 0.5", "x0_m = 0.6"))  # every config_id changes: nothing to keep
     grown = sweep.run(path, out=out, progress=False)
-    assert "0 rows kept (same config_id), 30 rows no longer in the study dropped, 30 to compute" in \
-        capsys.readouterr().err
+    assert "0 rows kept (same config_id), 30 rows no longer in the study set aside (kept in the folder), " \
+           "30 to compute" in capsys.readouterr().err
     np.testing.assert_allclose(grown["x_exact_m"], first["x_exact_m"] * 1.2, rtol=1e-5, atol=1e-7)
     forced = sweep.run(path, out=out, force=True, progress=False)
     pd.testing.assert_frame_equal(forced, grown)

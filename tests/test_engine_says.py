@@ -102,7 +102,8 @@ def test_run_prints_the_warnings_plan_prints(capsys, write_study, tmp_path):
 
 # ---- growing: one line, plan and run agree ----
 def _grow_line(text: str) -> str:
-    return re.search(r"(\d[\d,]* rows kept \(same config_id\), \d[\d,]* rows no longer in the study dropped, "
+    return re.search(r"(\d[\d,]* rows kept \(same config_id\), \d[\d,]* rows no longer in the study set aside "
+                     r"\(kept in the folder\), "
                      r"\d[\d,]* to compute)", text).group(1)
 
 
@@ -120,9 +121,11 @@ def test_a_grow_says_one_line_that_plan_and_run_agree_on(capsys, write_study, tm
     rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress", "--no-report")
     assert rc == 0, err
     assert _grow_line(plan) == _grow_line(err)
-    assert _grow_line(err) == "6 rows kept (same config_id), 4 rows no longer in the study dropped, 6 to compute"
+    assert _grow_line(err) == "6 rows kept (same config_id), 4 rows no longer in the study set aside (kept in the " \
+                              "folder), 6 to compute"
     assert re.search(r"sweep: 12 rows \(6 new, 6 resumed", err), err
-    assert "dropped   4 rows of the earlier run are dropped: values no longer in the study: zeta = 0.5" in plan
+    assert "aside     4 rows of the earlier run stay in the folder, out of this study's view (a study that names " \
+           "them again shows them, no recompute): values no longer in the study: zeta = 0.5" in plan
     assert "Rows: row 4 (omega_rad_s=1, zeta=0.5, n_steps=40); row 5 (omega_rad_s=1, zeta=0.5, n_steps=50); " \
            "row 10 " in plan, plan
     assert "repaired" not in err, "a normal grow repairs nothing"

@@ -4,6 +4,7 @@ to compute with their chunk sizes (reused from the earlier run on a resume), and
 `sweep plan` computes and writes nothing."""
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -16,10 +17,10 @@ from ..errors import InputError, whole_number
 from ..input.space import DEFAULT_MAX_ROWS, expand, table_size
 from ..input.study import Study, as_study, quiet_import
 from ..report.plan_text import format_plan
-from ..store.carry import verify_carried
+from ..store.carry import kept_rows, read_pool, verify_carried, view_mask
 from ..store.files import check_out_arg, check_out_path
 from ..store.folder import Store
-from ..store.growth import dropped_text, kept_ids
+from ..store.growth import aside_text
 from ..store.provenance import code_fingerprint
 from ..store.resume import mode_of
 from .progress import differing_static, shared_static
@@ -87,6 +88,9 @@ def prepare(study, out=None, *, max_rows=DEFAULT_MAX_ROWS, overrides=None):
     return study, table, out
 
 
+REUSE_MAX_CHUNKS = 8  # a grow reuses an earlier chunk size (no compile) while its rows fit in this many chunks
+
+
 def earlier_chunk_sizes(previous: dict | None, mode: str) -> dict[int, int]:
     """A resume keeps the earlier run's chunk sizes (bucket index -> size): the chunk boundaries must match
     the parts already written."""
@@ -95,11 +99,25 @@ def earlier_chunk_sizes(previous: dict | None, mode: str) -> dict[int, int]:
     return {int(k): v for k, v in (previous or {}).get("chunk_sizes", {}).items()}
 
 
+def _structure(static: dict) -> str:
+    return json.dumps(static, sort_keys=True, default=str)
+
+
+def earlier_shapes(previous: dict | None, mode: str) -> dict[str, int]:
+    """A grow: the chunk size each structure (a bucket's static values) was compiled with in the earlier run,
+    so that a study grown from 4 to 8 to 16 rows runs its new rows in the compiled shape."""
+    if mode != "grow":
+        return {}
+    return {_structure(b["static"]): b["chunk_size"] for b in (previous or {}).get("buckets", [])
+            if isinstance(b.get("static"), dict) and isinstance(b.get("chunk_size"), int) and b["chunk_size"] > 0}
+
+
 def plan_buckets(model, table, devices, chunk: int | None, carried_ids=frozenset(),
-                 earlier_sizes: dict[int, int] | None = None) -> tuple[list, list]:
+                 earlier_sizes: dict[int, int] | None = None, shapes: dict[str, int] | None = None) -> tuple[list, list]:
     """The buckets of the rows to compute (every row not carried over from an earlier study version), each
     with its chunk size, and each bucket's shared program: the one chunk-size decision of `sweep run`,
-    `sweep plan` and `--dry-run`."""
+    `sweep plan` and `--dry-run`. A resume keeps the earlier sizes (earlier_sizes); a grow without --chunk
+    reuses the size a structure was compiled with (shapes) while its rows fit in REUSE_MAX_CHUNKS chunks."""
     compute = table[~table["config_id"].isin(carried_ids)] if carried_ids else table
     buckets = make_buckets(model, compute) if len(compute) else []
     programs = [quiet_import(lambda b=b: shared_program(model, b.static, devices=devices)) for b in buckets]
@@ -110,6 +128,11 @@ def plan_buckets(model, table, devices, chunk: int | None, carried_ids=frozenset
             raise InputError(f"--chunk {chunk} is above what bucket {b.index + 1} runs at once: at most {limit} "
                              f"configurations ({prog.program.info.get('max_chunk_why', 'a limit of the model')}); "
                              f"give --chunk {limit} or less")
+        compiled = (shapes or {}).get(_structure(b.static)) if chunk is None else None
+        if compiled and (limit is None or compiled <= limit) and compiled % len(devices) == 0 \
+                and -(-len(b.rows) // compiled) <= REUSE_MAX_CHUNKS:
+            b.chunk_size = compiled
+            continue
         b.chunk_size = (earlier_sizes or {}).get(b.index) or choose_chunk_size(
             len(b.rows), prog.program.bytes_per_config, budget, len(devices), chunk, limit)
     return buckets, programs
@@ -122,7 +145,8 @@ def say_kept_chunk_sizes(earlier_sizes: dict[int, int], chunk: int | None) -> No
 
 
 def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, device: str | None = None,
-               max_rows: int | None = DEFAULT_MAX_ROWS, resume: bool | None = None, force: bool = False) -> dict:
+               max_rows: int | None = DEFAULT_MAX_ROWS, resume: bool | None = None, force: bool = False,
+               prune: bool = False) -> dict:
     """What `sweep run` with the same arguments would do, reading the output folder and writing nothing."""
     check_chunk(chunk)
     study, table, out = prepare(study, out, max_rows=max_rows, overrides=overrides)
@@ -131,25 +155,31 @@ def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, dev
     previous = Store.check(out, force)
     mode = "fresh" if force else mode_of(previous, out, study, table, fingerprint, resume, False)
     traced = trace_rows(study, len(table))
-    kept, dropped, dropped_rows, carried = 0, 0, "", set()
+    kept, dropped, dropped_rows, carried, elsewhere = 0, 0, "", set(), 0
     if mode in ("resume", "grow"):
         store = Store(out)
         store.manifest = previous
-        old = store.load_metrics()
         if mode == "grow":
-            old_tr = store.load_traces() if model.traces else None
-            tr_ids = (set(old_tr["config_id"]) if old_tr is not None else set()) if model.traces else None
-            carried = kept_ids(old, tr_ids, table, traced)  # what the run's carry_over will keep
+            pool = read_pool(store, previous, bool(model.traces))
+            mask = view_mask(pool, table, traced, bool(model.traces), study.precision)
+            carried = set(pool.metrics["config_id"][mask])  # what the run's carry_over will keep
             kept = len(carried)
-            dropped = int((~old["config_id"].isin(set(table["config_id"]))).sum()) if len(old) else 0
-            dropped_rows = dropped_text(old, table, [q.name for q in model.params]) if len(old) else ""
+            gone = pool.metrics[(pool.metrics["_order"] == 0).to_numpy() & ~mask]
+            dropped = len(gone)
+            dropped_rows = aside_text(gone, table, [q.name for q in model.params], study.precision, prune)
+            elsewhere = len(pool.metrics) - kept
         else:
+            old = store.load_metrics()
             kept = int(old["config_id"].isin(set(table["config_id"])).sum()) if len(old) else 0
             carried = verify_carried(store, previous).ids
+            elsewhere = kept_rows(previous)
+    elif force and previous is not None:
+        elsewhere = kept_rows(previous)
     dev.configure(device, study.precision)
     devices = dev.select_devices(device)
     budget = dev.memory_budget_bytes(devices)
-    buckets, programs = plan_buckets(model, table, devices, chunk, carried, earlier_chunk_sizes(previous, mode))
+    buckets, programs = plan_buckets(model, table, devices, chunk, carried, earlier_chunk_sizes(previous, mode),
+                                     earlier_shapes(previous, mode))
     rows = []
     for b, prog in zip(buckets, programs):
         per_config = prog.program.bytes_per_config
@@ -159,6 +189,7 @@ def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, dev
                      "compiled_before": dev.compiled_before([key])[0]})
     return {"study": study.name, "model": model.name, "out": str(out), "mode": mode, "rows": len(table),
             "kept_rows": kept, "dropped_rows": dropped, "dropped_text": dropped_rows,
+            "other_rows": elsewhere, "prune": prune, "force": force,
             "overrides": list(study.overrides), "traced_rows": len(traced),
             "device": dev.describe(devices), "budget_bytes": budget, "buckets": rows,
             "differing": differing_static(buckets), "shared": shared_static(buckets),

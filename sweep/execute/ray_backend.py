@@ -43,7 +43,7 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
 
 
 def run_ray(study, out=None, *, overrides=None, address: str | None = None, resume: bool | None = None,
-            force: bool = False, chunk: int | None = None, max_rows=None, progress: bool = True,
+            force: bool = False, prune: bool = False, chunk: int | None = None, max_rows=None, progress: bool = True,
             figures: bool = True, report: bool = False, allow_changed_code: bool = False,
             num_cpus: int | None = None, max_retries: int = 3):
     """`sweep.run` with the chunks as Ray tasks: the same study forms (path, dict, Study), overrides,
@@ -53,7 +53,7 @@ def run_ray(study, out=None, *, overrides=None, address: str | None = None, resu
     except ImportError:
         raise InputError("backend = 'ray' needs Ray: pip install -e '.[ray]'") from None
     kwargs = {"max_rows": max_rows} if max_rows else {}
-    ctx: RunContext = start(study, out, resume=resume, force=force, chunk=chunk, device="cpu",
+    ctx: RunContext = start(study, out, resume=resume, force=force, prune=prune, chunk=chunk, device="cpu",
                             overrides=overrides, allow_changed_code=allow_changed_code, **kwargs)
     try:
         _run_tasks(ray, ctx, address, progress, num_cpus, max_retries)

@@ -251,6 +251,7 @@ def build_html(store: Store, df: pd.DataFrame, sort: str | None = None, top: int
                f"<p>{_e(desc)}</p>" if desc else "",
                f"<p class='muted'>{len(df):,} of {m.get('n_rows', 0):,} rows; finished "
                f"{_e(m.get('finished_at') or '(not finished)')}</p>",
+               f"<p class='muted'>{_e(store.kept_line())}</p>" if store.kept_line() else "",
                "<h3>What was swept</h3>", swept_html(swept), "<h3>Rows</h3>", status_html(df, m)]
     if len(heads):
         shown = heads.drop(columns=[c for c in ("other values",) if not (heads[c] != "").any()])

@@ -2,7 +2,7 @@
 fact and one per bucket."""
 from __future__ import annotations
 
-from ..store.growth import grow_line
+from ..store.growth import folder_line, grow_line
 
 
 def _mib(n: int) -> str:
@@ -15,14 +15,16 @@ def format_plan(p: dict) -> str:
         f"resume: {p['kept_rows']:,} rows already done"
     mode = {"fresh": "a fresh run", "resume": done,
             "grow": "the study changed: " + grow_line(p["kept_rows"], p.get("dropped_rows", 0),
-                                                      p["rows"] - p["kept_rows"])}[p["mode"]]
+                                                      p["rows"] - p["kept_rows"], p.get("prune", False))}[p["mode"]]
     lines = [f"study     {p['study']} (model {p['model']}) -> {p['out']}: {mode}",
              f"rows      {p['rows']:,} ({p['traced_rows']:,} with traces) in {len(p['buckets'])} bucket{'s' if len(p['buckets']) != 1 else ''}"
              + (f"; overrides: {' '.join(p['overrides'])}" if p["overrides"] else ""),
              f"device    {d['count']}x {d['platform']} ({d['kind']}), memory budget {_mib(p['budget_bytes'])} "
              f"per device per chunk"]
     if p.get("dropped_text"):
-        lines.append(f"dropped   {p['dropped_text']}")
+        lines.append(f"aside     {p['dropped_text']}")
+    if folder_line(p):
+        lines.append(f"kept      {folder_line(p)}")
     if p["shared"]:
         lines.append(f"structure {p['shared']}")
     hits = sum(b["compiled_before"] for b in p["buckets"])

@@ -33,6 +33,7 @@ def show(out: Path, sort: str | None = None, top: int = 10, columns: str | None 
              f"model     {m.get('model')}   rows {len(df):,} of {m['n_rows']:,} (verified)   chunks {done}/{len(chunks)}"
              + (f"   carried from an earlier version: {m['carried']['rows']:,}" if m.get("carried", {}).get("rows")
                 else ""),
+             *([f"kept      {store.kept_line()}"] if store.kept_line() else []),
              "state     " + ("finished " + str(m.get("finished_at")) if m.get("finished_at") and len(df) == m["n_rows"]
                               else f"not finished ({m['n_rows'] - len(df):,} rows to go: rerun the study to resume)"),
              f"device    {dev.get('count')}x {dev.get('platform')} ({dev.get('kind')})   x64 "

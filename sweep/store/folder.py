@@ -17,7 +17,7 @@ Guarantees (what SQLite and parquet writers promise, applied to a folder):
 - locked: one run at a time per folder (an exclusive flock, released by the kernel when the process dies,
   so a dead run's lock is simply taken over).
 - owned: `--force` deletes only the files a manifest of this engine lists (parts by name and sha256, the
-  figures, the report); a folder whose manifest the engine cannot read as its own is refused, never
+  figures, the report), then the new manifest replaces the old one; a folder whose manifest the engine cannot read as its own is refused, never
   cleaned. Temporary files carry the engine's own suffix (`.<name>.sweep-tmp-<pid>`): only those count
   as leftovers.
 - inside the folder: the engine never writes, truncates or deletes through a symbolic link (a folder
@@ -170,12 +170,13 @@ class Store(RunReader):
         return removed
 
     def reset(self, previous: dict | None) -> list[str]:
-        """--force: delete what the manifest of this engine lists (its parts, by name and sha256, its figures,
-        its report) and the manifest; keep everything else."""
+        """--force: delete what the manifest of this engine lists (its parts, those of the view and the kept
+        ones, by name and sha256, its figures, its report); keep everything else. The manifest is left for
+        the new run's to replace."""
         removed = []
         if previous is None:
             return removed
-        for name, c in previous["chunks"].items():
+        for name, c in {**previous["chunks"], **(previous.get("kept") or {})}.items():
             for kind, rec in (c.get("parts") or {}).items():
                 f = self.part(kind, name) if is_part(f"part-{name}.parquet") else None
                 if rec and f is not None and f.name == rec["file"] and f.is_file() and not f.is_symlink() \
@@ -190,9 +191,8 @@ class Store(RunReader):
                 removed.append(str(f.relative_to(self.out)))
         for d in (self.metrics_dir, self.traces_dir, self.figures_dir):
             _rmdir_if_empty(d)
-        if (self.out / MANIFEST).exists():
-            (self.out / MANIFEST).unlink()
-            removed.append(MANIFEST)
+        # the manifest stays until the new run's replaces it (atomically): a run stopped in between leaves a
+        # folder of the engine's own that the same command accepts again
         return removed
 
     def begin(self, manifest: dict) -> None:

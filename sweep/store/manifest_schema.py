@@ -33,7 +33,8 @@ class MapOf:
 PART = Rec({"file": str, "rows": INT, "bytes": INT, "sha256": str}, {})
 CHUNK = Rec({"state": str}, {"rows": INT, "bucket": (int, None), "parts": Rec({}, {"metrics": (PART, None),
                                                                                   "traces": (PART, None)}),
-                              "carried": bool, "compile_s": NUM, "run_s": NUM, "not_ok": INT, "run": INT})
+                              "carried": bool, "kept": bool, "precision": str, "from_version": INT,
+                              "compile_s": NUM, "run_s": NUM, "not_ok": INT, "run": INT})
 STUDY = Rec({}, {"name": (str, None), "sha256": (str, None), "path": (str, None), "text": (str, None),
                  "overrides": ListOf(str), "effective": dict})
 COLUMN = Rec({"name": str}, {"unit": (str, None), "doc": (str, None)})
@@ -45,7 +46,8 @@ MANIFEST_SPEC = Rec(
      "n_rows": INT, "table_hash": str, "versions": MapOf((str, None)), "fingerprint": FINGERPRINT},
     {"model": str, "study_versions": ListOf((STUDY, None)), "chunk_sizes": MapOf(INT), "chunk_ids": MapOf(str),
      "figures": ListOf(str), "report": (str, None), "steps": MapOf(str), "runs": ListOf(dict),
-     "carried": Rec({}, {"rows": INT, "dropped": INT, "chunks": ListOf(str)}),
+     "carried": Rec({}, {"rows": INT, "dropped": INT, "chunks": ListOf(str), "kept": INT, "pruned": INT}),
+     "kept": MapOf(CHUNK), "folder_id": str, "precision": str,
      "timing": Rec({}, {"rows_new": INT, "rows_resumed": INT, "compile_s": NUM, "run_s": NUM, "wall_s": NUM}),
      "columns": Rec({}, {"params": ListOf(COLUMN), "metrics": ListOf(COLUMN), "traces": ListOf(COLUMN),
                          "time_trace": (str, None), "status": dict}),
@@ -138,6 +140,9 @@ def manifest_problem(m: dict) -> str | None:
             return f"chunks.{str(name)[:40]}.state is {c['state'][:20]!r}, expected one of {list(CHUNK_STATES)}"
         if c["state"] == "done" and not (isinstance(c.get("parts"), dict) and c["parts"].get("metrics")):
             return f"chunks.{str(name)[:40]} is done but has no parts record"
+    for name, c in m.get("kept", {}).items():
+        if c["state"] != "done" or not (isinstance(c.get("parts"), dict) and c["parts"].get("metrics")):
+            return f"kept.{str(name)[:40]} is not a done part with a parts record"
     for key, size in m.get("chunk_sizes", {}).items():
         if not key.isdigit() or size < 1:
             return f"chunk_sizes.{key[:20]} = {size!r}, expected a bucket number and a positive chunk size"

@@ -3,6 +3,7 @@ against the manifest and the chunk's configurations."""
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,18 +29,25 @@ def ids_digest(config_ids) -> str:
     """What the manifest records of a chunk's rows: a digest of its config_ids in order."""
     return table_hash(config_ids)[:IDS_DIGITS]
 
-def parquet_bytes(df: pd.DataFrame) -> bytes:
+IDENTITY_KEY = b"sweep.part"  # the parquet key-value metadata naming the folder and part a file was written as
+
+
+def parquet_bytes(df: pd.DataFrame, identity: dict | None = None) -> bytes:
     """Dictionary encoding only for the text columns (status labels, tags repeat; an attempt on float columns
-    of distinct values costs half the write time and saves nothing)."""
+    of distinct values costs half the write time and saves nothing). identity: recorded in the file's
+    metadata (which folder and part it was written as)."""
     table = pa.Table.from_pandas(df, preserve_index=False)
+    if identity is not None:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                               IDENTITY_KEY: json.dumps(identity, sort_keys=True).encode()})
     text = [f.name for f in table.schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
     buf = pa.BufferOutputStream()
     pq.write_table(table, buf, use_dictionary=text)
     return buf.getvalue().to_pybytes()
 
-def atomic_write_parquet(path: Path, df: pd.DataFrame) -> dict:
+def atomic_write_parquet(path: Path, df: pd.DataFrame, identity: dict | None = None) -> dict:
     """Write one parquet file atomically; return what the manifest records of it."""
-    data = parquet_bytes(df)
+    data = parquet_bytes(df, identity)
     atomic_write_bytes(path, data)
     return {"file": path.name, "rows": len(df), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
@@ -104,10 +112,30 @@ class Parts:
     def write_parts(self, name: str, metrics: pd.DataFrame, traces: pd.DataFrame | None) -> dict:
         """Traces first, metrics last; returns the parts' manifest entries."""
         parts = {"metrics": None, "traces": None}
+        identity = self.identity(name)
         if traces is not None and len(traces):
-            parts["traces"] = atomic_write_parquet(self.part("traces", name), traces)
-        parts["metrics"] = atomic_write_parquet(self.part("metrics", name), metrics)
+            parts["traces"] = atomic_write_parquet(self.part("traces", name), traces, identity)
+        parts["metrics"] = atomic_write_parquet(self.part("metrics", name), metrics, identity)
         return parts
+
+    def identity(self, name: str) -> dict:
+        """What a part records of where it belongs: this folder's id (a new one for every fresh start and
+        --force), the part's name and the study version (its sha256: values, precision). A part file the
+        manifest does not list yet (renamed into place just before a kill) is adopted only with this
+        identity: a part copied in from another computation, or left by another study version of this
+        folder at a name of this plan, has another."""
+        return {"folder": self.manifest.get("folder_id"), "part": name,
+                "study": (self.manifest.get("study") or {}).get("sha256")}
+
+    def identity_problem(self, name: str, table: pa.Table) -> str | None:
+        meta = (table.schema.metadata or {}).get(IDENTITY_KEY)
+        try:
+            found = json.loads(meta) if meta else None
+        except ValueError:
+            found = None
+        if self.manifest.get("folder_id") is None or found != self.identity(name):
+            return "is not recorded in the manifest and was not written as this folder's part (copied in)"
+        return None
 
     def verify_chunk(self, name: str, entry: dict | None, config_ids: list[str],
                      trace_ids: list[str]) -> PartCheck:
@@ -123,12 +151,16 @@ class Parts:
         if "config_id" not in table.column_names or table.column("config_id").to_pylist() != list(config_ids):
             return PartCheck(False, problem="metrics part holds other configurations than this chunk's "
                                             "(foreign rows)")
+        if recorded is None and self.identity_problem(name, table):
+            return PartCheck(False, problem=f"metrics part {self.identity_problem(name, table)}")
         parts = {"metrics": m_entry or _info(mpath, table), "traces": None}
         t_entry = (recorded or {}).get("traces")
         if (recorded is not None and t_entry is None) or (recorded is None and not trace_ids
                                                           and not tpath.exists()):
             return PartCheck(True, parts)
         ttable, problem = _read_verified(tpath, t_entry)
+        if problem is None and t_entry is None:
+            problem = self.identity_problem(name, ttable)
         if problem:
             return PartCheck(False, problem=f"traces part {problem}")
         have = set(ttable.column("config_id").to_pylist()) if "config_id" in ttable.column_names else None

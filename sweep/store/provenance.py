@@ -3,14 +3,17 @@ versions.
 
 Two hashes, each over the files' paths and bytes:
 - the model's code: every `.py` of the model's package (or the single module that defines it);
-- the engine's code that can change a value in a row (`engine_code_files`): the model interface
-  (`sweep/model.py`), every file of `sweep/compute/` (buckets and chunks, the batched program, the runner
-  that turns its outputs into rows and statuses, the devices' precision and XLA flags), found by the folder,
-  so that a new file there is covered without a list to keep, and the two files of `sweep/store/` that write
-  row values (`parts.py`: a part's parquet encoding; `carry.py`: a grow's carried rows).
-The other files (input, the rest of the store, report, execute, tune, CLI) cannot change a value in a row and
-are not in it. Resuming a run under another fingerprint or other packages would mix rows of two computations
-in one table, so `sweep run` compares the manifest's fingerprint with the current one before resuming.
+- the engine's code (`engine_code_files`), found by folder so that a new file is covered without a list to
+  keep: every `.py` of the `sweep` package except the folders and modules that only read and draw what is
+  stored or parse the command line into a study (`report/`: pages, tables and figures of stored rows;
+  `tune/`: `sweep tune`, which writes no sweep rows; `cli.py`: arguments into a study and options, which
+  the manifest records; `figstyle.py`: figure style). Everything else computes or stores values: the model
+  interface, `compute/` (buckets, the batched program, the runner, devices and precision), `input/` (the
+  table and its config_ids: a changed expansion gives other values under the same id), `store/` (the
+  parts' encoding, carried and kept rows, what a resume adopts), `execute/` (the plan and its chunk
+  sizes, the Ray backend's rows), `api.py` (the run that writes the chunks) and the package's other modules.
+Resuming a run under another fingerprint or other packages would mix rows of two computations in one table,
+so `sweep run` compares the manifest's fingerprint with the current one before resuming.
 """
 from __future__ import annotations
 
@@ -22,21 +25,22 @@ from pathlib import Path
 from ..compute import devices as dev
 
 ENGINE = Path(__file__).resolve().parents[1]  # the folder `sweep`
-STORE_VALUE_FILES = ("parts.py", "carry.py")
+NOT_VALUES = ("report", "tune", "cli.py", "figstyle.py")  # read and draw, or parse arguments: see above
 
 
 def engine_code_files(engine: Path | None = None) -> list[Path]:
-    """sweep/model.py, every .py under sweep/compute/, and the store's files that write row values."""
+    """Every .py of the engine except those of NOT_VALUES: sweep/model.py first, then by path."""
     engine = Path(engine or ENGINE)
-    return [engine / "model.py", *sorted((engine / "compute").rglob("*.py")),
-            *(engine / "store" / f for f in STORE_VALUE_FILES)]
+    files = [f for f in sorted(engine.rglob("*.py"))
+             if "__pycache__" not in f.parts and f.relative_to(engine).parts[0] not in NOT_VALUES]
+    return sorted(files, key=lambda f: (f.name != "model.py" or f.parent != engine, f.relative_to(engine).as_posix()))
 
 
 def engine_code_text(files: list[str]) -> str:
-    """The fingerprint's engine files as a person reads them: sweep/compute/ as one folder."""
-    shown = [f for f in files if not f.startswith("sweep/compute/")]
-    return ", ".join(shown[:1] + ["sweep/compute/*.py"] * any(f.startswith("sweep/compute/") for f in files)
-                     + shown[1:])
+    """The fingerprint's engine files as a person reads them: by folder."""
+    tops = [f for f in files if f.count("/") == 1]
+    dirs = dict.fromkeys(f.split("/")[1] for f in files if f.count("/") > 1)
+    return ", ".join(tops[:1] + [f"sweep/{d}/*.py" for d in dirs] + tops[1:])
 
 
 def model_files(model) -> list[Path]:

@@ -1,5 +1,7 @@
 """A run read back: the metrics and traces of its done chunks whose parts verify (size, sha256 and the
-configurations the plan gave them); the damaged ones left out and named."""
+configurations the plan gave them); the damaged ones left out and named. The rows of the current study (the
+manifest's chunks) are the view; the rows the folder keeps for other studies (its kept parts) are read only
+when asked for."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -26,9 +28,25 @@ class RunReader(Parts):
                     bad[name] = problem
         return bad
 
-    def _load(self, kind: str) -> tuple[pd.DataFrame, dict[str, str]]:
+    def kept_rows(self) -> int:
+        """How many rows the folder keeps outside the current study's view (other studies' values or
+        precision; README "Results you can trust")."""
+        return sum(e.get("rows", 0) for e in (self.manifest.get("kept") or {}).values())
+
+    def kept_line(self) -> str:
+        """One line on the kept rows ('' for none), as `sweep show` and the report say it."""
+        n = self.kept_rows()
+        if not n:
+            return ""
+        return (f"{n:,} more rows of other studies (other values or precision) are kept in this folder, out of "
+                f"this study's view: a study that names them shows them again without computing them; "
+                f"sweep.load(out, kept=True) reads them, `sweep run ... --prune` deletes them")
+
+    def _load(self, kind: str, kept: bool = False) -> tuple[pd.DataFrame, dict[str, str]]:
         frames, damaged = [], {}
-        for name, entry in sorted(self.manifest.get("chunks", {}).items()):
+        section = (self.manifest.get("kept") or {}) if kept else self.manifest.get("chunks", {})
+        default = self.manifest.get("precision") or "float32"
+        for name, entry in sorted(section.items()):
             rec = (entry.get("parts") or {}).get(kind) if entry.get("state") == "done" else None
             if rec is None:
                 continue
@@ -38,10 +56,16 @@ class RunReader(Parts):
             if problem:
                 damaged[name] = f"{kind} part {problem}"
                 continue
+            if kept:
+                table = table.append_column("precision", pa.array([entry.get("precision") or default]
+                                                                  * table.num_rows, pa.string()))
             frames.append(table)
         if not frames:
             return (self.empty_metrics() if kind == "metrics" else pd.DataFrame()), damaged
         df = pa.concat_tables(frames, promote_options="default").to_pandas()
+        if kept:
+            keys = ["config_id", "precision"] + (["step"] if "step" in df else [])
+            return df.sort_values(keys).reset_index(drop=True), damaged
         keys = [c for c in ("row", "step") if c in df]
         if kind == "metrics" and df["row"].is_monotonic_increasing:
             return df, damaged
@@ -76,8 +100,17 @@ class RunReader(Parts):
             damaged.update(bad)
         return df
 
-    def load_traces(self, damaged: dict | None = None) -> pd.DataFrame | None:
-        df, bad = self._load("traces")
+    def load_kept(self, damaged: dict | None = None) -> pd.DataFrame:
+        """The rows the folder keeps outside the current study's view, with their precision."""
+        df, bad = self._load("metrics", kept=True)
+        if damaged is not None:
+            damaged.update(bad)
+        if "precision" not in df:
+            df["precision"] = pd.Series(dtype=object)
+        return df
+
+    def load_traces(self, damaged: dict | None = None, kept: bool = False) -> pd.DataFrame | None:
+        df, bad = self._load("traces", kept=kept)
         if damaged is not None:
             damaged.update(bad)
         return df if len(df) else None
