@@ -175,7 +175,7 @@ def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_s
     # every part file the earlier manifest lists that the new one does not (rows carried, kept or pruned):
     # deleted once the new manifest is in place, each only while its size and sha256 are the recorded ones
     listed = {**carried.chunks, **chunks, **carried.kept}
-    replaced = [(store.part(kind, name), rec) for sec in ("chunks", "kept")
+    replaced = [(store.part(kind, name, sec == "kept"), rec) for sec in ("chunks", "kept")
                 for name, c in ((previous or {}).get(sec) or {}).items() if name not in listed
                 for kind, rec in (c.get("parts") or {}).items() if rec]
     manifest = {

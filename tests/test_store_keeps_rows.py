@@ -48,6 +48,7 @@ def test_rows_a_changed_study_no_longer_names_stay_and_come_back(write_study, tm
            "4 to compute" in err
     kept = sweep.load(out, kept=True)
     assert len(sweep.load(out)) == 4 and sweep.load(out).attrs["kept_rows"] == 6
+    assert len(pd.read_parquet(out / "metrics")) == 4  # the folder's parquet dataset is the study's view
     pd.testing.assert_frame_equal(kept.drop(columns=["precision", "row"]).sort_values("config_id").reset_index(drop=True),
                                   first.drop(columns="row").sort_values("config_id").reset_index(drop=True))
     rc, text, _ = cli(capsys, "show", out)
@@ -63,6 +64,7 @@ def test_rows_a_changed_study_no_longer_names_stay_and_come_back(write_study, tm
     rc, _, err = cli(capsys, "run", path, "--out", out, "--prune", "--no-progress", "--no-report")
     assert rc == 0 and "--prune: deleted 4 rows of other studies" in err, err
     assert len(sweep.load(out, kept=True)) == 0 and len(list((out / "metrics").iterdir())) == 1
+    assert not (out / "kept").exists() or not list((out / "kept").iterdir())
     pd.testing.assert_frame_equal(sweep.load(out), first)
     # --force deletes everything it lists and says how many rows
     rc, _, err = cli(capsys, "run", path, "--out", out, "grid.zeta=0.5", "--no-progress", "--no-report")

@@ -17,7 +17,7 @@ from ..errors import InputError, whole_number
 from ..input.space import DEFAULT_MAX_ROWS, expand, table_size
 from ..input.study import Study, as_study, quiet_import
 from ..report.plan_text import format_plan
-from ..store.carry import kept_rows, read_pool, verify_carried, view_mask
+from ..store.carry import kept_rows, left_view, named, read_pool, verify_carried, view_mask
 from ..store.files import check_out_arg, check_out_path
 from ..store.folder import Store
 from ..store.growth import aside_text
@@ -164,10 +164,10 @@ def plan_study(study, out=None, *, overrides=None, chunk: int | None = None, dev
             mask = view_mask(pool, table, traced, bool(model.traces), study.precision)
             carried = set(pool.metrics["config_id"][mask])  # what the run's carry_over will keep
             kept = len(carried)
-            gone = pool.metrics[(pool.metrics["_order"] == 0).to_numpy() & ~mask]
+            gone = pool.metrics[left_view(pool, table, study.precision)].sort_values("row", kind="stable")
             dropped = len(gone)
             dropped_rows = aside_text(gone, table, [q.name for q in model.params], study.precision, prune)
-            elsewhere = len(pool.metrics) - kept
+            elsewhere = int((~named(pool, table, study.precision)).sum())
         else:
             old = store.load_metrics()
             kept = int(old["config_id"].isin(set(table["config_id"])).sum()) if len(old) else 0

@@ -98,17 +98,18 @@ def read_pool(store: Store, previous: dict, has_traces: bool) -> Pool:
     frames, traces, repairs = [], [], []
     sections = [("chunks", previous.get("chunks") or {}), ("kept", previous.get("kept") or {})]
     for order, (section, entries) in enumerate(sections):
+        kept = section == "kept"
         for name, entry in sorted(entries.items()):
             if not isinstance(entry, dict) or entry.get("state") != "done":
                 continue
             parts = entry.get("parts") or {}
-            table, problem = _read_verified(store.part("metrics", name), parts.get("metrics"))
+            table, problem = _read_verified(store.part("metrics", name, kept), parts.get("metrics"))
             if problem is None:
                 ids = table.column("config_id").to_pylist() if "config_id" in table.column_names else []
                 problem = store.ids_problem(name, ids)
             tr = None
             if problem is None and has_traces and parts.get("traces"):
-                tr, problem = _read_verified(store.part("traces", name), parts["traces"])
+                tr, problem = _read_verified(store.part("traces", name, kept), parts["traces"])
                 problem = problem and f"traces part {problem}"
             if problem:
                 what = "a chunk of the earlier version" if section == "chunks" else "kept rows of another study"
@@ -148,12 +149,24 @@ def view_mask(pool: Pool, table: pd.DataFrame, trace_rows: TracedRows, has_trace
     return mask
 
 
+def left_view(pool: Pool, table: pd.DataFrame, precision: str) -> np.ndarray:
+    """The earlier view's rows that the new study does not name (other values, the other precision): set aside.
+    (A row it names but computes again for its traces is not among them.)"""
+    return (pool.metrics["_order"] == 0).to_numpy() & ~named(pool, table, precision)
+
+
+def named(pool: Pool, table: pd.DataFrame, precision: str) -> np.ndarray:
+    """The pool rows the study names: its config_ids in its precision."""
+    m = pool.metrics
+    return (m["precision"] == precision).to_numpy() & m["config_id"].isin(set(table["config_id"])).to_numpy()
+
+
 def _plain_rows(df: pd.DataFrame) -> pd.DataFrame:
     return df.drop(columns=[c for c in ("precision", "_part", "_order", "_traced") if c in df])
 
 
 def _write(store: Store, pool: Pool, rows: pd.DataFrame, name: str, new_row: dict | None,
-           traced: set | None = None) -> tuple[dict, list]:
+           traced: set | None = None) -> tuple[dict, list]:  # new_row None: a kept part (kept/)
     """One part of pool rows (new_row: their row numbers in the new table; None: kept as they are). traced:
     the config_ids whose traces the new view wants (None: all that the rows have)."""
     part = _plain_rows(rows).reset_index(drop=True)
@@ -165,7 +178,7 @@ def _write(store: Store, pool: Pool, rows: pd.DataFrame, name: str, new_row: dic
         if new_row is not None:
             tr["row"] = tr["config_id"].map(new_row).astype(np.int64)
         tr = tr.sort_values(["row", "step"]).reset_index(drop=True) if len(tr) else None
-    return store.write_parts(name, part, tr), list(part["config_id"])
+    return store.write_parts(name, part, tr, kept=new_row is None), list(part["config_id"])
 
 
 def carry_over(store: Store, previous: dict, table: pd.DataFrame, trace_rows: TracedRows, has_traces: bool,
@@ -178,8 +191,7 @@ def carry_over(store: Store, previous: dict, table: pd.DataFrame, trace_rows: Tr
     if not len(pool.metrics):
         return out
     mask = view_mask(pool, table, trace_rows, has_traces, precision)
-    was_view = (pool.metrics["_order"] == 0).to_numpy()
-    aside = pool.metrics[was_view & ~mask]
+    aside = pool.metrics[left_view(pool, table, precision)].sort_values("row", kind="stable")
     out.aside = aside.drop(columns=[c for c in aside if c.startswith("_")])
     new_row = dict(zip(table["config_id"], table["row"]))
     view = pool.metrics[mask].copy()
@@ -223,26 +235,27 @@ def settle_kept(store: Store, view_ids: set, precision: str, gen: int) -> list[s
         {int(n.split("-c")[1]) for n in m["chunks"] if n.startswith(f"k{gen:03d}-")}
     for name in names:
         entry = kept[name]
-        table, problem = _read_verified(store.part("metrics", name), entry["parts"]["metrics"])
+        table, problem = _read_verified(store.part("metrics", name, True), entry["parts"]["metrics"])
         if problem or not (set(table.column("config_id").to_pylist()) & view_ids):
             continue
         df = table.to_pandas()
         df = df[~df["config_id"].isin(view_ids)]
         tr = None
         if entry["parts"].get("traces"):
-            ttable, problem = _read_verified(store.part("traces", name), entry["parts"]["traces"])
+            ttable, problem = _read_verified(store.part("traces", name, True), entry["parts"]["traces"])
             if problem:
                 continue
             t = ttable.to_pandas()
             tr = t[t["config_id"].isin(set(df["config_id"]))].reset_index(drop=True)
-        old += [(store.part(k, name), rec) for k, rec in entry["parts"].items() if rec]
+        old += [(store.part(k, name, True), rec) for k, rec in entry["parts"].items() if rec]
         del kept[name]
         m["chunk_ids"].pop(name, None)
         if len(df):
             c = max(taken, default=-1) + 1
             taken.add(c)
             new = _carried_name(gen, c)
-            parts = store.write_parts(new, df.reset_index(drop=True), tr if tr is not None and len(tr) else None)
+            parts = store.write_parts(new, df.reset_index(drop=True), tr if tr is not None and len(tr) else None,
+                                      kept=True)
             kept[new] = {**entry, "rows": len(df), "parts": parts}
             m["chunk_ids"][new] = ids_digest(df["config_id"])
     m["kept"] = kept

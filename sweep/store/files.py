@@ -15,7 +15,7 @@ MANIFEST = "manifest.json"
 REPORT = "report.html"
 TMP_SUFFIX = ".sweep-tmp-"
 TMP_RE = re.compile(r"\..+\.sweep-tmp-\d+")  # always fullmatch: `$` would match before a final newline
-OWN_DIRS = ("metrics", "traces", "figures")
+OWN_DIRS = ("metrics", "traces", "figures", "kept")
 OWN_FILES = (LOCK, MANIFEST, REPORT, "run.log")  # the files of its own the engine writes into a run's folder
 MAX_COMPONENT_BYTES = 255
 

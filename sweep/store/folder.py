@@ -176,9 +176,10 @@ class Store(RunReader):
         removed = []
         if previous is None:
             return removed
-        for name, c in {**previous["chunks"], **(previous.get("kept") or {})}.items():
+        kept = previous.get("kept") or {}
+        for name, c in {**previous["chunks"], **kept}.items():
             for kind, rec in (c.get("parts") or {}).items():
-                f = self.part(kind, name) if is_part(f"part-{name}.parquet") else None
+                f = self.part(kind, name, name in kept) if is_part(f"part-{name}.parquet") else None
                 if rec and f is not None and f.name == rec["file"] and f.is_file() and not f.is_symlink() \
                         and _hash_problem(f, rec) is None:
                     f.unlink()
@@ -189,7 +190,7 @@ class Store(RunReader):
             if f.is_file() and not f.is_symlink():
                 f.unlink()
                 removed.append(str(f.relative_to(self.out)))
-        for d in (self.metrics_dir, self.traces_dir, self.figures_dir):
+        for d in (self.metrics_dir, self.traces_dir, self.figures_dir, self.kept_dir):
             _rmdir_if_empty(d)
         # the manifest stays until the new run's replaces it (atomically): a run stopped in between leaves a
         # folder of the engine's own that the same command accepts again

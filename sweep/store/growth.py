@@ -38,17 +38,18 @@ def aside_text(gone: pd.DataFrame | None, table: pd.DataFrame, params: list[str]
     if gone is None or not len(gone):
         return ""
     cols = [p for p in params if p in gone and p in table]
-    parts = []
+    parts, leaving = [], set()
     for p in cols:
         now = {_key(v) for v in table[p]}
         left = list(dict.fromkeys(_key(v) for v in gone[p] if _key(v) not in now))
         if left:
+            leaving.add(p)
             parts.append(f"{p} = {', '.join(_text(v) for v in left[:MAX_LISTED])}"
                          + (f" (+{len(left) - MAX_LISTED} more)" if len(left) > MAX_LISTED else ""))
     if "precision" in gone and (gone["precision"] != precision).any():
         parts.append(f"precision = {', '.join(sorted(set(gone['precision']) - {precision}))} (this study computes "
                      f"{precision}: a row's precision is part of its identity)")
-    swept = [p for p in cols if gone[p].map(_key).nunique() > 1] or cols[:3]
+    swept = [p for p in cols if p in leaving or gone[p].map(_key).nunique() > 1] or cols[:3]
     rows = [f"row {int(r['row'])} ({', '.join(f'{p}={_text(r[p])}' for p in swept)})"
             for _, r in gone.head(MAX_LISTED).iterrows()]
     more = f", and {len(gone) - MAX_LISTED:,} more" if len(gone) > MAX_LISTED else ""

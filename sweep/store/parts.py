@@ -104,19 +104,36 @@ class Parts:
         self.metrics_dir = self.out / "metrics"
         self.traces_dir = self.out / "traces"
         self.figures_dir = self.out / "figures"
+        self.kept_dir = self.out / "kept"  # the rows kept for other studies: kept/{metrics,traces}-<name>.parquet
         self.manifest: dict = {}
 
-    def part(self, kind: str, name: str) -> Path:
+    def part(self, kind: str, name: str, kept: bool = False) -> Path:
+        """A part's path: metrics/ and traces/ hold the current study's rows (the view, a parquet dataset each),
+        kept/ the rows the folder keeps for other studies."""
+        if kept:
+            return self.kept_dir / f"{kind}-{name}.parquet"
         return (self.metrics_dir if kind == "metrics" else self.traces_dir) / f"part-{name}.parquet"
 
-    def write_parts(self, name: str, metrics: pd.DataFrame, traces: pd.DataFrame | None) -> dict:
+    def write_parts(self, name: str, metrics: pd.DataFrame, traces: pd.DataFrame | None,
+                    kept: bool = False) -> dict:
         """Traces first, metrics last; returns the parts' manifest entries."""
         parts = {"metrics": None, "traces": None}
         identity = self.identity(name)
+        if kept:
+            self.make_kept_dir()
         if traces is not None and len(traces):
-            parts["traces"] = atomic_write_parquet(self.part("traces", name), traces, identity)
-        parts["metrics"] = atomic_write_parquet(self.part("metrics", name), metrics, identity)
+            parts["traces"] = atomic_write_parquet(self.part("traces", name, kept), traces, identity)
+        parts["metrics"] = atomic_write_parquet(self.part("metrics", name, kept), metrics, identity)
         return parts
+
+    def make_kept_dir(self) -> None:
+        from .files import refuse_links, write_failed
+
+        refuse_links(self.out)
+        try:
+            self.kept_dir.mkdir(exist_ok=True)
+        except OSError as e:
+            raise write_failed(self.kept_dir, e) from None
 
     def identity(self, name: str) -> dict:
         """What a part records of where it belongs: this folder's id (a new one for every fresh start and
@@ -207,5 +224,5 @@ class Parts:
             return "metrics part holds other configurations than this chunk's (foreign rows)"
         return None
 
-    def part_ids(self, name: str) -> list[str]:
-        return pq.read_table(self.part("metrics", name), columns=["config_id"]).column(0).to_pylist()
+    def part_ids(self, name: str, kept: bool = False) -> list[str]:
+        return pq.read_table(self.part("metrics", name, kept), columns=["config_id"]).column(0).to_pylist()

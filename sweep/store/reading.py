@@ -50,9 +50,9 @@ class RunReader(Parts):
             rec = (entry.get("parts") or {}).get(kind) if entry.get("state") == "done" else None
             if rec is None:
                 continue
-            table, problem = _read_verified(self.part(kind, name), rec)
+            table, problem = _read_verified(self.part(kind, name, kept), rec)
             if problem is None:
-                problem = self._rows_problem(name, kind, table)
+                problem = self._rows_problem(name, kind, table, kept)
             if problem:
                 damaged[name] = f"{kind} part {problem}"
                 continue
@@ -71,7 +71,7 @@ class RunReader(Parts):
             return df, damaged
         return df.sort_values(keys).reset_index(drop=True), damaged
 
-    def _rows_problem(self, name: str, kind: str, table: pa.Table) -> str | None:
+    def _rows_problem(self, name: str, kind: str, table: pa.Table, kept: bool = False) -> str | None:
         """A verified part's rows against the plan's chunk_ids: the metrics part's ids must be the chunk's,
         a traces part's ids among them."""
         ids = table.column("config_id").to_pylist() if "config_id" in table.column_names else []
@@ -79,7 +79,7 @@ class RunReader(Parts):
             problem = self.ids_problem(name, ids)
         else:
             try:
-                chunk_ids = self.part_ids(name)
+                chunk_ids = self.part_ids(name, kept)
             except (pa.ArrowException, OSError, KeyError):
                 return "of a chunk whose metrics part is unreadable"
             problem = self.ids_problem(name, chunk_ids)
