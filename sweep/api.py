@@ -13,8 +13,8 @@ from .compute import devices as dev
 from .compute.buckets import TracedRows, chunk_name
 from .errors import InputError, Interrupted, RunError, Stalled
 from .execute import runlog, signals
-from .execute.plan import (check_chunk, default_out, earlier_chunk_sizes, earlier_shapes, plan_buckets, prepare,
-                           say_kept_chunk_sizes, study_warnings, trace_rows)
+from .execute.plan import (check_chunk, chunk_shapes, default_out, earlier_chunk_sizes, earlier_shapes, plan_buckets,
+                           prepare, say_kept_chunk_sizes, study_warnings, trace_rows)
 from .execute.progress import Progress
 from .input.space import CONFIG_ID_SCHEME, DEFAULT_MAX_ROWS
 from .input.study import Study, as_study
@@ -189,6 +189,7 @@ def _begin(study, table, store, devices, chunk, previous, mode, fingerprint, t_s
         "finished_at": (previous or {}).get("finished_at") if mode == "resume" else None,
         "runs": [*(previous or {}).get("runs", []), run_info],
         "chunk_sizes": {str(b.index): b.chunk_size for b in buckets},
+        "chunk_shapes": chunk_shapes(previous, buckets),
         "buckets": [{"index": b.index, "static": b.static, "rows": len(b.rows), "chunk_size": b.chunk_size,
                      "chunks": b.n_chunks} for b in buckets],
         "carried": {"rows": len(carried.ids), "dropped": carried.set_aside, "chunks": sorted(carried.chunks),

@@ -355,7 +355,8 @@ def test_a_change_to_the_engines_compute_code_refuses_the_resume(reference, tmp_
     rc, _, err = cli(capsys, "run", path, "--out", out, "--no-progress")
     assert rc == 2 and "Traceback" not in err and err.count("\n") == 1, err
     assert "rows computed under other code" in err and "the engine's compute code (sweep/model.py, " \
-        "sweep/compute/*.py, sweep/store/parts.py, sweep/store/carry.py" in err, err
+        "sweep/compute/*.py, sweep/execute/*.py, sweep/input/*.py, sweep/store/*.py, sweep/__init__.py, " \
+        "sweep/api.py" in err, err
     assert len(sweep.load(out)) == 2
 
 

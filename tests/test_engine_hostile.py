@@ -87,7 +87,8 @@ def test_force_deletes_only_what_the_engine_wrote(capsys, write_study, tmp_path)
     (out / "figures" / "mine.png").write_bytes(b"keep")
     (out / "notes.txt").write_text("keep")
     rc, _, err = cli(capsys, "run", study, "--out", out, "--force", "--no-progress")
-    assert rc == 0 and "--force: removed 4 files of the earlier run" in err, err  # part, figure, report, manifest
+    # part, figure, report; the manifest stays until the new run's replaces it
+    assert rc == 0 and "--force: deleted 3 files of the earlier run" in err, err
     assert (out / "figures" / "mine.png").read_bytes() == b"keep" and (out / "notes.txt").read_text() == "keep"
     assert (out / "figures" / "response.png").exists()
 

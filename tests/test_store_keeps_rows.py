@@ -191,14 +191,49 @@ def test_a_force_stopped_after_its_reset_leaves_a_folder_the_same_command_accept
 
 
 def test_a_grow_runs_its_new_rows_in_the_compiled_chunk_shape(write_study, tmp_path, capsys):
-    """4 -> 8 -> 16 rows: the new rows run in chunks of the size the first run compiled (4), not 8 and 16."""
+    """4 -> 8 -> 2 -> 16 rows: the new rows run in chunks of the size the first run compiled (4), not 8 and 16
+    (also after a shrink that computed nothing)."""
     out = tmp_path / "o"
     sizes = []
-    for zetas in ([0.1, 0.2], [0.1, 0.2, 0.3, 0.4], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]):
-        path = write_study(STUDY.replace("zeta = [0.1, 0.2, 0.3]", f"zeta = {zetas}"))
+    for zetas in ([0.1, 0.2], [0.1, 0.2, 0.3, 0.4], [0.1], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]):
+        path = write_study(STUDY.replace("zeta = [0.1, 0.2, 0.3]", f"zeta = {zetas}").replace("traces = 2",
+                                                                                             "traces = 0"))
         rc, plan, _ = cli(capsys, "plan", path, "--out", out)
         sweep.run(path, out=out, progress=False, figures=False)
         m = json.loads((out / "manifest.json").read_text())
-        sizes.append(m["chunk_sizes"]["0"])
-        assert f"  {sizes[-1]:>5}  " in plan, plan  # the plan says the size the run uses
-    assert sizes == [4, 4, 4]
+        sizes.append(m["chunk_sizes"].get("0"))
+        if sizes[-1]:
+            assert f"  {sizes[-1]:>5}  " in plan, plan  # the plan says the size the run uses
+    assert sizes == [4, 4, None, 4]
+
+
+def test_kills_at_random_writes_of_grows_lose_no_kept_row(write_study, tmp_path, capsys, monkeypatch):
+    """Study versions that set rows aside and take them back, each run killed at a random file replace (a
+    part, a carried or kept part, the manifest) and run again: the folder always holds the union, each row once."""
+    import store_faults
+
+    rnd = random.Random(7)
+    out = tmp_path / "o"
+    versions = ["zeta = [0.1, 0.2]", "zeta = [0.2, 0.3, 0.5]", "zeta = [0.1, 0.5]"]
+    expected: set = set()
+    for step in range(6):
+        path = write_study(STUDY.replace("zeta = [0.1, 0.2, 0.3]", versions[step % 3]).replace(
+            "traces = 2", f"traces = {step % 3}"))
+        at, calls = rnd.randint(1, 8), []
+
+        def hook(point, name):
+            calls.append(name)
+            if len(calls) == at:
+                raise KeyboardInterrupt
+        store_faults.install(monkeypatch.setattr, hook)
+        try:
+            sweep.run(path, out=out, chunk=2, progress=False, figures=False)
+        except sweep.Interrupted:
+            pass
+        store_faults.install(monkeypatch.setattr, None)
+        view = sweep.run(path, out=out, chunk=2, progress=False, figures=False)
+        capsys.readouterr()
+        expected |= set(view["config_id"])
+        disk = _on_disk(out)
+        assert len(disk) == len(set(disk["config_id"])), f"step {step}: a row is on disk twice"
+        assert set(disk["config_id"]) == expected, f"step {step}: rows lost"

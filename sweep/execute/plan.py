@@ -108,8 +108,18 @@ def earlier_shapes(previous: dict | None, mode: str) -> dict[str, int]:
     so that a study grown from 4 to 8 to 16 rows runs its new rows in the compiled shape."""
     if mode != "grow":
         return {}
-    return {_structure(b["static"]): b["chunk_size"] for b in (previous or {}).get("buckets", [])
-            if isinstance(b.get("static"), dict) and isinstance(b.get("chunk_size"), int) and b["chunk_size"] > 0}
+    return chunk_shapes(previous, [])
+
+
+def chunk_shapes(previous: dict | None, buckets: list) -> dict[str, int]:
+    """Structure -> the chunk size it was compiled with, over every run of the folder (the manifest's
+    `chunk_shapes`, then the buckets of its last run, then `buckets`: this run's)."""
+    shapes = dict((previous or {}).get("chunk_shapes") or {})
+    for b in (previous or {}).get("buckets", []):
+        if isinstance(b.get("static"), dict) and isinstance(b.get("chunk_size"), int) and b["chunk_size"] > 0:
+            shapes[_structure(b["static"])] = b["chunk_size"]
+    shapes.update({_structure(b.static): b.chunk_size for b in buckets})
+    return shapes
 
 
 def plan_buckets(model, table, devices, chunk: int | None, carried_ids=frozenset(),

@@ -44,7 +44,7 @@ MANIFEST_SPEC = Rec(
     {"study": STUDY, "chunks": MapOf(CHUNK), "buckets": ListOf(Rec({}, {"index": INT, "static": dict, "rows": INT,
                                                                        "chunk_size": INT, "chunks": INT})),
      "n_rows": INT, "table_hash": str, "versions": MapOf((str, None)), "fingerprint": FINGERPRINT},
-    {"model": str, "study_versions": ListOf((STUDY, None)), "chunk_sizes": MapOf(INT), "chunk_ids": MapOf(str),
+    {"model": str, "study_versions": ListOf((STUDY, None)), "chunk_sizes": MapOf(INT), "chunk_shapes": MapOf(INT), "chunk_ids": MapOf(str),
      "figures": ListOf(str), "report": (str, None), "steps": MapOf(str), "runs": ListOf(dict),
      "carried": Rec({}, {"rows": INT, "dropped": INT, "chunks": ListOf(str), "kept": INT, "pruned": INT}),
      "kept": MapOf(CHUNK), "folder_id": str, "precision": str,

@@ -1,9 +1,11 @@
 """What an earlier run in the output folder means for this one: start fresh, resume, or grow.
 
-- resume: the same study (content hash), table and code: chunks whose parts verify are kept.
-- grow: the same study name and model, a changed study: every row whose config_id is still in the table
-  (and has its traces where the new study wants them) is carried over into `carried` parts
-  (sweep/store/carry.py); only the other rows are planned and computed. The manifest lists every study version.
+- resume: the same study (content hash), table and code: chunks whose parts verify are kept; the folder's
+  kept rows (of other studies) are passed on.
+- grow: the same study name and model, a changed study (other values, precision, traces): the folder's rows
+  the new study names (config_id and precision; with traces where it wants them) become its view, written
+  into `carried` parts, and every other row into kept parts (sweep/store/carry.py); only the rows it lacks
+  are planned and computed. The manifest lists every study version.
 - refused: another code fingerprint (unless allowed), another study or model in the folder, ids of another
   config_id scheme (its rows cannot be matched to this table's).
 """
