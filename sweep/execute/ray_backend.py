@@ -17,7 +17,7 @@ _RUNNERS: dict = {}  # per worker process: (model, static, precision) -> BucketR
 
 
 def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: str, sub_table,
-                chunk_size: int, trace_rows):
+                chunk_size: int, trace_rows, identity: dict | None = None):
     from pathlib import Path
 
     import numpy as np
@@ -38,7 +38,9 @@ def _chunk_task(model_name: str, static: dict, precision: str, out: str, name: s
         bucket = Bucket(-1, static, np.arange(len(sub_table)), chunk_size)
         runner = _RUNNERS[key] = BucketRunner(model, bucket, list(jax.local_devices()))
     res = runner.run_chunk(sub_table, np.arange(len(sub_table)), chunk_size, trace_rows)
-    parts = Store(Path(out)).write_parts(name, res.metrics, res.traces)
+    store = Store(Path(out))
+    store.manifest = identity or {}  # the folder's id and study version its parts are written with
+    parts = store.write_parts(name, res.metrics, res.traces)
     return name, chunk_info(res), res.compile_s, res.run_s, len(sub_table), parts
 
 
@@ -88,7 +90,9 @@ def _run_tasks(ray, ctx: RunContext, address, progress: bool, num_cpus, max_retr
         rows = b.chunk_rows(c)
         sub = ctx.table.iloc[rows].reset_index(drop=True)
         refs.append(task.remote(model.name, b.static, ctx.study.precision, out_dir, chunk_name(b.index, c), sub,
-                                b.chunk_size, ctx.trace_rows))
+                                b.chunk_size, ctx.trace_rows,
+                                {"folder_id": ctx.store.manifest.get("folder_id"),
+                                 "study": {"sha256": ctx.store.manifest["study"].get("sha256")}}))
     from tqdm import tqdm
 
     with tqdm(total=len(ctx.table), initial=ctx.totals["rows_resumed"], unit="cfg", disable=not progress,
