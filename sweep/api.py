@@ -529,7 +529,7 @@ def make_figures(study: Study, store: Store, metrics: pd.DataFrame) -> list[str]
     def record() -> None:
         written = {f.name for f in fig_dir.iterdir() if f.is_file() and before.get(f.name) != f.stat().st_mtime_ns}
         written |= {p.name for p in made if p.parent.resolve() == fig_dir.resolve()}
-        store.manifest["figures"] = sorted(set(store.manifest.get("figures", [])) | written)
+        store.record_figures(written)  # with each file's sha256: --force deletes only those, unchanged
 
     try:
         for name in study.figures:

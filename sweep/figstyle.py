@@ -223,9 +223,20 @@ def fig_dir(out_dir) -> Path:
 
 
 def save(fig, path: Path, dpi: int = 110) -> Path:
+    """Draw fig into path as a new file renamed into place (sweep.store.files.replace_bytes): never through a
+    link, a hard link or a folder swapped for a link; an OSError names what is refused."""
+    import io
+
     import matplotlib.pyplot as plt
 
+    from .store.files import replace_bytes
+
     _mpl()
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
+    path = Path(path)
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    replace_bytes(path, buf.getvalue())
     return path

@@ -32,10 +32,11 @@ class _StoreOs:
     def __getattr__(self, name):
         return getattr(os, name)
 
-    def replace(self, src, dst):
-        label = _label(Path(dst))
+    def replace(self, src, dst, **dir_fds):
+        where = dir_fds.get("dst_dir_fd")  # the store renames inside a directory's fd: its name from /proc
+        label = _label(Path(os.readlink(f"/proc/self/fd/{where}")) / dst if where is not None else Path(dst))
         self._hook("tmp-written", label)
-        os.replace(src, dst)
+        os.replace(src, dst, **dir_fds)
         self._hook("renamed", label)
 
 

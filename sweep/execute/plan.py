@@ -68,9 +68,12 @@ def check_table_memory(study: Study, n: int) -> None:
                          f"shrink the sweep or split it into several studies")
 
 
+MAX_CHUNK_ARG = 1 << 20  # --chunk: 64x the largest chunk the engine picks itself; checked before any write
+
+
 def check_chunk(chunk) -> None:
     if chunk is not None:
-        whole_number(chunk, "chunk", meaning="configurations per chunk")
+        whole_number(chunk, "chunk", high=MAX_CHUNK_ARG, meaning="configurations per chunk")
 
 
 def prepare(study, out=None, *, max_rows=DEFAULT_MAX_ROWS, overrides=None):

@@ -129,12 +129,38 @@ def attach(out: Path, title: str) -> None:
     if cap.file is not None:
         return
     stamp = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    cap.file = open(Path(out) / LOG, "a", encoding="utf-8")
+    cap.file = _open_log(Path(out) / LOG)
     cap.file.write(f"---- {title} at {stamp} (pid {os.getpid()})\n")
     for text in cap.buffer:
         cap.file.write(text)
     cap.buffer.clear()
     cap.file.flush()
+
+
+def _open_log(path: Path):
+    """run.log opened for appending inside the run's folder: a plain file with one name, created or found
+    there, never through a link (one planted at run.log while the run starts included), a FIFO or a device; a
+    RunError naming it otherwise, before anything is written."""
+    import stat
+
+    from ..store.files import NotOwnFile, file_kind, open_dir, write_failed
+
+    try:
+        dfd = open_dir(path.parent)
+        try:
+            fd = os.open(path.name, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK
+                         | os.O_CLOEXEC, 0o644, dir_fd=dfd)
+        finally:
+            os.close(dfd)
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
+            os.close(fd)
+            raise NotOwnFile(path, f"it is {file_kind(st.st_mode)}" if not stat.S_ISREG(st.st_mode) else
+                             f"it is a hard link ({st.st_nlink} names): appending would write into the other "
+                             f"name's file too")
+    except OSError as e:
+        raise write_failed(path, e) from None
+    return open(fd, "a", encoding="utf-8")
 
 
 def note(text: str) -> None:

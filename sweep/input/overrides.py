@@ -15,9 +15,10 @@ is validated exactly like a study file.
 from __future__ import annotations
 
 import copy
+import re
 import tomllib
 
-from ..errors import InputError
+from ..errors import InputError, shown_value
 
 PARAM_SECTIONS = ("fixed", "grid", "sample.ranges")
 SHOWN_CHARS = 120  # an override echoed in an error is cut to this length
@@ -33,6 +34,28 @@ def _known_section(section: str) -> bool:
     return head == "tune.params" and bool(name)
 
 
+MAX_KEY_PARTS = 16  # as deep as a study's tables and arrays may nest (sweep/input/study.py)
+# what a key's parts look like in TOML text once its strings and comments are blanked: a TOML parser keeps every
+# prefix of a dotted key, so a key of n parts costs it time and memory of order n^2 (80,000 parts: ~24 GB)
+_TOML_STRINGS = re.compile(r'"""(?:[^\\]|\\.)*?"""|\'\'\'.*?\'\'\'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'', re.S)
+_TOML_COMMENT = re.compile(r"#[^\n]*")
+# starting only where a run of key characters starts, each part taken whole: linear in the text's length
+_DOTTED = re.compile(r"(?<![A-Za-z0-9_-])[A-Za-z0-9_-]++(?:[ \t]*+\.[ \t]*+[A-Za-z0-9_-]++){%d,}" % MAX_KEY_PARTS)
+
+
+def check_key_parts(text: str, src: str) -> None:
+    """Refuse, before a TOML parser sees it, a dotted key of more than MAX_KEY_PARTS parts (deeper than any table
+    a study may nest)."""
+    if text.count(".") <= MAX_KEY_PARTS:
+        return
+    blank = _TOML_COMMENT.sub("", _TOML_STRINGS.sub("s", text))
+    m = _DOTTED.search(blank)
+    if m:
+        parts = m.group().count(".") + 1
+        raise InputError(f"{src}: a dotted key of {parts:,} parts ({shown_value(m.group())}); a key has at most "
+                         f"{MAX_KEY_PARTS} parts (tables are nested at most {MAX_KEY_PARTS} deep)")
+
+
 def shown(text: str) -> str:
     """An override as an error echoes it: repr, cut to a readable length."""
     r = repr(text)
@@ -42,6 +65,7 @@ def shown(text: str) -> str:
 def _value(text: str, as_list: bool, o: str):
     def one(t: str):
         t = t.strip()
+        check_key_parts(t, f"override {shown(o)}")
         try:
             parsed = tomllib.loads(f"v = {t}")
         except (tomllib.TOMLDecodeError, RecursionError):

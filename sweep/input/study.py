@@ -16,7 +16,7 @@ from .. import registry
 from ..model import Model, ParamError
 
 from ..errors import InputError, shorten_value, shown_value, whole_number
-from .overrides import apply_overrides
+from .overrides import apply_overrides, check_key_parts
 
 TOP_KEYS = {"model", "name", "description", "fixed", "grid", "cases", "sample", "output", "figures",
             "precision", "tune"}
@@ -198,6 +198,7 @@ def parse_toml(text: str, src: str) -> dict:
     if len(text.encode()) > MAX_STUDY_BYTES:
         raise InputError(f"{src}: the study is {len(text.encode()):,} bytes; a study is at most "
                          f"{MAX_STUDY_BYTES:,} bytes")
+    check_key_parts(text, src)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

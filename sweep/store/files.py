@@ -6,6 +6,7 @@ import datetime as _dt
 import errno
 import os
 import re
+import stat
 from pathlib import Path
 
 from ..errors import InputError, RunError
@@ -36,20 +37,150 @@ def write_failed(path: Path, err: OSError) -> RunError:
         err.errno, err.strerror or err.__class__.__name__)
     return RunError(f"cannot write {str(path)!r}: {what}", path=path)
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write data to path so that path holds either its old content or all of data, never a mix."""
-    tmp = _tmp_path(path)
+
+class NotOwnFile(OSError):
+    """Something the engine did not write where it writes or reads (a link, a FIFO, a device, a folder swapped
+    for a link): the write or read is refused, naming it."""
+
+    size_differs = False
+
+    def __init__(self, path: Path, what: str):
+        super().__init__(errno.EPERM, what, str(path))
+
+
+def file_kind(mode: int) -> str:
+    return next((what for test, what in ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISFIFO, "a FIFO"),
+                                         (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                                         (stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a directory"))
+                 if test(mode)), "not a plain file")
+
+
+# (st_dev, st_ino) of the engine's folders (metrics, traces, figures) of a run's folder, as its run made or found
+# them: a write into one that is since another directory (swapped in during the run) is refused
+_pinned: dict[str, tuple[int, int]] = {}
+
+
+def pin_dir(d: Path) -> None:
+    """Remember engine folder d (a real directory, not a link) as the one this run writes into (forget it
+    where there is none yet)."""
     try:
-        tmp.unlink(missing_ok=True)  # a leftover of a dead process with this PID (or a link: removed, not followed)
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
-        with open(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        st = os.lstat(d)
+    except FileNotFoundError:
+        st = None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        _pinned[os.path.abspath(d)] = (st.st_dev, st.st_ino)
+    else:
+        _pinned.pop(os.path.abspath(d), None)
+
+
+def open_dir(d: Path) -> int:
+    """An fd of the directory d where the engine writes a file. One of its own folders (metrics, traces,
+    figures) is opened from the run's folder without following a link, and must be the directory the run
+    pinned: every write then goes through this fd, so a folder swapped for a link (or another directory)
+    after this check still cannot receive the file outside."""
+    if d.name not in OWN_DIRS:
+        return os.open(d, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    top = os.open(d.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    try:
+        try:
+            fd = os.open(d.name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=top)
+        except OSError as e:
+            if e.errno not in (errno.ELOOP, errno.ENOTDIR):
+                raise
+            what = file_kind(os.stat(d.name, dir_fd=top, follow_symlinks=False).st_mode)
+            raise NotOwnFile(d, f"{str(d)!r} is {what}, not the run's own folder (replaced while the run "
+                                f"wrote?); the engine writes only inside its folder, never through a link") from None
+    finally:
+        os.close(top)
+    st, want = os.fstat(fd), _pinned.get(os.path.abspath(d))
+    if want is not None and (st.st_dev, st.st_ino) != want:
+        os.close(fd)
+        raise NotOwnFile(d, f"{str(d)!r} is another directory than the one this run made or found there "
+                            f"(replaced while the run wrote?); the engine writes only into its own folders")
+    return fd
+
+
+def replace_bytes(path: Path, data: bytes) -> None:
+    """Write data to path so that path holds either its old content or all of data, never a mix: a new
+    temporary file (O_EXCL, never through a link) in path's directory, fsynced and renamed over path, through
+    the directory's fd (open_dir). A link, FIFO or device at path is refused, not replaced (the engine
+    replaces only files); a hard link is not written through (the rename gives path a new file). An OSError
+    (NotOwnFile for what the engine refuses) names the path."""
+    tmp = _tmp_path(path).name
+    dfd = open_dir(path.parent)
+    try:
+        try:
+            st = os.stat(path.name, dir_fd=dfd, follow_symlinks=False)
+        except FileNotFoundError:
+            st = None
+        if st is not None and not stat.S_ISREG(st.st_mode):
+            raise NotOwnFile(path, f"{file_kind(st.st_mode)} is there, not a file the engine wrote; the engine "
+                                   f"never writes through or replaces a link or special file: remove it")
+        try:
+            os.unlink(tmp, dir_fd=dfd)  # a leftover of a dead process with this PID (or a link: removed, not followed)
+        except FileNotFoundError:
+            pass
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644,
+                         dir_fd=dfd)
+            with open(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path.name, src_dir_fd=dfd, dst_dir_fd=dfd)
+        except BaseException:
+            try:
+                os.unlink(tmp, dir_fd=dfd)
+            except OSError:
+                pass
+            raise
+    finally:
+        os.close(dfd)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """replace_bytes, its OSError a RunError naming the path and the cause."""
+    try:
+        replace_bytes(path, data)
     except OSError as e:
-        tmp.unlink(missing_ok=True)
         raise write_failed(path, e) from None
+
+
+def open_plain(path: Path, max_bytes: int, expect_bytes: int | None = None):
+    """path opened for reading (a binary file object), if it is a plain file of at most max_bytes
+    (expect_bytes: of exactly that many), opened without following a link and without waiting on a FIFO;
+    a NotOwnFile otherwise, before anything is read (size_differs: only its size is not expect_bytes)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise NotOwnFile(path, "a symbolic link") from None
+        raise
+    f = open(fd, "rb")
+    st = os.fstat(fd)
+    problem = None
+    if not stat.S_ISREG(st.st_mode):
+        problem = file_kind(st.st_mode)
+    elif st.st_size > max_bytes:
+        problem = f"{st.st_size:,} bytes, more than the {max_bytes:,} a reader takes"
+    elif expect_bytes is not None and st.st_size != expect_bytes:
+        problem = f"{st.st_size:,} bytes, not the {expect_bytes:,} recorded"
+    if problem:
+        f.close()
+        err = NotOwnFile(path, problem)
+        err.size_differs = stat.S_ISREG(st.st_mode) and st.st_size <= max_bytes
+        raise err
+    return f
+
+
+def read_plain(path: Path, max_bytes: int) -> bytes:
+    """The bytes of a plain file of at most max_bytes (open_plain)."""
+    with open_plain(path, max_bytes) as f:
+        data = f.read(max_bytes + 1)
+    if len(data) > max_bytes:  # grown since it was opened
+        raise NotOwnFile(path, f"more than {max_bytes:,} bytes")
+    return data
+
 
 def check_out_arg(out, name: str = "out") -> None:
     if out is not None and not isinstance(out, (str, os.PathLike)):
@@ -95,9 +226,35 @@ def links_inside(out: Path) -> list[str]:
             found += [f"{d}/{f.name}" for f in sub.iterdir() if f.is_symlink()]
     return sorted(found)
 
+def specials_inside(out: Path) -> list[tuple[str, str]]:
+    """(name, what) of the files of its own (besides its lock, checked when taken) that are no file of the engine:
+    a FIFO, device, socket or directory, or a run.log with a second name (a hard link: appending to it would write
+    into the other name's file too)."""
+    found = []
+    for name in OWN_FILES:
+        if name == LOCK:
+            continue
+        try:
+            st = os.lstat(out / name)
+        except FileNotFoundError:
+            continue
+        if stat.S_ISLNK(st.st_mode):
+            continue  # refused as a link
+        if not stat.S_ISREG(st.st_mode):
+            found.append((name, file_kind(st.st_mode)))
+        elif name == "run.log" and st.st_nlink > 1:
+            found.append((name, f"a hard link ({st.st_nlink} names)"))
+    return found
+
 def refuse_links(out: Path) -> None:
     """An InputError for an output folder with symbolic links where the engine writes (followed, they
-    would make it write, truncate or delete files outside the folder)."""
+    would make it write, truncate or delete files outside the folder), or special files or a hard-linked log
+    where its own files go."""
+    special = specials_inside(out) if out.is_dir() else []
+    if special:
+        shown = ", ".join(f"{name!r} is {what}" for name, what in special)
+        raise InputError(f"output directory {str(out)!r}: {shown}; the engine reads and writes only plain files "
+                         f"of its own there: remove it or choose another --out")
     links = links_inside(out) if out.is_dir() else []
     if links:
         shown = ", ".join(f"{rel!r} -> {os.readlink(out / rel)!r}"[:120] for rel in links[:3])

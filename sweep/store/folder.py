@@ -26,16 +26,22 @@ Guarantees (what SQLite and parquet writers promise, applied to a folder):
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import os
+import re
 import stat
+import sys
 from pathlib import Path
 
 from ..errors import InputError, RunError
-from .files import (LOCK, MANIFEST, REPORT, _rmdir_if_empty, atomic_write_bytes, check_out_path, is_tmp, now,
-                    only_leftovers, refuse_links, write_failed)
+from .files import (LOCK, MANIFEST, OWN_DIRS, REPORT, _rmdir_if_empty, atomic_write_bytes, check_out_path, is_tmp,
+                    now, only_leftovers, open_plain, pin_dir, refuse_links, write_failed)
 from .manifest import read_manifest
-from .parts import _hash_problem, is_part
+from .parts import _hash_problem, is_part, recorded_parts
+
+FIGURE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,200}")  # a figure file the manifest may list
+MAX_FIGURE_BYTES = 1 << 30
 from .reading import RunReader
 
 
@@ -75,7 +81,16 @@ class Store(RunReader):
             raise InputError(f"output directory {str(out)!r} exists, is not empty and holds no {MANIFEST}: "
                              f"it is not a sweep output, and the engine never deletes what it did not write; "
                              f"choose another --out")
-        return read_manifest(out)
+        previous = read_manifest(out)
+        foreign = Store(out).foreign_parts(previous)
+        if foreign:
+            more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+            raise InputError(f"output directory {str(out)!r} holds {', '.join(repr(f) for f in foreign[:3])}{more}, "
+                             f"named like the engine's parts but not written by it (no manifest entry, no part "
+                             f"metadata of the engine, or not a plain file); the engine never deletes or overwrites "
+                             f"a file it did not write, and pandas.read_parquet of the folder would read it with the "
+                             f"results: move it out of the folder, or choose another --out")
+        return previous
 
     def lock(self) -> None:
         """Take the folder's exclusive lock (creating the folder); a held lock is an error naming its holder."""
@@ -110,6 +125,12 @@ class Store(RunReader):
             self.abandon()
             raise write_failed(self.out / LOCK, e) from None
         self._lock_fd = fd
+        self._pin_dirs()
+
+    def _pin_dirs(self) -> None:
+        """The engine's folders as this run finds or makes them: its writes go into these directories only."""
+        for d in OWN_DIRS:
+            pin_dir(self.out / d)
 
     def _open_lock(self) -> int:
         """Create the missing folders up to out (a folder another run creates meanwhile is simply there) and
@@ -161,8 +182,8 @@ class Store(RunReader):
     def clean_leftovers(self) -> list[str]:
         """Remove dot-files of writes that a kill interrupted (we hold the lock: no writer is active)."""
         removed = []
-        for d in (self.out, self.metrics_dir, self.traces_dir):
-            if d.is_dir():
+        for d in (self.out, self.metrics_dir, self.traces_dir, self.figures_dir):
+            if d.is_dir() and not d.is_symlink():
                 for f in d.iterdir():
                     if is_tmp(f.name) and (f.is_file() or f.is_symlink()):
                         f.unlink()
@@ -182,18 +203,56 @@ class Store(RunReader):
                         and _hash_problem(f, rec) is None:
                     f.unlink()
                     removed.append(str(f.relative_to(self.out)))
-        listed = [self.figures_dir / Path(str(rel)).name for rel in previous.get("figures", [])]
-        listed += [self.out / REPORT] if previous.get("report") == REPORT else []
-        for f in listed:
-            if f.is_file() and not f.is_symlink():
+        for f, why in self.own_figures(previous):
+            if why is None:
                 f.unlink()
                 removed.append(str(f.relative_to(self.out)))
+            else:
+                print(f"sweep: --force: left {str(f.relative_to(self.out))!r}: {why}", file=sys.stderr)
+        report = self.out / REPORT
+        if previous.get("report") == REPORT and report.is_file() and not report.is_symlink():
+            report.unlink()
+            removed.append(REPORT)
         for d in (self.metrics_dir, self.traces_dir, self.figures_dir):
             _rmdir_if_empty(d)
         if (self.out / MANIFEST).exists():
             (self.out / MANIFEST).unlink()
             removed.append(MANIFEST)
         return removed
+
+    def own_figures(self, previous: dict) -> list[tuple[Path, str | None]]:
+        """(file, None) for each figure the manifest lists that the engine wrote: a plain name of a plain file
+        in figures/ whose size and sha256 are the ones recorded when it was drawn; (file, why not) for the
+        others listed that are there (nothing outside figures/ is ever considered)."""
+        recorded = previous.get("figure_files") or {}
+        out = []
+        for name in previous.get("figures", []):
+            if not isinstance(name, str) or not FIGURE_NAME.fullmatch(name):
+                continue  # "../figures/notes.md": no figure name; never a path
+            f = self.figures_dir / name
+            if not f.is_file() or f.is_symlink():
+                continue
+            rec = recorded.get(name)
+            if not isinstance(rec, dict):
+                out.append((f, "the manifest records no sha256 of it (not a figure this engine drew)"))
+            else:
+                out.append((f, _hash_problem(f, rec) and "its content is not what the engine drew (altered since)"))
+        return out
+
+    def record_figures(self, names) -> None:
+        """The figures this run drew (names in figures/): listed in the manifest with the size and sha256
+        of each, so that --force deletes only those, unchanged."""
+        files = dict(self.manifest.get("figure_files") or {})
+        for name in names:
+            try:
+                with open_plain(self.figures_dir / name, MAX_FIGURE_BYTES) as f:
+                    data = f.read()
+            except OSError:
+                files.pop(name, None)
+                continue
+            files[name] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+        self.manifest["figures"] = sorted(set(self.manifest.get("figures", [])) | set(names))
+        self.manifest["figure_files"] = files
 
     def begin(self, manifest: dict) -> None:
         try:
@@ -204,6 +263,8 @@ class Store(RunReader):
         except OSError as e:
             self.abandon()
             raise write_failed(d, e) from None
+        self._pin_dirs()
+        self.earlier_parts = recorded_parts(self.manifest)
         self.manifest = manifest
         try:
             self.save_manifest()

@@ -4,12 +4,10 @@ that is not the engine's own."""
 from __future__ import annotations
 
 import json
-import os
-import stat
 from pathlib import Path
 
 from ..errors import InputError
-from .files import MANIFEST
+from .files import MANIFEST, NotOwnFile, only_leftovers, read_plain
 from .manifest_schema import TUNE_FORMAT, manifest_problem, tune_manifest_problem
 
 FORMAT = 2
@@ -38,16 +36,11 @@ def read_manifest(out: Path, kind: str = "sweep") -> dict:
         return InputError(f"{str(mpath)!r} is not a manifest this engine can read ({what}); {NOT_OURS}")
 
     try:
-        st = os.lstat(mpath)
-        if stat.S_ISLNK(st.st_mode) or not stat.S_ISREG(st.st_mode):
-            raise damaged("it is a symbolic link or not a plain file")
-        with open(mpath, "rb") as f:
-            data = f.read(MAX_MANIFEST_BYTES + 1)
-        if len(data) > MAX_MANIFEST_BYTES:
-            raise damaged(f"it is larger than {MAX_MANIFEST_BYTES:,} bytes")
-        text = data.decode()
+        text = read_plain(mpath, MAX_MANIFEST_BYTES).decode()
     except FileNotFoundError:
         raise InputError(f"{str(out)!r} holds no {MANIFEST}: not a sweep output directory") from None
+    except NotOwnFile as e:
+        raise damaged(f"it is {e.strerror}; a manifest is a plain file") from None
     except (OSError, UnicodeDecodeError) as e:
         raise damaged(f"it cannot be read: {e.__class__.__name__}") from None
     try:
@@ -66,6 +59,35 @@ def read_manifest(out: Path, kind: str = "sweep") -> dict:
     if problem:
         raise damaged(f"damaged: {problem}")
     return m
+
+def manifest_kind(out: Path) -> str | None:
+    """The `kind` of out's manifest ("sweep", "tune"); None where there is none, or it is no plain file of
+    readable JSON (the readers then say what is wrong with it). Never waits on a FIFO or reads without bound."""
+    try:
+        m = json.loads(read_plain(Path(out) / MANIFEST, MAX_MANIFEST_BYTES))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    return m.get("kind") if isinstance(m, dict) else None
+
+
+def check_own_folder(out: Path, kind: str, what: str) -> None:
+    """An InputError unless out is a folder the engine may write its `kind` output into: none yet, empty,
+    only the leftovers of an interrupted start, or an output of that kind (a manifest of its own). Files of
+    that output's names without such a manifest are not the engine's: it never overwrites them."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"output path {str(out)!r} is a file, not a directory; choose another --out")
+    if not out.is_dir() or not any(out.iterdir()) or only_leftovers(out):
+        return
+    found = manifest_kind(out)
+    if found == kind:
+        return
+    holds = ("is a sweep's output (sweep run)" if found == "sweep" else f"holds no {MANIFEST} of a {kind}"
+             if found is None else f"is the output of a {found}")
+    raise InputError(f"output directory {str(out)!r} exists, is not empty and {holds}; the engine never "
+                     f"writes into a folder it did not create for {what}, nor over files it did not write; "
+                     f"choose another --out")
+
 
 def suggest_output(out: Path) -> str:
     """' (did you mean ...?)' for a mistyped results folder, from its siblings that hold a manifest."""

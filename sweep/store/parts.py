@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,10 +12,14 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .files import atomic_write_bytes
+from .files import NotOwnFile, atomic_write_bytes, open_plain
 
 PART_RE = re.compile(r"part-[bk]\d{3}-c\d{5}\.parquet")  # b: bucket chunks, k: rows carried over
 IDS_DIGITS = 32  # hex digits of a chunk's config_id digest in the manifest's chunk_ids
+# every part the engine writes says so in its parquet metadata ("metrics/b000-c00000"): a file named like a part
+# without it (a user's file) is not the engine's to delete or overwrite
+PART_KEY = b"sweep.part"
+MAX_PART_BYTES = 1 << 34  # what a reader takes of a part no manifest records the size of
 
 
 def table_hash(config_ids) -> str:
@@ -28,10 +33,16 @@ def ids_digest(config_ids) -> str:
     """What the manifest records of a chunk's rows: a digest of its config_ids in order."""
     return table_hash(config_ids)[:IDS_DIGITS]
 
-def parquet_bytes(df: pd.DataFrame) -> bytes:
+def part_mark(path: Path) -> str | None:
+    """What a part at path says of itself ("metrics/b000-c00000"); None for a file that is no part."""
+    return f"{path.parent.name}/{path.name[5:-8]}" if is_part(path.name) else None
+
+def parquet_bytes(df: pd.DataFrame, mark: str | None = None) -> bytes:
     """Dictionary encoding only for the text columns (status labels, tags repeat; an attempt on float columns
-    of distinct values costs half the write time and saves nothing)."""
+    of distinct values costs half the write time and saves nothing). mark: the part's PART_KEY metadata."""
     table = pa.Table.from_pandas(df, preserve_index=False)
+    if mark is not None:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), PART_KEY: mark.encode()})
     text = [f.name for f in table.schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
     buf = pa.BufferOutputStream()
     pq.write_table(table, buf, use_dictionary=text)
@@ -39,7 +50,7 @@ def parquet_bytes(df: pd.DataFrame) -> bytes:
 
 def atomic_write_parquet(path: Path, df: pd.DataFrame) -> dict:
     """Write one parquet file atomically; return what the manifest records of it."""
-    data = parquet_bytes(df)
+    data = parquet_bytes(df, part_mark(path))
     atomic_write_bytes(path, data)
     return {"file": path.name, "rows": len(df), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
@@ -54,9 +65,12 @@ class PartCheck:
 def _read_verified(path: Path, entry: dict | None) -> tuple[pa.Table | None, str | None]:
     """(table, None) if the file at path matches entry (size, sha256), else (None, what is wrong)."""
     try:
-        data = path.read_bytes()
+        with open_plain(path, MAX_PART_BYTES, entry.get("bytes") if entry is not None else None) as f:
+            data = f.read()
     except FileNotFoundError:
         return None, "missing"
+    except NotOwnFile as e:
+        return None, ALTERED if e.size_differs else f"refused: it is {e.strerror}"
     except OSError as e:
         return None, f"unreadable ({e.strerror})"
     if entry is not None:
@@ -67,23 +81,42 @@ def _read_verified(path: Path, entry: dict | None) -> tuple[pa.Table | None, str
     except (pa.ArrowException, OSError, ValueError) as e:
         return None, f"unreadable as parquet ({e.__class__.__name__})"
 
+ALTERED = "altered or truncated (its size or sha256 differs from the manifest's)"
+
 def _hash_problem(path: Path, entry: dict) -> str | None:
+    """None if the file at path is a plain file of the entry's size and sha256, else what is wrong (a link, a
+    FIFO or a device is refused before it is read)."""
     h = hashlib.sha256()
     try:
-        with open(path, "rb") as f:
+        with open_plain(path, MAX_PART_BYTES, entry.get("bytes")) as f:
             for block in iter(lambda: f.read(1 << 20), b""):
                 h.update(block)
             size = f.tell()
     except FileNotFoundError:
         return "missing"
+    except NotOwnFile as e:
+        return ALTERED if e.size_differs else f"refused: it is {e.strerror}"
     except OSError as e:
         return f"unreadable ({e.strerror})"
     if size != entry.get("bytes") or h.hexdigest() != entry.get("sha256"):
-        return "altered or truncated (its size or sha256 differs from the manifest's)"
+        return ALTERED
     return None
 
+def written_by_engine(path: Path) -> bool:
+    """Is the plain file at path, by its content, a part the engine wrote (recorded in a manifest or not yet):
+    a parquet file with the PART_KEY metadata of a part of its folder's kind? (A part copied under another
+    chunk's name is one: its rows are then checked against the chunk's.) Reads the footer only; a link, FIFO or
+    device is none."""
+    try:
+        with open_plain(path, MAX_PART_BYTES) as f:
+            meta = pq.read_schema(f).metadata or {}
+    except (OSError, pa.ArrowException, ValueError):
+        return False
+    return meta.get(PART_KEY, b"").decode(errors="replace").partition("/")[0] == path.parent.name
+
 def _info(path: Path, table: pa.Table) -> dict:
-    data = path.read_bytes()
+    with open_plain(path, MAX_PART_BYTES) as f:
+        data = f.read()
     return {"file": path.name, "rows": table.num_rows, "bytes": len(data),
             "sha256": hashlib.sha256(data).hexdigest()}
 
@@ -97,6 +130,7 @@ class Parts:
         self.traces_dir = self.out / "traces"
         self.figures_dir = self.out / "figures"
         self.manifest: dict = {}
+        self.earlier_parts: dict[str, dict] = {}  # "metrics/part-....parquet" -> its record in the manifest before
 
     def part(self, kind: str, name: str) -> Path:
         return (self.metrics_dir if kind == "metrics" else self.traces_dir) / f"part-{name}.parquet"
@@ -139,12 +173,34 @@ class Parts:
         return PartCheck(True, parts)
 
     def stray_parts(self, names: set[str]) -> list[Path]:
-        """Part files in the engine's folders that belong to no chunk of the current plan."""
+        """Part files in the engine's folders that belong to no chunk of the current plan and that the engine
+        wrote (they verify against the earlier manifest's record, or carry the engine's part metadata): the
+        ones to delete. Any other file named like a part is left where it is, and the run says so."""
         out = []
         for d in (self.metrics_dir, self.traces_dir):
-            if d.is_dir():
-                out += [f for f in sorted(d.iterdir()) if f.name.endswith(".parquet")
-                        and is_part(f.name) and f.name[5:-8] not in names]
+            if d.is_dir() and not d.is_symlink():
+                for f in sorted(d.iterdir()):
+                    if not is_part(f.name) or f.name[5:-8] in names:
+                        continue
+                    rec = self.earlier_parts.get(f"{d.name}/{f.name}")
+                    if (rec is not None and _hash_problem(f, rec) is None) or written_by_engine(f):
+                        out.append(f)
+                    else:
+                        print(f"sweep: left {d.name}/{f.name}: named like a part of no chunk of this plan, but not "
+                              f"a file the engine wrote (or altered since), so it is not the engine's to delete",
+                              file=sys.stderr)
+        return out
+
+    def foreign_parts(self, earlier: dict | None) -> list[str]:
+        """The files named like parts in the engine's folders that it did not write: neither recorded in the
+        earlier manifest (earlier) nor carrying the engine's part metadata (a link, FIFO or device neither)."""
+        recorded = set(recorded_parts(earlier))
+        out = []
+        for d in (self.metrics_dir, self.traces_dir):
+            if d.is_dir() and not d.is_symlink():
+                out += [f"{d.name}/{f.name}" for f in sorted(d.iterdir()) if is_part(f.name)
+                        and (f"{d.name}/{f.name}" not in recorded or not f.is_file() or f.is_symlink())
+                        and not written_by_engine(f)]
         return out
 
     def part_problem(self, name: str, entry: dict) -> str | None:
@@ -176,4 +232,15 @@ class Parts:
         return None
 
     def part_ids(self, name: str) -> list[str]:
-        return pq.read_table(self.part("metrics", name), columns=["config_id"]).column(0).to_pylist()
+        with open_plain(self.part("metrics", name), MAX_PART_BYTES) as f:
+            return pq.read_table(f, columns=["config_id"]).column(0).to_pylist()
+
+
+def recorded_parts(manifest: dict | None) -> dict[str, dict]:
+    """"metrics/part-....parquet" -> its record, for every part a manifest lists."""
+    out = {}
+    for name, c in ((manifest or {}).get("chunks") or {}).items():
+        for kind, rec in ((c.get("parts") or {}) if isinstance(c, dict) else {}).items():
+            if isinstance(rec, dict) and kind in ("metrics", "traces"):
+                out[f"{kind}/part-{name}.parquet"] = rec
+    return out

@@ -25,8 +25,9 @@ import pandas as pd
 
 from ..errors import InputError
 from ..store.manifest_schema import TUNE_FORMAT
-from ..store.files import MANIFEST, atomic_write_bytes, only_leftovers
-from ..store.manifest import read_manifest
+from ..store.files import MANIFEST, atomic_write_bytes
+from ..store.manifest import check_own_folder, read_manifest
+from ..store.manifest import manifest_kind as store_manifest_kind
 from ..store.parts import atomic_write_parquet
 
 KIND = "tune"
@@ -44,11 +45,7 @@ STEADY_FILES = ("steady.csv", "steady.json", "steady_traces.parquet", "forward.t
 def manifest_kind(out: Path) -> str | None:
     """The `kind` of out's manifest ("sweep", "tune"), None where there is none or it is not readable JSON
     (the sweep readers then say what is wrong with it)."""
-    try:
-        m = json.loads((Path(out) / MANIFEST).read_text())
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
-        return None
-    return m.get("kind") if isinstance(m, dict) else None
+    return store_manifest_kind(out)
 
 
 def is_tune_output(out: Path) -> bool:
@@ -89,17 +86,7 @@ def write_json(path: Path, obj: dict) -> None:
 def check_output_dir(out: Path) -> None:
     """A tune writes only into a new or empty folder, leftovers only, or an earlier tune's output (whose
     files it replaces); never into a sweep's output or a foreign folder."""
-    if out.exists() and not out.is_dir():
-        raise InputError(f"output path {str(out)!r} is a file, not a directory; choose another --out")
-    if not out.is_dir() or not any(out.iterdir()) or only_leftovers(out):
-        return
-    kind = manifest_kind(out)
-    if kind == KIND or (kind is None and not (out / MANIFEST).exists() and
-                        all((out / f).is_file() for f in (BEST, HISTORY))):  # written before tunes had a manifest
-        return
-    what = "a sweep's output (sweep run)" if kind == "sweep" else "not a tune output"
-    raise InputError(f"output directory {str(out)!r} exists, is not empty and is {what}; the engine never "
-                     f"writes into a folder it did not create for a tune; choose another --out")
+    check_own_folder(out, KIND, "a tune")
 
 
 def read_tune_manifest(out: Path) -> dict:
