@@ -16,12 +16,20 @@ Guarantees (what SQLite and parquet writers promise, applied to a folder):
   recomputed, and the run says what it repaired.
 - locked: one run at a time per folder (an exclusive flock, released by the kernel when the process dies,
   so a dead run's lock is simply taken over).
-- owned: `--force` deletes only the files a manifest of this engine lists (parts by name and sha256, the
-  figures, the report); a folder whose manifest the engine cannot read as its own is refused, never
-  cleaned. Temporary files carry the engine's own suffix (`.<name>.sweep-tmp-<pid>`): only those count
-  as leftovers.
-- inside the folder: the engine never writes, truncates or deletes through a symbolic link (a folder
-  with links where it writes is refused) and never follows a link at its lock or temporary files.
+- owned: the engine deletes or replaces only what it wrote: `--force` deletes the parts a manifest of this
+  engine lists (by name and sha256), the figures it lists by a plain name with the sha256 recorded when they
+  were drawn (unchanged since), the report; a file named like a part that neither a manifest records nor
+  carries the engine's part metadata (a user's file) is refused by name, by a plain run and by --force, and
+  never deleted; a folder whose manifest the engine cannot read as its own is refused, never cleaned.
+  Temporary files carry the engine's own suffix (`.<name>.sweep-tmp-<pid>`): only those count as leftovers.
+- inside the folder: every file is a new one (O_EXCL, O_NOFOLLOW) renamed into place through its directory's
+  fd, so no write follows a symbolic link or goes through a hard link; metrics/, traces/ and figures/ are
+  opened from the folder without following a link and must be the directories the run found or made (one
+  swapped for a link or another directory mid-run stops the run, naming it); run.log is appended to only
+  as a plain file with one name; a folder with links, special files or a hard-linked log where the engine
+  writes is refused before anything is written.
+- bounded reads: a manifest or part is read only as a plain file of bounded size (a FIFO, a device or a link
+  there is named, never waited on or read without end).
 """
 from __future__ import annotations
 
