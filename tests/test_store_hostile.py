@@ -82,6 +82,8 @@ def test_force_deletes_only_the_figures_it_drew_unchanged_and_nothing_outside(fi
     an absolute path) are never deleted, nor is a figure whose bytes differ from the sha256 recorded when it
     was drawn; the figure the engine drew, unchanged, is."""
     study, out = copy_of(finished, tmp_path)
+    rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress")  # a resume keeps the figures' sha256
+    assert rc == 0 and "is already complete" in err, err
     m = json.loads((out / "manifest.json").read_text())
     assert set(m["figure_files"]) == {"response.png"} and len(m["figure_files"]["response.png"]["sha256"]) == 64
     outside = tmp_path / "outside.txt"
@@ -93,13 +95,18 @@ def test_force_deletes_only_the_figures_it_drew_unchanged_and_nothing_outside(fi
     rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--force")
     assert rc == 0, err
     assert "left 'figures/notes.md': the manifest records no sha256 of it" in err
-    assert "--force: removed 3 files" in err, err  # the part, the figure, the manifest
+    assert "--force: removed 4 files" in err, err  # the part, the figure, the report, the manifest
     for f in (out / "figures" / "notes.md", outside, tmp_path / "figures" / "notes.md"):
         assert f.read_bytes() == USER, f
     assert (out / "figures" / "response.png").stat().st_size > 5000
     (out / "figures" / "response.png").write_bytes(USER)  # the drawn figure altered: not the engine's any more
     rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--force", "--no-report")
     assert rc == 0 and "left 'figures/response.png': its content is not what the engine drew" in err, err
+    m = json.loads((out / "manifest.json").read_text())
+    m["figure_files"] = ["response.png"]  # forged: of the wrong type, it makes no file the engine's
+    (out / "manifest.json").write_text(json.dumps(m))
+    rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--force", "--no-report")
+    assert rc == 0 and "left 'figures/response.png': the manifest records no sha256 of it" in err, err
 
 
 def test_a_tune_never_writes_over_a_folder_without_its_manifest(tmp_path, capsys, write_study):

@@ -232,7 +232,8 @@ class Store(RunReader):
         """(file, None) for each figure the manifest lists that the engine wrote: a plain name of a plain file
         in figures/ whose size and sha256 are the ones recorded when it was drawn; (file, why not) for the
         others listed that are there (nothing outside figures/ is ever considered)."""
-        recorded = previous.get("figure_files") or {}
+        recorded = previous.get("figure_files")
+        recorded = recorded if isinstance(recorded, dict) else {}  # a forged one: no figure is the engine's
         out = []
         for name in previous.get("figures", []):
             if not isinstance(name, str) or not FIGURE_NAME.fullmatch(name):
@@ -250,7 +251,8 @@ class Store(RunReader):
     def record_figures(self, names) -> None:
         """The figures this run drew (names in figures/): listed in the manifest with the size and sha256
         of each, so that --force deletes only those, unchanged."""
-        files = dict(self.manifest.get("figure_files") or {})
+        files = self.manifest.get("figure_files")
+        files = dict(files) if isinstance(files, dict) else {}
         for name in names:
             try:
                 with open_plain(self.figures_dir / name, MAX_FIGURE_BYTES) as f:
@@ -273,6 +275,9 @@ class Store(RunReader):
             raise write_failed(d, e) from None
         self._pin_dirs()
         self.earlier_parts = recorded_parts(self.manifest)
+        drawn = self.manifest.get("figure_files")  # the earlier run's figures this one lists again: their sha256
+        if "figure_files" not in manifest and isinstance(drawn, dict):
+            manifest["figure_files"] = {k: v for k, v in drawn.items() if k in set(manifest.get("figures") or ())}
         self.manifest = manifest
         try:
             self.save_manifest()
