@@ -229,13 +229,15 @@ def save(fig, path: Path, dpi: int = 110) -> Path:
 
     import matplotlib.pyplot as plt
 
-    from .store.files import replace_bytes
+    from .store.files import FIGURE_MARK, replace_bytes
 
     _mpl()
     path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
     buf = io.BytesIO()
     try:
-        fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi, bbox_inches="tight")
+        fig.savefig(buf, format=fmt, dpi=dpi, bbox_inches="tight",
+                    metadata={"Software": FIGURE_MARK} if fmt == "png" else None)
     finally:
         plt.close(fig)
     replace_bytes(path, buf.getvalue())

@@ -99,14 +99,18 @@ def test_force_deletes_only_the_figures_it_drew_unchanged_and_nothing_outside(fi
     for f in (out / "figures" / "notes.md", outside, tmp_path / "figures" / "notes.md"):
         assert f.read_bytes() == USER, f
     assert (out / "figures" / "response.png").stat().st_size > 5000
-    (out / "figures" / "response.png").write_bytes(USER)  # the drawn figure altered: not the engine's any more
-    rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--force", "--no-report")
-    assert rc == 0 and "left 'figures/response.png': its content is not what the engine drew" in err, err
     m = json.loads((out / "manifest.json").read_text())
-    m["figure_files"] = ["response.png"]  # forged: of the wrong type, it makes no file the engine's
+    m["figure_files"] = ["response.png"]  # forged: of the wrong type, it makes no file the engine's by sha256
     (out / "manifest.json").write_text(json.dumps(m))
     rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--force", "--no-report")
-    assert rc == 0 and "left 'figures/response.png': the manifest records no sha256 of it" in err, err
+    assert "left 'figures/response.png': the manifest records no sha256 of it" in err, err
+    assert rc == 0, err  # drawn again over it: the file says it is a figure the engine drew (its PNG text)
+    (out / "figures" / "response.png").write_bytes(USER)  # the drawn figure altered: not the engine's any more
+    rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--force", "--no-report")
+    assert "left 'figures/response.png': its content is not what the engine drew" in err, err
+    assert rc == 2 and f"cannot write {str(out / 'figures' / 'response.png')!r}: a file the engine did not write" \
+        in err and "2 of 2 rows are saved" in err, err
+    assert (out / "figures" / "response.png").read_bytes() == USER
 
 
 def test_a_tune_never_writes_over_a_folder_without_its_manifest(tmp_path, capsys, write_study):
@@ -158,10 +162,10 @@ def test_an_engine_folder_swapped_mid_run_receives_no_part(tmp_path, capsys, mon
 
 def test_a_link_planted_at_a_figure_or_run_log_during_a_run_is_never_followed(tmp_path, capsys, monkeypatch,
                                                                              write_study):
-    """A symbolic link at figures/response.png planted as figures/ appears, and at run.log planted right after
-    .lock is taken: the write is refused naming the link, the target keeps its bytes. A hard link at the
-    figure planted the same way is not written through (the figure is a new file); a hard-linked run.log is
-    refused."""
+    """A symbolic link at figures/response.png planted as figures/ appears, and at run.log planted once .lock is
+    taken or once the first manifest is written: the write is refused naming the link, the target keeps its
+    bytes. A hard link of the user's file planted at the figure is neither written through nor replaced (a
+    file the engine did not write); a hard-linked run.log is refused."""
     import sweep.figstyle as figstyle
     from sweep.store.folder import Store
 
@@ -182,11 +186,11 @@ def test_a_link_planted_at_a_figure_or_run_log_during_a_run_is_never_followed(tm
     rc, _, err = cli(capsys, "run", study, "--out", tmp_path / "a", "--no-progress", "--no-report")
     assert rc == 2 and "cannot write" in err and "figures/response.png" in err and "a symbolic link is there" in err
     assert "2 of 2 rows are saved" in err, err
-    plant_figure("hard link")
+    plant_figure("hard link")  # a second name of the user's file: neither written through nor replaced
     rc, _, err = cli(capsys, "run", study, "--out", tmp_path / "b", "--no-progress", "--no-report")
-    assert rc == 0, err
-    assert (tmp_path / "b" / "figures" / "response.png").stat().st_nlink == 1
-    assert precious.read_bytes() == USER and precious.stat().st_nlink == 1
+    assert rc == 2 and "figures/response.png': a file the engine did not write is there" in err, err
+    assert precious.read_bytes() == USER and precious.stat().st_nlink == 2
+    (tmp_path / "b" / "figures" / "response.png").unlink()
     monkeypatch.setattr(figstyle, "fig_dir", real_fig_dir)
 
     for step in ("lock", "begin"):  # planted once .lock is taken / once the first manifest is written

@@ -100,6 +100,40 @@ def open_dir(d: Path) -> int:
     return fd
 
 
+# folders whose existing files the engine replaces only where it wrote them: abspath -> {name: sha256 it wrote}
+_guarded: dict[str, dict[str, str]] = {}
+
+
+def guard_dir(d: Path, written: dict[str, str]) -> None:
+    """From now on a file in d is replaced only if it is absent or holds what the engine wrote there
+    (written: name -> sha256, as recorded; each write adds its own)."""
+    _guarded[os.path.abspath(d)] = dict(written)
+
+
+# what every figure the engine draws says of itself (a PNG text chunk before the image data): one it drew just
+# before a kill, not yet in the manifest, is still its own to draw again
+FIGURE_MARK = "sweep engine figure"
+
+
+def _own_at(dfd: int, name: str, sha256: str | None) -> bool:
+    """Does the file name in dfd hold what the engine wrote there (sha256), or a figure it drew (FIGURE_MARK)?"""
+    import hashlib
+
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, dir_fd=dfd)
+    except OSError:
+        return False
+    h = hashlib.sha256()
+    with open(fd, "rb") as f:
+        head = f.read(1 << 16)
+        if head.startswith(b"\x89PNG") and b"tEXtSoftware\x00" + FIGURE_MARK.encode() in head:
+            return True
+        h.update(head)
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return sha256 is not None and h.hexdigest() == sha256
+
+
 def replace_bytes(path: Path, data: bytes) -> None:
     """Write data to path so that path holds either its old content or all of data, never a mix: a new
     temporary file (O_EXCL, never through a link) in path's directory, fsynced and renamed over path, through
@@ -116,6 +150,10 @@ def replace_bytes(path: Path, data: bytes) -> None:
         if st is not None and not stat.S_ISREG(st.st_mode):
             raise NotOwnFile(path, f"{file_kind(st.st_mode)} is there, not a file the engine wrote; the engine "
                                    f"never writes through or replaces a link or special file: remove it")
+        guarded = _guarded.get(os.path.abspath(path.parent))
+        if st is not None and guarded is not None and not _own_at(dfd, path.name, guarded.get(path.name)):
+            raise NotOwnFile(path, "a file the engine did not write is there (or one changed since it wrote it); "
+                                   "the engine never overwrites a file it did not write: move it away")
         try:
             os.unlink(tmp, dir_fd=dfd)  # a leftover of a dead process with this PID (or a link: removed, not followed)
         except FileNotFoundError:
@@ -128,6 +166,10 @@ def replace_bytes(path: Path, data: bytes) -> None:
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, path.name, src_dir_fd=dfd, dst_dir_fd=dfd)
+            if guarded is not None:
+                import hashlib
+
+                guarded[path.name] = hashlib.sha256(data).hexdigest()
         except BaseException:
             try:
                 os.unlink(tmp, dir_fd=dfd)

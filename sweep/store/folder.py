@@ -44,7 +44,7 @@ from pathlib import Path
 
 from ..errors import InputError, RunError
 from .files import (LOCK, MANIFEST, OWN_DIRS, REPORT, _rmdir_if_empty, atomic_write_bytes, check_out_path, is_tmp,
-                    now, only_leftovers, open_plain, pin_dir, refuse_links, write_failed)
+                    now, only_leftovers, open_plain, pin_dir, refuse_links, write_failed, guard_dir)
 from .manifest import read_manifest
 from .parts import _hash_problem, is_part, recorded_parts
 
@@ -248,6 +248,21 @@ class Store(RunReader):
                 out.append((f, _hash_problem(f, rec) and "its content is not what the engine drew (altered since)"))
         return out
 
+    def guard_figures(self) -> None:
+        """Figures are drawn over a file in figures/ only where the engine drew it, unchanged since (by the
+        manifest's figure_files); a manifest of an engine that recorded no sha256 vouches for its figures by name."""
+        files = self.manifest.get("figure_files")
+        if isinstance(files, dict):
+            own = {k: v["sha256"] for k, v in files.items() if isinstance(v, dict) and isinstance(v.get("sha256"), str)}
+        else:
+            own = {}
+            for name in self.manifest.get("figures") or []:
+                f = self.figures_dir / str(name)
+                if "figure_files" not in self.manifest and FIGURE_NAME.fullmatch(str(name)) and f.is_file():
+                    with open_plain(f, MAX_FIGURE_BYTES) as fh:
+                        own[str(name)] = hashlib.sha256(fh.read()).hexdigest()
+        guard_dir(self.figures_dir, own)
+
     def record_figures(self, names) -> None:
         """The figures this run drew (names in figures/): listed in the manifest with the size and sha256
         of each, so that --force deletes only those, unchanged."""
@@ -279,6 +294,7 @@ class Store(RunReader):
         if "figure_files" not in manifest and isinstance(drawn, dict):
             manifest["figure_files"] = {k: v for k, v in drawn.items() if k in set(manifest.get("figures") or ())}
         self.manifest = manifest
+        self.guard_figures()
         try:
             self.save_manifest()
         except RunError:
