@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import errno
+import hashlib
 import os
 import re
 import stat
@@ -117,8 +118,6 @@ FIGURE_MARK = "sweep engine figure"
 
 def _own_at(dfd: int, name: str, sha256: str | None) -> bool:
     """Does the file name in dfd hold what the engine wrote there (sha256), or a figure it drew (FIGURE_MARK)?"""
-    import hashlib
-
     try:
         fd = os.open(name, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, dir_fd=dfd)
     except OSError:
@@ -167,8 +166,6 @@ def replace_bytes(path: Path, data: bytes) -> None:
                 os.fsync(f.fileno())
             os.replace(tmp, path.name, src_dir_fd=dfd, dst_dir_fd=dfd)
             if guarded is not None:
-                import hashlib
-
                 guarded[path.name] = hashlib.sha256(data).hexdigest()
         except BaseException:
             try:

@@ -43,8 +43,8 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError, RunError
-from .files import (LOCK, MANIFEST, OWN_DIRS, REPORT, _rmdir_if_empty, atomic_write_bytes, check_out_path, is_tmp,
-                    now, only_leftovers, open_plain, pin_dir, refuse_links, write_failed, guard_dir)
+from .files import (LOCK, MANIFEST, OWN_DIRS, REPORT, _rmdir_if_empty, atomic_write_bytes, check_out_path, guard_dir,
+                    is_tmp, now, only_leftovers, open_plain, pin_dir, refuse_links, write_failed)
 from .manifest import read_manifest
 from .parts import _hash_problem, is_part, recorded_parts
 
@@ -259,8 +259,11 @@ class Store(RunReader):
             for name in self.manifest.get("figures") or []:
                 f = self.figures_dir / str(name)
                 if "figure_files" not in self.manifest and FIGURE_NAME.fullmatch(str(name)) and f.is_file():
-                    with open_plain(f, MAX_FIGURE_BYTES) as fh:
-                        own[str(name)] = hashlib.sha256(fh.read()).hexdigest()
+                    try:
+                        with open_plain(f, MAX_FIGURE_BYTES) as fh:
+                            own[str(name)] = hashlib.sha256(fh.read()).hexdigest()
+                    except OSError:
+                        pass  # not a plain file of a figure's size: not vouched for
         guard_dir(self.figures_dir, own)
 
     def record_figures(self, names) -> None:
