@@ -223,9 +223,22 @@ def fig_dir(out_dir) -> Path:
 
 
 def save(fig, path: Path, dpi: int = 110) -> Path:
+    """Draw fig into path as a new file renamed into place (sweep.store.files.replace_bytes): never through a
+    link, a hard link or a folder swapped for a link; an OSError names what is refused."""
+    import io
+
     import matplotlib.pyplot as plt
 
+    from .store.files import FIGURE_MARK, replace_bytes
+
     _mpl()
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format=fmt, dpi=dpi, bbox_inches="tight",
+                    metadata={"Software": FIGURE_MARK} if fmt == "png" else None)
+    finally:
+        plt.close(fig)
+    replace_bytes(path, buf.getvalue())
     return path

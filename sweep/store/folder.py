@@ -16,26 +16,41 @@ Guarantees (what SQLite and parquet writers promise, applied to a folder):
   recomputed, and the run says what it repaired.
 - locked: one run at a time per folder (an exclusive flock, released by the kernel when the process dies,
   so a dead run's lock is simply taken over).
-- owned: `--force` deletes only the files a manifest of this engine lists (parts by name and sha256, the
-  figures, the report), then the new manifest replaces the old one; a folder whose manifest the engine cannot read as its own is refused, never
-  cleaned. Temporary files carry the engine's own suffix (`.<name>.sweep-tmp-<pid>`): only those count
-  as leftovers.
-- inside the folder: the engine never writes, truncates or deletes through a symbolic link (a folder
-  with links where it writes is refused) and never follows a link at its lock or temporary files.
+- owned: the engine deletes or replaces only what it wrote: `--force` deletes the parts a manifest of this
+  engine lists (by name and sha256), the figures it lists by a plain name with the sha256 recorded when they
+  were drawn (unchanged since), the report; a file named like a part that neither a manifest records nor
+  carries the engine's part metadata (a user's file) is refused by name, by a plain run and by --force, and
+  never deleted; the new manifest then replaces the old one (a run stopped in between leaves a folder the
+  same command accepts); a folder whose manifest the engine cannot read as its own is refused, never cleaned.
+  Temporary files carry the engine's own suffix (`.<name>.sweep-tmp-<pid>`): only those count as leftovers.
+- inside the folder: every file is a new one (O_EXCL, O_NOFOLLOW) renamed into place through its directory's
+  fd, so no write follows a symbolic link or goes through a hard link; metrics/, traces/ and figures/ are
+  opened from the folder without following a link and must be the directories the run found or made (one
+  swapped for a link or another directory mid-run stops the run, naming it); run.log is appended to only
+  as a plain file with one name; a folder with links, special files or a hard-linked log where the engine
+  writes is refused before anything is written.
+- bounded reads: a manifest or part is read only as a plain file of bounded size (a FIFO, a device or a link
+  there is named, never waited on or read without end).
 """
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import os
+import re
 import stat
+import sys
 from pathlib import Path
 
 from ..errors import InputError, RunError
-from .files import (LOCK, MANIFEST, REPORT, _rmdir_if_empty, atomic_write_bytes, check_out_path, is_tmp, now,
-                    only_leftovers, refuse_links, write_failed)
+from .files import (LOCK, MANIFEST, OWN_DIRS, REPORT, _rmdir_if_empty, atomic_write_bytes, check_out_path, guard_dir,
+                    is_tmp, now, only_leftovers, open_plain, pin_dir, refuse_links, write_failed)
 from .manifest import read_manifest
-from .parts import _hash_problem, is_part
+from .parts import _hash_problem, is_part, recorded_parts
+
+FIGURE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,200}")  # a figure file the manifest may list
+MAX_FIGURE_BYTES = 1 << 30
 from .reading import RunReader
 
 
@@ -75,7 +90,16 @@ class Store(RunReader):
             raise InputError(f"output directory {str(out)!r} exists, is not empty and holds no {MANIFEST}: "
                              f"it is not a sweep output, and the engine never deletes what it did not write; "
                              f"choose another --out")
-        return read_manifest(out)
+        previous = read_manifest(out)
+        foreign = Store(out).foreign_parts(previous)
+        if foreign:
+            more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+            raise InputError(f"output directory {str(out)!r} holds {', '.join(repr(f) for f in foreign[:3])}{more}, "
+                             f"named like the engine's parts but not written by it (no manifest entry, no part "
+                             f"metadata of the engine, or not a plain file); the engine never deletes or overwrites "
+                             f"a file it did not write, and pandas.read_parquet of the folder would read it with the "
+                             f"results: move it out of the folder, or choose another --out")
+        return previous
 
     def lock(self) -> None:
         """Take the folder's exclusive lock (creating the folder); a held lock is an error naming its holder."""
@@ -110,6 +134,12 @@ class Store(RunReader):
             self.abandon()
             raise write_failed(self.out / LOCK, e) from None
         self._lock_fd = fd
+        self._pin_dirs()
+
+    def _pin_dirs(self) -> None:
+        """The engine's folders as this run finds or makes them: its writes go into these directories only."""
+        for d in OWN_DIRS:
+            pin_dir(self.out / d)
 
     def _open_lock(self) -> int:
         """Create the missing folders up to out (a folder another run creates meanwhile is simply there) and
@@ -161,8 +191,8 @@ class Store(RunReader):
     def clean_leftovers(self) -> list[str]:
         """Remove dot-files of writes that a kill interrupted (we hold the lock: no writer is active)."""
         removed = []
-        for d in (self.out, self.metrics_dir, self.traces_dir):
-            if d.is_dir():
+        for d in (self.out, self.metrics_dir, self.traces_dir, self.figures_dir):
+            if d.is_dir() and not d.is_symlink():
                 for f in d.iterdir():
                     if is_tmp(f.name) and (f.is_file() or f.is_symlink()):
                         f.unlink()
@@ -184,17 +214,75 @@ class Store(RunReader):
                         and _hash_problem(f, rec) is None:
                     f.unlink()
                     removed.append(str(f.relative_to(self.out)))
-        listed = [self.figures_dir / Path(str(rel)).name for rel in previous.get("figures", [])]
-        listed += [self.out / REPORT] if previous.get("report") == REPORT else []
-        for f in listed:
-            if f.is_file() and not f.is_symlink():
+        for f, why in self.own_figures(previous):
+            if why is None:
                 f.unlink()
                 removed.append(str(f.relative_to(self.out)))
+            else:
+                print(f"sweep: --force: left {str(f.relative_to(self.out))!r}: {why}", file=sys.stderr)
+        report = self.out / REPORT
+        if previous.get("report") == REPORT and report.is_file() and not report.is_symlink():
+            report.unlink()
+            removed.append(REPORT)
         for d in (self.metrics_dir, self.traces_dir, self.figures_dir, self.kept_dir):
             _rmdir_if_empty(d)
         # the manifest stays until the new run's replaces it (atomically): a run stopped in between leaves a
         # folder of the engine's own that the same command accepts again
         return removed
+
+    def own_figures(self, previous: dict) -> list[tuple[Path, str | None]]:
+        """(file, None) for each figure the manifest lists that the engine wrote: a plain name of a plain file
+        in figures/ whose size and sha256 are the ones recorded when it was drawn; (file, why not) for the
+        others listed that are there (nothing outside figures/ is ever considered)."""
+        recorded = previous.get("figure_files")
+        recorded = recorded if isinstance(recorded, dict) else {}  # a forged one: no figure is the engine's
+        out = []
+        for name in previous.get("figures", []):
+            if not isinstance(name, str) or not FIGURE_NAME.fullmatch(name):
+                continue  # "../figures/notes.md": no figure name; never a path
+            f = self.figures_dir / name
+            if not f.is_file() or f.is_symlink():
+                continue
+            rec = recorded.get(name)
+            if not isinstance(rec, dict):
+                out.append((f, "the manifest records no sha256 of it (not a figure this engine drew)"))
+            else:
+                out.append((f, _hash_problem(f, rec) and "its content is not what the engine drew (altered since)"))
+        return out
+
+    def guard_figures(self) -> None:
+        """Figures are drawn over a file in figures/ only where the engine drew it, unchanged since (by the
+        manifest's figure_files); a manifest of an engine that recorded no sha256 vouches for its figures by name."""
+        files = self.manifest.get("figure_files")
+        if isinstance(files, dict):
+            own = {k: v["sha256"] for k, v in files.items() if isinstance(v, dict) and isinstance(v.get("sha256"), str)}
+        else:
+            own = {}
+            for name in self.manifest.get("figures") or []:
+                f = self.figures_dir / str(name)
+                if "figure_files" not in self.manifest and FIGURE_NAME.fullmatch(str(name)) and f.is_file():
+                    try:
+                        with open_plain(f, MAX_FIGURE_BYTES) as fh:
+                            own[str(name)] = hashlib.sha256(fh.read()).hexdigest()
+                    except OSError:
+                        pass  # not a plain file of a figure's size: not vouched for
+        guard_dir(self.figures_dir, own)
+
+    def record_figures(self, names) -> None:
+        """The figures this run drew (names in figures/): listed in the manifest with the size and sha256
+        of each, so that --force deletes only those, unchanged."""
+        files = self.manifest.get("figure_files")
+        files = dict(files) if isinstance(files, dict) else {}
+        for name in names:
+            try:
+                with open_plain(self.figures_dir / name, MAX_FIGURE_BYTES) as f:
+                    data = f.read()
+            except OSError:
+                files.pop(name, None)
+                continue
+            files[name] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+        self.manifest["figures"] = sorted(set(self.manifest.get("figures", [])) | set(names))
+        self.manifest["figure_files"] = files
 
     def begin(self, manifest: dict) -> None:
         try:
@@ -205,7 +293,13 @@ class Store(RunReader):
         except OSError as e:
             self.abandon()
             raise write_failed(d, e) from None
+        self._pin_dirs()
+        self.earlier_parts = recorded_parts(self.manifest)
+        drawn = self.manifest.get("figure_files")  # the earlier run's figures this one lists again: their sha256
+        if "figure_files" not in manifest and isinstance(drawn, dict):
+            manifest["figure_files"] = {k: v for k, v in drawn.items() if k in set(manifest.get("figures") or ())}
         self.manifest = manifest
+        self.guard_figures()
         try:
             self.save_manifest()
         except RunError:
