@@ -100,6 +100,9 @@ class FakeStore:
     def damaged_chunks(self):
         return {}
 
+    def kept_line(self):
+        return ""
+
 
 def test_show_leaves_not_ok_rows_out_and_ranks_inf_first(monkeypatch):
     import sweep.report.summary

@@ -95,7 +95,8 @@ def test_force_deletes_only_the_figures_it_drew_unchanged_and_nothing_outside(fi
     rc, _, err = cli(capsys, "run", study, "--out", out, "--no-progress", "--force")
     assert rc == 0, err
     assert "left 'figures/notes.md': the manifest records no sha256 of it" in err
-    assert "--force: removed 4 files" in err, err  # the part, the figure, the report, the manifest
+    # the part, the figure, the report (the manifest stays until the new run's replaces it)
+    assert "--force: deleted 3 files of the earlier run" in err and "its figures and report" in err, err
     for f in (out / "figures" / "notes.md", outside, tmp_path / "figures" / "notes.md"):
         assert f.read_bytes() == USER, f
     assert (out / "figures" / "response.png").stat().st_size > 5000
