@@ -25,15 +25,48 @@ EPILOG_TUNE = """overrides (as `sweep run` takes them; the manifest stores the e
   tune.batch.n=8  tune.batch.ranges.wind_speed=[-7,-3]      the steady objective's conditions
   fixed.duration_s=2                                        the configuration
 
-writes <out>/manifest.json, history.parquet (step, restart, parameters, loss, grad_norm, skipped),
+--out must be new or empty, or hold a tune of this same study that did not finish (a stopped one: it is
+tuned again from the start); a finished tune, or one of another study, is refused unless --force replaces it.
+
+writes <out>/manifest.json, run.log, history.parquet (step, restart, parameters, loss, grad_norm, skipped),
 traces.parquet, best.json, figures/{loss,path,fit}.png and report.html; `sweep show`, `ls`, `report` and
 `compare` read it. A number changed by an override reuses the compiled program (persistent compile cache);
 a changed structure (a static parameter such as duration_s, the tuned names, the restarts) compiles anew.
 Ctrl-C / SIGTERM stop with the steps done saved (exit 130 / 143)."""
 
 
+STACK = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "optax")
+
+
+def version_text() -> str:
+    """`sweep --version`: the package's version and the stack it runs on (read from the installed packages'
+    metadata, nothing imported)."""
+    from importlib import metadata
+    import platform
+
+    def version(pkg):
+        try:
+            return metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            return None
+
+    stack = [f"{pkg} {v}" for pkg in STACK if (v := version(pkg))]
+    return f"sweep {version('sweep-engine') or '(not installed)'} (python {platform.python_version()}, " \
+           f"{', '.join(stack)})"
+
+
+class _Version(argparse.Action):
+    def __init__(self, option_strings, dest, **kw):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version_text(), flush=True)
+        parser.exit()
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sweep", description="GPU-batched parameter sweeps in JAX")
+    ap.add_argument("--version", action=_Version, help="the package's version and its stack (jax, mujoco, ...)")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run a study file", epilog=EPILOG_RUN,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -91,8 +124,11 @@ def _parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("study", help="studies/<name>.toml with a [tune] table")
     t.add_argument("overrides", nargs="*", help="section.key=value changes of the study (see below)")
-    t.add_argument("--out", help="output directory (default results/<study name>); an earlier tune's output "
-                   "there is replaced")
+    t.add_argument("--out", help="output directory (default results/<study name>): new or empty, or holding a "
+                   "tune of this study that did not finish (it is tuned again); an earlier tune there is refused "
+                   "unless --force")
+    t.add_argument("--force", action="store_true", help="replace the earlier tune in --out (its files: "
+                   "history, traces, best.json, figures, report; nothing else)")
     t.add_argument("--device", choices=["cpu", "gpu"], help="platform (default: JAX's default)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--no-figures", action="store_true", help="skip figures/{loss,path,fit}.png")
@@ -140,26 +176,40 @@ def main(argv=None) -> int:
         if argv is None:  # the program itself: its command is done (the line is printed), and a signal
             signals.ignore_until_exit()  # while Python shuts down would only end it with -2 / -15
     if argv is None:
-        leave_now_if_computing(rc)
+        leave_now_if_computing(rc, stopped=signals.received() is not None)
     return rc
 
 
-def leave_now_if_computing(rc: int) -> None:
-    """End the process at once when a computation's thread is still running (a chunk left behind by a signal
-    or a stall). At the interpreter's exit Python ends such a thread by unwinding it through XLA's C++ frames,
-    which aborts the process (exit -6, "FATAL: exception not rethrown") after the command's line was printed;
-    nothing of the command is left to finish (its files are written and closed)."""
-    if any(t.daemon and t.is_alive() for t in threading.enumerate() if t is not threading.main_thread()):
-        sys.stdout.flush()
-        sys.stderr.flush()
+def leave_now_if_computing(rc: int, stopped: bool = False) -> None:
+    """End the process at once when a computation's thread is still running (a chunk or a compile left behind
+    by a signal or a stall), or when a signal stopped the command. At the interpreter's exit Python ends such a
+    thread by unwinding it through XLA's C++ frames, which aborts the process (exit -6, "FATAL: exception not
+    rethrown") after the command's line was printed; and the interpreter's own end (every module of JAX, XLA
+    and pandas torn down) takes seconds on a loaded machine, where a stop must take effect at once. Nothing of
+    the command is left to finish: its files are written and closed, its line printed."""
+    if stopped or any(t.daemon and t.is_alive() for t in threading.enumerate() if t is not threading.main_thread()):
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
         os._exit(rc)
+
+
+def stderr_back() -> None:
+    """File descriptor 2 back on the terminal if a signal stopped a block that had redirected it (XLA's
+    messages of a tune's compile, sweep/tune/xla_log.py), before the command's last line is printed."""
+    xla_log = sys.modules.get("sweep.tune.xla_log")
+    if xla_log is not None:
+        xla_log.restore_stderr()
 
 
 def _stopped(e: KeyboardInterrupt, argv) -> int:
     stop = signals.stopped_by(e)
+    stderr_back()
     cmd = next((a for a in (sys.argv[1:] if argv is None else argv) if not str(a).startswith("-")), "")
     what = {"run": "before the run started: no row was computed or written; rerun the same command to start",
-            "tune": "",
+            "tune": "before the tune started: nothing was written; rerun the same command to start",
             "report": "; report.html is not rewritten (the one before, if any, is unchanged)"}.get(
         str(cmd), "; nothing was written")
     sep = " " if what.startswith("before") else ""
@@ -190,6 +240,7 @@ def _main(argv) -> int:
         print(describe(e), file=sys.stderr)
         return 2
     except Interrupted as e:
+        stderr_back()
         print(e.message, file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt as e:
@@ -267,10 +318,13 @@ def _dispatch(args) -> int:
         else:
             print(info(), flush=True)
     elif args.cmd == "tune":
+        from .execute import runlog
         from .tune import tune
 
-        tune(args.study, args.out, overrides=args.overrides, device=args.device, progress=not args.no_progress,
-             figures=not args.no_figures, report=not args.no_report)
+        with runlog.capture():  # <out>/run.log, as a run writes it
+            tune(args.study, args.out, overrides=args.overrides, device=args.device,
+                 progress=not args.no_progress, figures=not args.no_figures, report=not args.no_report,
+                 force=args.force)
     return 0
 
 

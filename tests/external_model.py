@@ -10,7 +10,8 @@ first process that traces the model's program creates that file and exits at onc
 compiling); every later trace (Ray's retry) runs normally. With HANG_X0_ENV set to a number, a configuration
 whose x0_m equals it never finishes: a host callback inside the computation sleeps (a device or kernel that
 hangs). With SLOW_X0_ENV set to a number, such a configuration takes 5 s, its callback waking every 10 ms (a
-long chunk still running when the command ends).
+long chunk still running when the command ends). With SLOW_COMPILE_ENV set to a number N, the program holds
+a scan of N steps unrolled (its value adds 0 to x): XLA's compile of it takes seconds (a large model's compile).
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ NAME = "ext_decay"
 DIE_ONCE_ENV = "EXT_DECAY_DIE_ONCE"
 HANG_X0_ENV = "EXT_DECAY_HANG_X0"
 SLOW_X0_ENV = "EXT_DECAY_SLOW_X0"
+SLOW_COMPILE_ENV = "EXT_DECAY_SLOW_COMPILE"
 
 _SOURCE = f'''
 import os
@@ -101,6 +103,11 @@ class Decay:
             if os.environ.get({HANG_X0_ENV!r}) is not None or os.environ.get({SLOW_X0_ENV!r}) is not None:
                 x0 = jax.pure_callback(_hang_at, jax.ShapeDtypeStruct(jnp.shape(x0), x0.dtype), x0,
                                        vmap_method="broadcast_all")
+            unrolled = int(os.environ.get({SLOW_COMPILE_ENV!r}, "0"))
+            if unrolled:
+                c, _ = jax.lax.scan(lambda c, _: (jnp.sin(c) * 1.0001 + 0.001 * jnp.cos(c * c), None), x0, None,
+                                    length=unrolled, unroll=unrolled)
+                x0 = x0 + jnp.where(jnp.abs(c) > 1e30, c, 0.0)
             x = x0 * jnp.exp(-t / traced["tau_s"])
             return Output(metrics={{"x_final_m": x[-1]}}, traces={{"t_s": t, "x_m": x}})
 

@@ -129,7 +129,17 @@ def test_target_file(write_study, tmp_path):
     (('channels = ["x_m"]', 'channels = ["pitch_deg"]'), ["channels", "x_m"]),
     (('channels = ["x_m"]', 'channels = ["t_s"]'), ["channels = ['t_s']", "['x_m']"]),
     (('learning_rate = 0.1', 'optimizer = "newton"'), ["optimizer", "newton"]),
-    (('steps = 60', 'steps = 0'), ["steps = 0", "> 0"]),
+    (('steps = 60', 'steps = 0'), ["steps = 0", "must be an integer from 1 to 1,000,000"]),
+    (('steps = 60', 'steps = 1000000000'), ["steps = 1000000000", "from 1 to 1,000,000"]),
+    (('learning_rate = 0.1', 'optimizer = "__init__"'), ["optimizer = '__init__'", "must be one of", "adabelief, adadelta"]),
+    (('learning_rate = 0.1', 'optimizer = "chain"'), ["optimizer = 'chain'", "must be one of"]),
+    (('learning_rate = 0.1', 'optimizer = "__class__"'), ["optimizer = '__class__'", "must be one of"]),
+    (('learning_rate = 0.1', 'optimizer = "adamm"'), ["optimizer = 'adamm'", "did you mean 'adam'"]),
+    (('learning_rate = 0.1', 'optimizer = 3'), ["optimizer = 3", "must be one of"]),
+    (('restarts = 3', 'seed = -1'), ["seed = -1", "must be an integer from 0 to 4,294,967,295"]),
+    (('restarts = 3', 'seed = 1e3'), ["seed = 1000.0", "an integer"]),
+    (('restarts = 3', 'restarts = 100000000'), ["restarts = 100000000", "must be an integer from 1 to 1,024"]),
+    (('restarts = 3', 'restarts = 0'), ["restarts = 0", "from 1 to 1,024"]),
     (('steps = 60', 'stepz = 60'), ["unknown key 'stepz'", "did you mean 'steps'"]),
     (('steps = 60', 'steps = 60\ngradient = "backward"'), ["gradient = 'backward'", "['auto', 'forward', 'reverse']"]),
 ])
@@ -142,6 +152,53 @@ def test_bad_tune_input(capsys, write_study, tmp_path, change, message):
     for m in message:
         assert m in err, (m, err)
     assert not (tmp_path / "o").exists()
+
+
+def test_the_optimizers_allowed_are_optax_factories_of_a_learning_rate():
+    import inspect
+
+    import optax
+
+    from sweep.tune.spec import OPTIMIZERS
+
+    for name in OPTIMIZERS:
+        factory = getattr(optax, name)
+        assert callable(factory) and next(iter(inspect.signature(factory).parameters)) == "learning_rate", name
+
+
+def test_a_second_tune_into_the_same_out_is_refused_and_force_replaces_it(capsys, write_study, tmp_path):
+    """A finished tune in --out is neither replaced by the same study nor by another one without --force (the
+    message names the folder and the ways on); --force replaces it, saying so; run.log keeps both commands."""
+    study, out = write_study(CLI_TUNE), tmp_path / "o"
+    cmd = ["tune", str(study), "tune.steps=2", "--out", str(out), "--no-progress", "--no-figures", "--no-report"]
+    assert main(cmd) == 0
+    capsys.readouterr()
+    before = (out / "history.parquet").read_bytes()
+    for again in (cmd, [*cmd, "tune.learning_rate=0.2"]):
+        assert main(again) == 2
+        err = capsys.readouterr().err
+        assert f"output directory {str(out)!r} holds an earlier tune (a finished tune of" in err, err
+        assert "choose another --out, or pass --force to replace it" in err and "Traceback" not in err, err
+        assert (out / "history.parquet").read_bytes() == before
+    assert main([*cmd, "tune.learning_rate=0.2", "--force"]) == 0
+    err = capsys.readouterr().err
+    assert f"tune: --force: the earlier tune in {str(out)!r} (a finished tune of another study, 3 of 3 steps) " \
+           f"is replaced" in err, err
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["state"] == "finished" and m["study"]["overrides"] == ["tune.steps=2", "tune.learning_rate=0.2"]
+    log = (out / "run.log").read_text()
+    assert log.count("---- sweep tune ") == 2 and log.count("tune: best zeta") == 2 and "--force" in log, log
+
+
+def test_a_tune_refuses_a_folder_of_files_it_did_not_write(capsys, write_study, tmp_path):
+    """best.json and history.parquet without a manifest are someone's files: a tune does not overwrite them."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "best.json").write_text("{}")
+    (out / "history.parquet").write_text("mine")
+    assert main(["tune", str(write_study(CLI_TUNE)), "--out", str(out), "--no-progress"]) == 2
+    assert "not a tune output" in capsys.readouterr().err
+    assert (out / "best.json").read_text() == "{}" and (out / "history.parquet").read_text() == "mine"
 
 
 def test_target_file_without_columns(capsys, write_study, tmp_path):
@@ -514,6 +571,12 @@ def test_a_stopped_tune_keeps_its_steps_and_says_so(capsys, write_study, tmp_pat
     assert len(pd.read_parquet(tmp_path / "o" / "history.parquet")) == at * 2
     assert main(["show", str(tmp_path / "o")]) == 0
     assert f"stopped after {at} of 31 steps" in capsys.readouterr().out
+    # the same command again (its line says so) tunes the same study afresh in that folder
+    assert main(["tune", str(write_study(CLI_TUNE)), "--out", str(tmp_path / "o"), "--no-progress", "--no-figures",
+                 "--no-report"]) == 0
+    err = capsys.readouterr().err
+    assert f"held a stopped tune of this study, {at} of 31 steps; it is tuned again from the start" in err, err
+    assert json.loads((tmp_path / "o" / "manifest.json").read_text())["steps_done"] == 31
 
 
 def test_overrides_reach_a_tuned_parameter_and_the_target(write_study):

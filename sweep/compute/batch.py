@@ -30,6 +30,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from ..execute import signals
 from ..model import Output
 
 MIN_ROWS_PADDED = 64  # evaluate_rows pads small calls to this many rows: one executable serves them all
@@ -189,7 +190,9 @@ class BatchedProgram:
             t0 = time.perf_counter()
             lowered = self._lower(args, shardings)
             t1 = time.perf_counter()
-            self._compiled[key] = lowered.compile()
+            # XLA's compile is one long call into C++, which a signal cannot cut short: it runs in a thread of
+            # its own, and a signal stops the caller's wait at once (the compile is left behind)
+            self._compiled[key] = signals.in_thread(lowered.compile, "compile")
             self.trace_s += t1 - t0
             self.compile_s += time.perf_counter() - t0
         return self._compiled[key]

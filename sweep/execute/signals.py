@@ -8,6 +8,13 @@ So the handler here both raises `Stopped` and records the signal; `check()` at t
 the unraisable hook stays quiet about a swallowed `Stopped`. A signal that arrives while the first one is
 being handled (the cleanup that saves the manifest) is recorded, not raised into the cleanup.
 
+A handler runs only between bytecodes: while the main thread is inside one long call into C++ (XLA compiling
+a program, a computation on the CPU) a signal waits for that call to return, seconds or minutes. Such calls
+run in a daemon thread of their own (`in_thread`) while the main thread waits on it, a wait a signal cuts
+short: the command stops at once and leaves the call behind (the CLI then ends the process without waiting
+for it, sweep/cli.py `leave_now_if_computing`). `deferred()` holds a signal back over a few lines that must
+not be cut in two (a file descriptor redirected and restored).
+
 Only the standard library is imported here: the CLI installs the handlers before it imports anything heavy.
 """
 from __future__ import annotations
@@ -15,6 +22,7 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+from contextlib import contextmanager
 
 NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
 
@@ -30,12 +38,15 @@ class Stopped(KeyboardInterrupt):
 
 
 _received: list[int] = []
-_state = {"handling": False, "installed": 0, "done": False}
+_state = {"handling": False, "installed": 0, "done": False, "deferred": 0, "pending": False}
 _saved: dict = {}
 
 
 def _handler(signum, frame):
     _received.append(signum)
+    if _state["deferred"]:
+        _state["pending"] = True
+        return
     if not _state["handling"] and not _state["done"]:
         _state["handling"] = True
         raise Stopped(signum)
@@ -56,7 +67,7 @@ def install() -> bool:
         return False
     if _state["installed"] == 0:
         _received.clear()
-        _state["handling"] = _state["done"] = False
+        _state["handling"] = _state["done"] = _state["pending"] = False
         _saved["int"] = signal.signal(signal.SIGINT, _handler)
         _saved["term"] = signal.signal(signal.SIGTERM, _handler)
         _saved["unraisable"] = sys.unraisablehook
@@ -112,3 +123,45 @@ def ignore_until_exit() -> None:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+@contextmanager
+def deferred():
+    """A block a signal must not cut in two: a signal arriving inside it is recorded, and raised as Stopped
+    when the block has ended (unless the command is already stopping or done)."""
+    _state["deferred"] += 1
+    try:
+        yield
+    finally:
+        _state["deferred"] -= 1
+    if not _state["deferred"] and _state["pending"]:
+        _state["pending"] = False
+        if _received and not _state["handling"] and not _state["done"]:
+            _state["handling"] = True
+            raise Stopped(_received[0])
+
+
+POLL_S = 0.2  # in_thread's wait wakes this often to raise a signal a callback swallowed meanwhile (check())
+
+
+def in_thread(call, name: str):
+    """call() in a daemon thread while the caller waits: its value, or its exception raised here. A signal
+    ends the wait at once (Stopped) and leaves the call running in its thread, which holds nothing the
+    command still needs; the process does not wait for it at its exit."""
+    done = threading.Event()
+    box: dict = {}
+
+    def work():
+        try:
+            box["value"] = call()
+        except BaseException as e:  # handed to the waiting caller
+            box["error"] = e
+        finally:
+            done.set()
+
+    threading.Thread(target=work, daemon=True, name=name).start()
+    while not done.wait(POLL_S):
+        check()
+    if "error" in box:
+        raise box["error"]
+    return box["value"]

@@ -63,7 +63,7 @@ def tune_alone(search: Search, spec: TuneSpec, alone: Alone, start: Mapping[str,
     for k in range(steps + 1):
         p_now = np.asarray(obj.to_p(u))[0]
         state = with_learning_rate(state, learning_rate_at(spec, k, steps, lr))
-        out = search.step(u, state, inputs)
+        out = search.call(u, state, inputs)
         loss = float(np.asarray(out.loss)[0])
         rows.append({"step": k, "loss": loss, "grad_norm": float(np.asarray(out.grad_norm)[0]),
                      **{n: float(p_now[i]) for i, n in zip(np.flatnonzero(free), names)}})

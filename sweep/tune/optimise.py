@@ -156,8 +156,17 @@ class Search:
         lowered = self.step.lower(self.u0, self.state0, self.obj.inputs)
         t1 = time.perf_counter()
         with compile_log() if compile_log else contextlib.nullcontext():
-            self.step = lowered.compile()
+            # a thread of its own: a signal stops the wait at once, the compile is left behind
+            self.step = signals.in_thread(lowered.compile, "compile")
         self.trace_s, self.compile_s = t1 - t0, time.perf_counter() - t1
+
+    def call(self, u, state, inputs: StepInputs) -> Step:
+        """One step, computed and waited for in a thread of its own (a signal stops the wait at once: a
+        call into the compiled program cannot be cut short)."""
+        import jax
+
+        step = self.step
+        return signals.in_thread(lambda: jax.block_until_ready(step(u, state, inputs)), "tune step")
 
     def at(self, u_rows, inputs: StepInputs | None = None) -> Step:
         """One call of the step at u_rows ([restarts, P], or [1, P] broadcast to every restart) from the
@@ -165,7 +174,7 @@ class Search:
         import jax.numpy as jnp
 
         u = jnp.broadcast_to(jnp.asarray(u_rows, self.u0.dtype), self.u0.shape)
-        return self.step(u, self.state0, self.obj.inputs if inputs is None else inputs)
+        return self.call(u, self.state0, self.obj.inputs if inputs is None else inputs)
 
     def traces_at(self, u_rows, inputs: StepInputs | None = None) -> dict:
         """The traces (host arrays [restarts, samples]) at u_rows under `inputs` (see `at`)."""
@@ -213,7 +222,7 @@ def optimise(search: Search, bar: LossBar) -> Result:
         for k in range(spec.steps + 1):
             p_now = np.asarray(obj.to_p(u))
             state = with_learning_rate(state, learning_rate_at(spec, k))
-            out = search.step(u, state, obj.inputs)
+            out = search.call(u, state, obj.inputs)
             loss = np.asarray(out.loss)
             u, state = out.u, out.state
             rows += history_rows(k, p_now, out, spec.names)

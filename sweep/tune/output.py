@@ -18,6 +18,7 @@ files only together with the manifest that lists them."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -86,20 +87,50 @@ def write_json(path: Path, obj: dict) -> None:
     atomic_write_bytes(path, json.dumps(json_safe(obj), indent=1, allow_nan=False, default=str).encode())
 
 
-def check_output_dir(out: Path) -> None:
-    """A tune writes only into a new or empty folder, leftovers only, or an earlier tune's output (whose
-    files it replaces); never into a sweep's output or a foreign folder."""
+def same_study(manifest: dict, study) -> bool:
+    """Whether an earlier tune's manifest is of this study: the same model and effective table (the file's
+    text with its overrides applied)."""
+    def canonical(x):
+        return json.dumps(json_safe(x), sort_keys=True, default=str)
+
+    earlier = manifest.get("study") if isinstance(manifest.get("study"), dict) else {}
+    return manifest.get("model") == study.model.name and canonical(earlier.get("effective")) == canonical(study.raw)
+
+
+def earlier_tune(out: Path) -> dict | None:
+    """The manifest of the tune output in out (None: out is new, empty or holds leftovers only); InputError
+    when out holds anything else (a sweep's output, files of no tune): a tune writes only where it can tell
+    what it replaces."""
     if out.exists() and not out.is_dir():
         raise InputError(f"output path {str(out)!r} is a file, not a directory; choose another --out")
     if not out.is_dir() or not any(out.iterdir()) or only_leftovers(out):
-        return
+        return None
     kind = manifest_kind(out)
-    if kind == KIND or (kind is None and not (out / MANIFEST).exists() and
-                        all((out / f).is_file() for f in (BEST, HISTORY))):  # written before tunes had a manifest
-        return
-    what = "a sweep's output (sweep run)" if kind == "sweep" else "not a tune output"
-    raise InputError(f"output directory {str(out)!r} exists, is not empty and is {what}; the engine never "
-                     f"writes into a folder it did not create for a tune; choose another --out")
+    if kind != KIND:
+        what = "a sweep's output (sweep run)" if kind == "sweep" else "not a tune output (it has no tune manifest)"
+        raise InputError(f"output directory {str(out)!r} exists, is not empty and is {what}; the engine never "
+                         f"writes into a folder it did not create for a tune; choose another --out")
+    return json.loads((out / MANIFEST).read_text())
+
+
+def check_output_dir(out: Path, study=None, force: bool = False) -> str | None:
+    """Whether a tune of `study` may write into out: yes where it is new, empty or leftovers only (None);
+    where it holds an earlier tune, only with force, or when that tune is of the same study and did not
+    finish (the rerun its stop line asks for): then the line saying what is replaced. Every other earlier tune
+    is an InputError naming the folder and the ways on (another --out, or --force)."""
+    m = earlier_tune(out)
+    if m is None:
+        return None
+    state, done = m.get("state", "?"), m.get("steps_done", 0)
+    steps = ((m.get("tune") or {}).get("steps") or 0) + 1
+    what = f"a {state} tune of {'this' if study is not None and same_study(m, study) else 'another'} study, " \
+           f"{done} of {steps} steps"
+    if force:
+        return f"tune: --force: the earlier tune in {str(out)!r} ({what}) is replaced"
+    if study is not None and same_study(m, study) and state != "finished":
+        return f"tune: {str(out)!r} held {what}; it is tuned again from the start"
+    raise InputError(f"output directory {str(out)!r} holds an earlier tune ({what}; `sweep show {out}` reads "
+                     f"it); a second tune would replace it: choose another --out, or pass --force to replace it")
 
 
 def read_tune_manifest(out: Path) -> dict:
@@ -173,10 +204,23 @@ def write_manifest(out: Path, manifest: dict) -> None:
     write_json(out / MANIFEST, manifest)
 
 
-def remove_earlier(out: Path) -> None:
-    """An earlier tune's files in out (names this engine writes, nothing else), once the new tune's first
-    manifest is written: a new tune replaces them."""
-    for name in (HISTORY, TRACES, BEST, REPORT, *STEADY_FILES):
-        (out / name).unlink(missing_ok=True)
-    for name in (*FIGURES, "steady.png"):
-        (out / "figures" / name).unlink(missing_ok=True)
+def remove_earlier(out: Path, earlier: dict) -> None:
+    """The files of the earlier tune `earlier` (its manifest) in out, once the new tune's first manifest is
+    written: only names this engine writes, only regular files (never a link or a special file), and a file
+    the manifest records a sha256 for only where its content still has it."""
+    import hashlib
+    import stat
+
+    listed_files = earlier.get("files") if isinstance(earlier.get("files"), dict) else {}
+    for path in [out / n for n in (HISTORY, TRACES, BEST, REPORT, *STEADY_FILES)] + \
+            [out / "figures" / n for n in (*FIGURES, "steady.png")]:
+        try:
+            st = os.lstat(path)
+        except OSError:
+            continue
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
+            continue
+        want = (listed_files.get(path.name) or {}).get("sha256") if path.parent == out else None
+        if want is not None and hashlib.sha256(path.read_bytes()).hexdigest() != want:
+            continue
+        path.unlink(missing_ok=True)

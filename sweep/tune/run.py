@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ..compute import devices as dev
-from ..execute import signals
+from ..execute import runlog, signals
 from ..errors import InputError, Interrupted, RunError
 from ..store.provenance import code_fingerprint
 from ..input.space import expand
@@ -29,17 +29,17 @@ from .xla_log import XlaMessages
 
 
 def output_dir(study: Study, out) -> Path:
-    """--out, or results/<name>; it must be new, empty, leftovers only or an earlier tune's output."""
-    out = check_out_path(Path(out)) if out is not None else Path("results") / study.name
-    output.check_output_dir(out)
-    return out
+    """--out, or results/<name>."""
+    return check_out_path(Path(out)) if out is not None else Path("results") / study.name
 
 
 def tune(study_path, out=None, *, overrides=None, device: str | None = None, progress: bool = True,
-         figures: bool = True, report: bool = True) -> pd.DataFrame:
+         figures: bool = True, report: bool = True, force: bool = False) -> pd.DataFrame:
     """Tune the study's [tune.params] (see the package docstring), with overrides as `sweep run` takes them
     (["tune.steps=5", "fixed.duration_s=2"]); returns the history, one row per step and restart, also
-    written to <out>/history.parquet. Ctrl-C / SIGTERM raise sweep.Interrupted after saving the steps done."""
+    written to <out>/history.parquet. <out> must be new or empty, or hold a tune of the same study that did
+    not finish (it is tuned again); an earlier tune there is replaced only with force=True. What the command
+    shows goes to <out>/run.log too. Ctrl-C / SIGTERM raise sweep.Interrupted after saving the steps done."""
     t0 = time.perf_counter()
     study = load_study(study_path, overrides)
     spec = parse_tune(study)
@@ -48,19 +48,29 @@ def tune(study_path, out=None, *, overrides=None, device: str | None = None, pro
                          f"[fixed], not [grid], [[cases]] or [sample]")
     table = expand(study)
     out = output_dir(study, out)
+    output.check_output_dir(out, study, force)
     target_df = None
     if spec.objective == "fit_trace" and isinstance(spec.target, str):
         target_df = load_target_file(spec.target, spec.channels, Path(study.path).parent, study.model.time_trace)
     dev.configure(device, study.precision)
     devices = dev.select_devices(device)
-    store = Store(out)
-    store.lock()  # one run per folder, for the whole run
     installed = signals.install()  # Ctrl-C and SIGTERM as signals.Stopped (sweep/signals.py)
-    manifest = first_manifest(study, spec, devices)
-    search = None
+    store = Store(out)
+    manifest = search = None
+    written = False
     try:
+        store.lock()  # one run per folder, for the whole run
+        earlier = output.earlier_tune(out)  # again, now that no other run can change it
+        replaced = output.check_output_dir(out, study, force)
+        manifest = first_manifest(study, spec, devices)
         output.write_manifest(out, manifest)
-        output.remove_earlier(out)
+        written = True
+        runlog.attach(out, f"sweep tune {study.path}" + "".join(f" {o}" for o in study.overrides)
+                      + f" --out {out}" + (" --force" if force else ""))
+        if replaced:
+            print(replaced, file=sys.stderr)
+        if earlier is not None:
+            output.remove_earlier(out, earlier)
         search, target, manifest["xla_messages"], manifest["timing"] = prepare(study, spec, table, target_df,
                                                                               progress)
         bar = LossBar(progress, spec.steps + 1, f"tune {','.join(spec.names)}")
@@ -77,11 +87,15 @@ def tune(study_path, out=None, *, overrides=None, device: str | None = None, pro
         raise
     except KeyboardInterrupt as e:
         stop = signals.stopped_by(e)
-        saved = save_stopped(out, manifest, spec, search, t0)
+        saved = save_stopped(out, manifest, spec, search, t0) if written else \
+            f"before the tune began: nothing was written in {str(out)!r}"
         raise Interrupted(stop.exit_code, f"sweep tune: stopped by {stop.name}; {saved}; rerun the same command "
                           f"to tune again") from None
     finally:
+        if not written:
+            store.abandon()  # a folder this tune created and wrote no manifest into is removed; unlocks
         store.unlock()
+        runlog.release()
         if installed:
             signals.uninstall()
 

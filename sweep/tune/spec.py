@@ -21,6 +21,18 @@ GRADIENTS = ("auto", "forward", "reverse")
 # third the size of reverse mode's, and no slower per step for so few (bench/NOTES.md, "Tune compile time")
 FORWARD_MAX_NUMBERS = 2
 PARAM_KEYS = {"init", "low", "high", "log", "scale"}
+# the optax optimizers a tune may name: factories whose first argument is the learning rate, each checked to
+# build, init and update under make_optimizer's wrappers (inject_hyperparams, chain with a clip,
+# apply_if_finite); tests/test_tune.py checks the list against the installed optax
+OPTIMIZERS = ("adabelief", "adadelta", "adafactor", "adagrad", "adam", "adamax", "adamaxw", "adamw", "adan",
+              "amsgrad", "fromage", "lamb", "lars", "lion", "nadam", "nadamw", "novograd", "optimistic_adam",
+              "optimistic_gradient_descent", "radam", "rmsprop", "rprop", "sgd", "sign_sgd", "signum", "sm3",
+              "yogi")
+# bounds of the sizes a tune is given: every restart is a lane of the one compiled program (memory and time
+# grow with it), every step a call of it and a row per restart of the history held in memory
+MAX_RESTARTS = 1024
+MAX_STEPS = 1_000_000
+MAX_SEED = 2**32 - 1  # the seed of numpy's default_rng that spreads the restarts' starts
 
 
 def tune_keys() -> set[str]:
@@ -82,6 +94,13 @@ class TuneSpec:
     def element_of(self, i: int) -> tuple[str, int | None]:
         """(model parameter, element index or None) that tuned number i sets."""
         return self.elements[i] if self.elements else (self.names[i], None)
+
+
+def bounded_int(value, where: str, low: int, high: int) -> int:
+    """`value` if it is an integer in [low, high], else InputError naming the field, the value and the range."""
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        raise InputError(f"{where} = {value!r} must be an integer from {low:,} to {high:,}")
+    return value
 
 
 def number(value, where: str, positive: bool = False, integer: bool = False):
@@ -231,10 +250,11 @@ def parse_target(study: Study, raw: Mapping, channels: tuple[str, ...], src: str
 
 
 def parse_optimizer(optimizer, src: str) -> str:
-    import optax
-
-    if not isinstance(optimizer, str) or not callable(getattr(optax, optimizer, None)):
-        raise InputError(f"{src}: optimizer = {optimizer!r} is not an optax optimizer (adam, adamw, sgd, ...)")
+    """One of OPTIMIZERS (a name looked up in optax only once it is on the list)."""
+    if not isinstance(optimizer, str) or optimizer not in OPTIMIZERS:
+        shown = optimizer if not isinstance(optimizer, str) else optimizer[:100]
+        raise InputError(f"{src}: optimizer = {shown!r} must be one of the optax optimizers "
+                         f"{', '.join(OPTIMIZERS)}{did_you_mean(shown, OPTIMIZERS) if isinstance(shown, str) else ''}")
     return optimizer
 
 
@@ -299,9 +319,9 @@ def parse_tune(study: Study) -> TuneSpec:
         log=np.array([p.log for p in params]), optimizer=optimizer,
         scale=(np.array([p.scale for p in params], float) if any(p.scale != 1.0 for p in params) else None),
         learning_rate=float(number(raw.get("learning_rate", 0.05), f"{src}: learning_rate", positive=True)),
-        steps=int(number(raw.get("steps", 50), f"{src}: steps", positive=True, integer=True)),
-        restarts=int(number(raw.get("restarts", 1), f"{src}: restarts", positive=True, integer=True)),
-        seed=int(number(raw.get("seed", 0), f"{src}: seed", integer=True)), objective=objective,
+        steps=bounded_int(raw.get("steps", 50), f"{src}: steps", 1, MAX_STEPS),
+        restarts=bounded_int(raw.get("restarts", 1), f"{src}: restarts", 1, MAX_RESTARTS),
+        seed=bounded_int(raw.get("seed", 0), f"{src}: seed", 0, MAX_SEED), objective=objective,
         channels=channels, target=target,
         penalty_weight=float(number(raw.get("penalty_weight", 0.0), f"{src}: penalty_weight")),
         settle_to=None if settle_to is None else float(number(settle_to, f"{src}: settle_to")), extra=extra,

@@ -10,6 +10,8 @@ import os
 import sys
 import tempfile
 
+from ..execute import signals
+
 ALARM_SOURCE = "slow_operation_alarm"
 ALARM_TEXT = ("Very slow compile?", "Slow compile?", "The operation took", "[Compiling module")
 
@@ -36,9 +38,22 @@ def split_alarms(text: str) -> tuple[str, list[str]]:
     return "".join(kept), alarms
 
 
+_redirect: dict = {}  # "saved": the descriptor file descriptor 2 had before an open `captured` block
+
+
+def restore_stderr() -> None:
+    """File descriptor 2 back where a `captured` block found it, if one is still open: a stop's one line must
+    reach the terminal even when the signal landed inside the block's own set-up or clean-up."""
+    saved = _redirect.pop("saved", None)
+    if saved is not None:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 class XlaMessages:
     """`with x.captured(): ...` sends file descriptor 2 to a temporary file for the block; afterwards the
-    alarms are in x.alarms and the rest is written to sys.stderr."""
+    alarms are in x.alarms and the rest is written to sys.stderr. A signal is held back while the descriptor
+    is redirected and while it is restored (signals.deferred), so it cannot leave stderr in the file."""
 
     def __init__(self):
         self.alarms: list[str] = []
@@ -47,24 +62,30 @@ class XlaMessages:
     def captured(self):
         try:
             sys.stderr.flush()
-            saved = os.dup(2)
-        except (OSError, ValueError):  # no file descriptor 2 to redirect (embedded interpreters)
-            yield
-            return
+        except (OSError, ValueError):
+            pass
         with tempfile.TemporaryFile() as tmp:
-            os.dup2(tmp.fileno(), 2)
             try:
+                with signals.deferred():
+                    try:
+                        saved = os.dup(2)
+                    except OSError:  # no file descriptor 2 to redirect (embedded interpreters)
+                        saved = None
+                    if saved is not None:
+                        _redirect["saved"] = saved
+                        os.dup2(tmp.fileno(), 2)
                 yield
             finally:
-                try:
-                    sys.stderr.flush()
-                except (OSError, ValueError):
-                    pass
-                os.dup2(saved, 2)
-                os.close(saved)
-                tmp.seek(0)
-                kept, alarms = split_alarms(tmp.read().decode("utf-8", errors="replace"))
-                self.alarms += alarms
-                if kept:
-                    sys.stderr.write(kept)
-                    sys.stderr.flush()
+                with signals.deferred():
+                    if _redirect:
+                        try:
+                            sys.stderr.flush()
+                        except (OSError, ValueError):
+                            pass
+                        restore_stderr()
+                        tmp.seek(0)
+                        kept, alarms = split_alarms(tmp.read().decode("utf-8", errors="replace"))
+                        self.alarms += alarms
+                        if kept:
+                            sys.stderr.write(kept)
+                            sys.stderr.flush()

@@ -1,0 +1,222 @@
+"""Ctrl-C and SIGTERM at random moments of `sweep run` and `sweep tune`: in any phase (imports, planning, XLA's
+compile, a chunk's computation, writing, the report; a tune's compile and steps) the command stops within
+REACT_S of the signal, plus TEARDOWN_S for the process's own end, with one line that names the signal and exit
+130 / 143; never a traceback or an abort. The same command run again then completes the folder.
+
+Each trial is a process of its own (`python -m sweep.cli`), signalled a random delay after it has taken over
+SIGTERM (read from /proc: before that the interpreter is still starting, Python's own handling applies) or after
+its manifest appeared (the later phases); a few run at a time. The test's model (tests/external_model.py) makes
+XLA's compile take seconds (an unrolled scan) in half the trials and one chunk compute for 5 s in half the runs,
+so that the phases a user waits on are long enough to be hit.
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+import external_model as ext
+
+ROOT = Path(__file__).resolve().parents[1]
+REACT_S = 1.0      # the goal: a signal takes effect within this
+# The process's own end after its line is printed, measured on the 2-core CI machine with four trials at once:
+# 0.05-0.35 s where the interpreter exits (modules torn down), under 0.05 s where it leaves at once
+# (os._exit, a computation still running); the signal's own delivery is ~1 ms.
+TEARDOWN_S = 0.5
+# the random delay after the process took over SIGTERM (imports, planning, ...), after its manifest appeared
+# (compile, chunks), or after its first results were written (a run's first part, a tune's history: the
+# writing, the figures and the report): together they span its phases
+WINDOW_S = {"start": 5.0, "manifest": 3.0, "late": 1.5}
+LATE = {"run": "metrics", "tune": "history.parquet"}
+AT_ONCE = 4        # trials running side by side
+X0 = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+STEPS, RESTARTS = 6, 2
+
+RUN_STUDY = f'''model = "{ext.NAME}"
+name = "signals_run"
+[fixed]
+duration_s = 1.0
+[grid]
+x0_m = {X0}
+'''
+TUNE_STUDY = f'''model = "{ext.NAME}"
+name = "signals_tune"
+[fixed]
+duration_s = 2.0
+[tune]
+learning_rate = 0.1
+steps = {STEPS}
+restarts = {RESTARTS}
+channels = ["x_m"]
+target = {{ tau_s = 2.0 }}
+[tune.params]
+tau_s = {{ init = 0.5, low = 0.1, high = 10.0 }}
+'''
+STOP_LINE = re.compile(r"^sweep( tune)?: stopped by (Ctrl-C|SIGTERM)\b")
+WORDS = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+
+
+@dataclass
+class Trial:
+    kind: str            # "run" or "tune"
+    sig: int
+    anchor: str          # "start", "manifest" or "late": what the delay is counted from (WINDOW_S)
+    delay_s: float
+    slow_compile: bool
+    slow_chunk: bool
+    out: Path
+    rc: int | None = None
+    err: str = ""
+    signalled: bool = False
+    exit_s: float = 0.0  # from the signal to the process's end
+
+
+def handlers_taken(pid: int) -> bool:
+    """Whether the process catches SIGTERM (Python catches SIGINT from its start; SIGTERM only once the CLI has
+    installed its handlers)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+def child_env(site: Path, slow_compile: bool, slow_chunk: bool) -> dict:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), str(ROOT), os.environ.get("PYTHONPATH", "")]),
+           "SWEEP_CACHE_MIN_COMPILE_S": "1e9"}  # every compile is XLA's own, none read from the cache
+    for k in (ext.HANG_X0_ENV, ext.SLOW_X0_ENV, ext.DIE_ONCE_ENV, ext.SLOW_COMPILE_ENV):
+        env.pop(k, None)
+    if slow_compile:
+        env[ext.SLOW_COMPILE_ENV] = "500"  # XLA compiles for seconds
+    if slow_chunk:
+        env[ext.SLOW_X0_ENV] = "5.0"   # the last chunk (x0 5.0, 6.0) computes for 5 s
+    return env
+
+
+def command(t: Trial, study: Path) -> list[str]:
+    return [sys.executable, "-m", "sweep.cli", t.kind, str(study), "--out", str(t.out), "--no-progress",
+            *(["--chunk", "2"] if t.kind == "run" else [])]
+
+
+def run_trial(t: Trial, study: Path, site: Path) -> Trial:
+    with open(t.out.with_suffix(".err"), "w+") as err:
+        p = subprocess.Popen(command(t, study), cwd=ROOT, env=child_env(site, t.slow_compile, t.slow_chunk),
+                             stdout=subprocess.DEVNULL, stderr=err)
+        while not handlers_taken(p.pid) and p.poll() is None:
+            time.sleep(0.002)
+        mark = {"start": None, "manifest": t.out / "manifest.json", "late": t.out / LATE[t.kind]}[t.anchor]
+        while mark is not None and not (mark.exists() and (mark.is_file() or any(mark.iterdir()))) \
+                and p.poll() is None:
+            time.sleep(0.002)
+        try:
+            p.wait(timeout=t.delay_s)
+        except subprocess.TimeoutExpired:
+            p.send_signal(t.sig)
+            sent = time.monotonic()
+            t.signalled = True
+            p.wait(timeout=120)
+            t.exit_s = time.monotonic() - sent
+        t.rc = p.returncode
+        err.seek(0)
+        t.err = err.read()
+    return t
+
+
+def check_trial(t: Trial) -> list[str]:
+    """What is wrong with a trial's end (empty: nothing)."""
+    problems = []
+    said = [line for line in t.err.splitlines() if STOP_LINE.match(line)]
+    for bad in ("Traceback", "FATAL", "terminate called", "Exception ignored"):
+        if bad in t.err:
+            problems.append(f"{bad!r} in stderr")
+    finished = t.rc == 0 and not said
+    if t.signalled and not finished:
+        if t.rc != 128 + t.sig:
+            problems.append(f"exit {t.rc}, not {128 + t.sig}")
+        if len(said) != 1 or WORDS[t.sig] not in said[0]:
+            problems.append(f"stop lines {said}")
+        if t.exit_s > REACT_S + TEARDOWN_S:
+            problems.append(f"{t.exit_s:.2f} s from the signal to the exit")
+    elif t.signalled:  # the command had done its work when the signal came: it changes nothing
+        if t.exit_s > REACT_S + TEARDOWN_S:
+            problems.append(f"{t.exit_s:.2f} s from the signal to the exit")
+    elif t.rc != 0:
+        problems.append(f"unsignalled exit {t.rc}")
+    return problems
+
+
+def rerun_completes(t: Trial, study: Path, capsys) -> list[str]:
+    """The same command again, in this process: the folder the stopped command left is completed."""
+    from sweep.cli import main
+
+    rc = main([t.kind, str(study), "--out", str(t.out), "--no-progress", *(["--chunk", "2"] if t.kind == "run"
+                                                                          else [])])
+    err = capsys.readouterr().err
+    if rc != 0:
+        return [f"rerun exit {rc}: {err[-400:]}"]
+    m = json.loads((t.out / "manifest.json").read_text())
+    if t.kind == "tune":
+        return [] if m["state"] == "finished" and m["steps_done"] == STEPS + 1 else [f"rerun left {m['state']}"]
+    import sweep
+
+    df = sweep.load(t.out)
+    problems = [] if sorted(df["x0_m"]) == X0 and df["config_id"].is_unique else [f"rerun rows {list(df['x0_m'])}"]
+    saved = re.search(r"(\d) of 6 rows are saved", t.err)
+    if saved and 0 < int(saved[1]) < 6 and f"{6 - int(saved[1])} new, {saved[1]} resumed" not in err:
+        problems.append(f"rerun did not resume the {saved[1]} saved rows: {err[-300:]}")
+    return problems
+
+
+def signal_trials(tmp_path, monkeypatch, capsys, n: int, seed: int) -> list[Trial]:
+    site = ext.install(tmp_path / "site")
+    monkeypatch.syspath_prepend(str(site))
+    studies = {"run": tmp_path / "run.toml", "tune": tmp_path / "tune.toml"}
+    studies["run"].write_text(RUN_STUDY)
+    studies["tune"].write_text(TUNE_STUDY)
+    rng = random.Random(seed)
+    trials = []
+    for i in range(n):
+        kind, sig, anchor = ("run", "tune")[i % 2], (signal.SIGINT, signal.SIGTERM)[i // 2 % 2], \
+            ("start", "manifest", "late")[i // 4 % 3]
+        trials.append(Trial(kind, sig, anchor, rng.uniform(0.0, WINDOW_S[anchor]), rng.random() < 0.5,
+                            kind == "run" and rng.random() < 0.5, tmp_path / f"t{i:02d}"))
+    with ThreadPoolExecutor(AT_ONCE) as pool:
+        done = list(pool.map(lambda t: run_trial(t, studies[t.kind], site), trials))
+    report = []
+    for t in done:
+        problems = check_trial(t)
+        if not problems and t.out.exists():
+            problems += rerun_completes(t, studies[t.kind], capsys)
+        said = next((line for line in t.err.splitlines() if STOP_LINE.match(line)), t.err.strip()[-100:])
+        line = (f"{t.kind:4} {WORDS[t.sig]:7} {t.delay_s:4.2f} s after {t.anchor:8}"
+                f"{' slow compile' if t.slow_compile else ''}{' slow chunk' if t.slow_chunk else ''}: exit {t.rc} "
+                f"{t.exit_s:.2f} s after the signal: {said[:110]}"
+                + (f"  PROBLEMS {problems}\n{t.err[-1500:]}" if problems else ""))
+        report.append((line, bool(problems)))
+    print("\n".join(line for line, _ in report), file=sys.__stderr__)
+    bad = [line for line, wrong in report if wrong]
+    assert not bad, "\n".join(bad)
+    return done
+
+
+def test_signals_at_random_moments_stop_every_phase_at_once(tmp_path, monkeypatch, capsys):
+    trials = signal_trials(tmp_path, monkeypatch, capsys, n=24, seed=34)
+    assert sum(t.signalled for t in trials) >= 20
+
+
+@pytest.mark.slow
+def test_signals_at_random_moments_many(tmp_path, monkeypatch, capsys):
+    trials = signal_trials(tmp_path, monkeypatch, capsys, n=96, seed=int(time.time()))
+    assert sum(t.signalled for t in trials) >= 80
