@@ -176,18 +176,19 @@ def main(argv=None) -> int:
         if argv is None:  # the program itself: its command is done (the line is printed), and a signal
             signals.ignore_until_exit()  # while Python shuts down would only end it with -2 / -15
     if argv is None:
-        leave_now_if_computing(rc, stopped=signals.received() is not None)
+        leave_now(rc)
     return rc
 
 
-def leave_now_if_computing(rc: int, stopped: bool = False) -> None:
-    """End the process at once when a computation's thread is still running (a chunk or a compile left behind
-    by a signal or a stall), or when a signal stopped the command. At the interpreter's exit Python ends such a
-    thread by unwinding it through XLA's C++ frames, which aborts the process (exit -6, "FATAL: exception not
-    rethrown") after the command's line was printed; and the interpreter's own end (every module of JAX, XLA
-    and pandas torn down) takes seconds on a loaded machine, where a stop must take effect at once. Nothing of
-    the command is left to finish: its files are written and closed, its line printed."""
-    if stopped or any(t.daemon and t.is_alive() for t in threading.enumerate() if t is not threading.main_thread()):
+def leave_now(rc: int) -> None:
+    """End the process of the command line at once, its command done (its files written and closed, its line
+    printed), instead of through the interpreter's own end: that tears down every module of JAX, XLA and
+    pandas, seconds on a loaded machine during which a Ctrl-C does nothing, and it ends a computation's thread
+    still running (a chunk or a compile left behind by a signal or a stall) by unwinding it through XLA's C++
+    frames, which aborts the process (exit -6, "FATAL: exception not rethrown") after the line. A Ray driver
+    (--backend ray) ends normally unless a computation's thread runs: Ray ends its local cluster at the exit."""
+    computing = any(t.daemon and t.is_alive() for t in threading.enumerate() if t is not threading.main_thread())
+    if computing or "ray" not in sys.modules:
         for stream in (sys.stdout, sys.stderr):
             try:
                 stream.flush()

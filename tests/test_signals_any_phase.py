@@ -99,7 +99,7 @@ def child_env(site: Path, slow_compile: bool, slow_chunk: bool) -> dict:
     for k in (ext.HANG_X0_ENV, ext.SLOW_X0_ENV, ext.DIE_ONCE_ENV, ext.SLOW_COMPILE_ENV):
         env.pop(k, None)
     if slow_compile:
-        env[ext.SLOW_COMPILE_ENV] = "500"  # XLA compiles for seconds
+        env[ext.SLOW_COMPILE_ENV] = "150"  # XLA compiles for 1-2 s (a run's chunk program; a tune's twice that)
     if slow_chunk:
         env[ext.SLOW_X0_ENV] = "5.0"   # the last chunk (x0 5.0, 6.0) computes for 5 s
     return env
@@ -161,8 +161,8 @@ def rerun_completes(t: Trial, study: Path, capsys) -> list[str]:
     """The same command again, in this process: the folder the stopped command left is completed."""
     from sweep.cli import main
 
-    rc = main([t.kind, str(study), "--out", str(t.out), "--no-progress", *(["--chunk", "2"] if t.kind == "run"
-                                                                          else [])])
+    rc = main([t.kind, str(study), "--out", str(t.out), "--no-progress", "--no-figures", "--no-report",
+               *(["--chunk", "2"] if t.kind == "run" else [])])
     err = capsys.readouterr().err
     if rc != 0:
         return [f"rerun exit {rc}: {err[-400:]}"]
@@ -192,8 +192,10 @@ def signal_trials(tmp_path, monkeypatch, capsys, n: int, seed: int) -> list[Tria
             ("start", "manifest", "late")[i // 4 % 3]
         trials.append(Trial(kind, sig, anchor, rng.uniform(0.0, WINDOW_S[anchor]), rng.random() < 0.5,
                             kind == "run" and rng.random() < 0.5, tmp_path / f"t{i:02d}"))
+    t0 = time.monotonic()
     with ThreadPoolExecutor(AT_ONCE) as pool:
         done = list(pool.map(lambda t: run_trial(t, studies[t.kind], site), trials))
+    t1 = time.monotonic()
     report = []
     for t in done:
         problems = check_trial(t)
@@ -205,6 +207,7 @@ def signal_trials(tmp_path, monkeypatch, capsys, n: int, seed: int) -> list[Tria
                 f"{t.exit_s:.2f} s after the signal: {said[:110]}"
                 + (f"  PROBLEMS {problems}\n{t.err[-1500:]}" if problems else ""))
         report.append((line, bool(problems)))
+    report.append((f"{n} trials {t1 - t0:.1f} s, the reruns {time.monotonic() - t1:.1f} s", False))
     print("\n".join(line for line, _ in report), file=sys.__stderr__)
     bad = [line for line, wrong in report if wrong]
     assert not bad, "\n".join(bad)
@@ -220,3 +223,92 @@ def test_signals_at_random_moments_stop_every_phase_at_once(tmp_path, monkeypatc
 def test_signals_at_random_moments_many(tmp_path, monkeypatch, capsys):
     trials = signal_trials(tmp_path, monkeypatch, capsys, n=96, seed=int(time.time()))
     assert sum(t.signalled for t in trials) >= 80
+
+
+# ---- the mechanisms, in this process ----
+
+def _signal_later(delay_s: float, sig: int = signal.SIGINT, thread_id: int | None = None) -> None:
+    """Send sig to this process (or to one of its threads: the OS may deliver a process's signal to any
+    thread) after delay_s, from a timer thread."""
+    import threading
+
+    def send():
+        if thread_id is None:
+            os.kill(os.getpid(), sig)
+        else:
+            signal.pthread_kill(thread_id, sig)
+
+    threading.Timer(delay_s, send).start()
+
+
+@pytest.fixture
+def handlers():
+    from sweep.execute import signals
+
+    assert signals.install()
+    yield signals
+    signals.uninstall()
+
+
+@pytest.mark.parametrize("to_worker", [False, True])
+def test_a_signal_ends_the_wait_for_a_long_call_at_once(handlers, to_worker):
+    """in_thread: the call (a stand-in for XLA's compile: seconds without returning to Python in its thread)
+    is left behind, the caller stops within signals.POLL_S, also when the OS gave the signal to the worker."""
+    import threading
+
+    started = threading.Event()
+
+    def long_call():
+        started.set()
+        time.sleep(3.0)
+
+    if to_worker:
+        def long_call():  # noqa: F811
+            _signal_later(0.2, thread_id=threading.get_ident())
+            time.sleep(3.0)
+    else:
+        _signal_later(0.2)
+    t = time.monotonic()
+    with pytest.raises(handlers.Stopped):
+        handlers.in_thread(long_call, "test call")
+    assert time.monotonic() - t < 0.2 + handlers.POLL_S + 0.3
+
+
+def test_a_launched_chunk_wait_takes_a_signal_given_to_the_computations_thread(handlers):
+    """A chunk's wait (bounded by --stall-after, an hour by default) wakes for a signal the OS gave the
+    computation's thread, not only when the chunk ends."""
+    import threading
+
+    from sweep.compute.batch import Launched
+
+    def chunk():
+        _signal_later(0.2, thread_id=threading.get_ident())
+        time.sleep(3.0)
+        return {}
+
+    job = Launched.start(chunk, 0.0)
+    t = time.monotonic()
+    with pytest.raises(handlers.Stopped):
+        job.wait(3600.0)
+    assert time.monotonic() - t < 0.2 + handlers.POLL_S + 0.3
+
+
+def test_stderr_comes_back_when_a_signal_lands_as_xla_messages_are_redirected(handlers, monkeypatch):
+    """The signal arrives right as file descriptor 2 is sent to the capture file: the stop must still find
+    stderr on the terminal (a SIGTERM once ended a tune with exit 143 and no line)."""
+    from sweep.tune import xla_log
+
+    real_dup2 = os.dup2
+    before = os.fstat(2)
+
+    def dup2_then_signal(a, b):
+        real_dup2(a, b)
+        if b == 2 and a != xla_log._redirect.get("saved"):
+            signal.raise_signal(signal.SIGTERM)
+
+    monkeypatch.setattr(xla_log.os, "dup2", dup2_then_signal)
+    with pytest.raises(handlers.Stopped):
+        with xla_log.XlaMessages().captured():
+            time.sleep(0.05)
+    after = os.fstat(2)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)

@@ -124,9 +124,14 @@ class Launched:
 
     def wait(self, timeout_s: float | None = None) -> Output | None:
         """The outputs once ready (an error of the computation is raised here); None if they are not ready
-        within timeout_s."""
-        if not self._done.wait(timeout_s):
-            return None
+        within timeout_s. The wait wakes every signals.POLL_S: a signal the OS gave another thread (the
+        computation's) interrupts no wait of the main thread, Python runs its handler there only when it wakes."""
+        end = None if timeout_s is None else time.monotonic() + timeout_s
+        while not self._done.wait(signals.POLL_S if end is None else max(0.0, min(signals.POLL_S,
+                                                                                   end - time.monotonic()))):
+            signals.check()
+            if end is not None and time.monotonic() >= end:
+                return None
         if "error" in self._result:
             raise self._result["error"]
         return self._result["out"]

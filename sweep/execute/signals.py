@@ -12,7 +12,7 @@ A handler runs only between bytecodes: while the main thread is inside one long 
 a program, a computation on the CPU) a signal waits for that call to return, seconds or minutes. Such calls
 run in a daemon thread of their own (`in_thread`) while the main thread waits on it, a wait a signal cuts
 short: the command stops at once and leaves the call behind (the CLI then ends the process without waiting
-for it, sweep/cli.py `leave_now_if_computing`). `deferred()` holds a signal back over a few lines that must
+for it, sweep/cli.py `leave_now`). `deferred()` holds a signal back over a few lines that must
 not be cut in two (a file descriptor redirected and restored).
 
 Only the standard library is imported here: the CLI installs the handlers before it imports anything heavy.
@@ -128,7 +128,11 @@ def ignore_until_exit() -> None:
 @contextmanager
 def deferred():
     """A block a signal must not cut in two: a signal arriving inside it is recorded, and raised as Stopped
-    when the block has ended (unless the command is already stopping or done)."""
+    when the block has ended (unless the command is already stopping or done). Only the main thread's blocks
+    (the handler runs there); elsewhere it changes nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     _state["deferred"] += 1
     try:
         yield
@@ -141,7 +145,10 @@ def deferred():
             raise Stopped(_received[0])
 
 
-POLL_S = 0.2  # in_thread's wait wakes this often to raise a signal a callback swallowed meanwhile (check())
+# A wait of the main thread wakes this often: a signal the OS delivers to another thread (a computation's)
+# does not interrupt it, and Python runs the handler only once the main thread runs again; check() then also
+# raises a signal a callback swallowed meanwhile.
+POLL_S = 0.2
 
 
 def in_thread(call, name: str):

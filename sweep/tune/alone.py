@@ -13,7 +13,7 @@ from typing import Mapping, NamedTuple
 import numpy as np
 import pandas as pd
 
-from .optimise import Search, learning_rate_at, with_learning_rate
+from .optimise import Search, learning_rate_at
 from .spec import TuneSpec
 from .steady import Alone
 
@@ -61,9 +61,8 @@ def tune_alone(search: Search, spec: TuneSpec, alone: Alone, start: Mapping[str,
     rows, best, best_loss = [], p0, np.inf
     names = [n for i, n in enumerate(spec.names) if free[i]]
     for k in range(steps + 1):
-        p_now = np.asarray(obj.to_p(u))[0]
-        state = with_learning_rate(state, learning_rate_at(spec, k, steps, lr))
-        out = search.call(u, state, inputs)
+        p_now, out = search.advance(u, state, inputs, learning_rate_at(spec, k, steps, lr))
+        p_now = p_now[0]
         loss = float(np.asarray(out.loss)[0])
         rows.append({"step": k, "loss": loss, "grad_norm": float(np.asarray(out.grad_norm)[0]),
                      **{n: float(p_now[i]) for i, n in zip(np.flatnonzero(free), names)}})

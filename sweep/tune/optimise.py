@@ -163,10 +163,22 @@ class Search:
     def call(self, u, state, inputs: StepInputs) -> Step:
         """One step, computed and waited for in a thread of its own (a signal stops the wait at once: a
         call into the compiled program cannot be cut short)."""
+        return self.advance(u, state, inputs)[1]
+
+    def advance(self, u, state, inputs: StepInputs, lr: float | None = None) -> tuple[np.ndarray, Step]:
+        """(the parameters at u in model units, the step from u with the learning rate set to lr), all of it
+        in a thread of its own: the small programs of the host's side (its first calls compile them) as well
+        as the step, so that a signal meets the main thread waiting, never inside XLA."""
         import jax
 
-        step = self.step
-        return signals.in_thread(lambda: jax.block_until_ready(step(u, state, inputs)), "tune step")
+        step, to_p = self.step, self.obj.to_p
+
+        def work():
+            p_now = np.asarray(to_p(u))
+            st = state if lr is None else with_learning_rate(state, lr)
+            return p_now, jax.block_until_ready(step(u, st, inputs))
+
+        return signals.in_thread(work, "tune step")
 
     def at(self, u_rows, inputs: StepInputs | None = None) -> Step:
         """One call of the step at u_rows ([restarts, P], or [1, P] broadcast to every restart) from the
@@ -220,9 +232,7 @@ def optimise(search: Search, bar: LossBar) -> Result:
     t0 = time.perf_counter()
     try:
         for k in range(spec.steps + 1):
-            p_now = np.asarray(obj.to_p(u))
-            state = with_learning_rate(state, learning_rate_at(spec, k))
-            out = search.call(u, state, obj.inputs)
+            p_now, out = search.advance(u, state, obj.inputs, learning_rate_at(spec, k))
             loss = np.asarray(out.loss)
             u, state = out.u, out.state
             rows += history_rows(k, p_now, out, spec.names)

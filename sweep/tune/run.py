@@ -71,8 +71,10 @@ def tune(study_path, out=None, *, overrides=None, device: str | None = None, pro
             print(replaced, file=sys.stderr)
         if earlier is not None:
             output.remove_earlier(out, earlier)
-        search, target, manifest["xla_messages"], manifest["timing"] = prepare(study, spec, table, target_df,
-                                                                              progress)
+        # in a thread of its own (tracing, XLA's compile, the small programs of the start and the target):
+        # a signal meets the main thread waiting, never inside a call into XLA
+        search, target, manifest["xla_messages"], manifest["timing"] = signals.in_thread(
+            lambda: prepare(study, spec, table, target_df, progress), "tune compile")
         bar = LossBar(progress, spec.steps + 1, f"tune {','.join(spec.names)}")
         try:
             result = optimise(search, bar)
