@@ -192,14 +192,20 @@ class BatchedProgram:
 
     def _compile(self, key, args, shardings):
         if key not in self._compiled:
-            t0 = time.perf_counter()
-            lowered = self._lower(args, shardings)
-            t1 = time.perf_counter()
-            # XLA's compile is one long call into C++, which a signal cannot cut short: it runs in a thread of
-            # its own, and a signal stops the caller's wait at once (the compile is left behind)
-            self._compiled[key] = signals.in_thread(lowered.compile, "compile")
-            self.trace_s += t1 - t0
-            self.compile_s += time.perf_counter() - t0
+            def lower_and_compile():
+                t0 = time.perf_counter()
+                lowered = self._lower(args, shardings)
+                t1 = time.perf_counter()
+                return lowered.compile(), t1 - t0, time.perf_counter() - t0
+
+            # Tracing, lowering (long stretches of C++ for a large model) and XLA's compile (one long call into
+            # C++) cannot be cut short by a signal: they run in a thread of their own, and a signal stops the
+            # caller's wait at once (the compile is left behind). The model's own JAX settings apply there too:
+            # it sets them inside its evaluate (the tether's matmul precision), as it traces.
+            compiled, trace_s, total_s = signals.in_thread(lower_and_compile, "compile")
+            self._compiled[key] = compiled
+            self.trace_s += trace_s
+            self.compile_s += total_s
         return self._compiled[key]
 
     def _lower(self, args, shardings):

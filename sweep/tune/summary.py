@@ -58,8 +58,12 @@ def timing_text(m: dict) -> str:
     if "run_s" in t:
         n = m.get("steps_done", 0)
         parts.append(f"{n} steps {t['run_s']:.1f} s" + (f" ({t['run_s'] / n:.2f} s/step)" if n else ""))
+    done = ", ".join(p for p in parts if p)
+    if not done:  # stopped before its program was compiled
+        return f"wall {t['wall_s']:.1f} s, stopped before its program was compiled" if "wall_s" in t else \
+            "none recorded"
     head = f"wall {t['wall_s']:.1f} s: " if "wall_s" in t else ""
-    return head + ", ".join(p for p in parts if p) + f"; {t.get('programs', 1)} compiled program"
+    return head + done + f"; {t.get('programs', 1)} compiled program"
 
 
 def params_frame(m: dict) -> pd.DataFrame:
