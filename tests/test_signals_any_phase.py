@@ -312,3 +312,29 @@ def test_stderr_comes_back_when_a_signal_lands_as_xla_messages_are_redirected(ha
             time.sleep(0.05)
     after = os.fstat(2)
     assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+
+
+def test_a_stop_swallowed_by_a_gc_callback_is_raised_right_after_it(handlers):
+    """The handler ran inside a garbage-collector callback (JAX registers one), which swallowed its Stopped: it
+    is raised again as soon as the callback has returned, not only at the next safe point (a tune's figures
+    and report went on for 4 s so)."""
+    import gc
+
+    def callback(phase, info):
+        if phase == "start" and not fired:
+            fired.append(True)
+            os.kill(os.getpid(), signal.SIGINT)
+            sum(range(1000))  # bytecode inside the callback: the handler runs (and raises) here
+        elif phase == "stop" and len(fired) == 1:
+            fired.append(time.monotonic())  # the collection is over
+    fired = []
+    gc.callbacks.append(callback)
+    t = time.monotonic()
+    try:
+        with pytest.raises(handlers.Stopped):
+            gc.collect()
+            while time.monotonic() - t < 3.0:  # Python code with no safe point: the figures of a tune
+                sum(range(1000))
+    finally:
+        gc.callbacks.remove(callback)
+    assert len(fired) == 2 and time.monotonic() - fired[1] < 0.2

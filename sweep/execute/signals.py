@@ -3,9 +3,10 @@
 Python runs a signal handler between two bytecodes of the main thread, wherever they are. When that is
 inside a garbage-collector callback (JAX registers one, `_xla_gc_callback`), the exception the handler
 raises is "ignored" by the collector: printed as an unraisable exception and gone, and the run would go on.
-So the handler here both raises `Stopped` and records the signal; `check()` at the engine's safe points
-(after a chunk, between the run's steps, before a command returns) raises it again if it was swallowed, and
-the unraisable hook stays quiet about a swallowed `Stopped`. A signal that arrives while the first one is
+So the handler here both raises `Stopped` and records the signal; the unraisable hook, quiet about a
+swallowed `Stopped`, delivers the signal to the main thread again (the handler raises once the callback has
+returned), and `check()` at the engine's safe points (after a chunk, between the run's steps, before a
+command returns) raises it again if it was swallowed all the same. A signal that arrives while the first one is
 being handled (the cleanup that saves the manifest) is recorded, not raised into the cleanup.
 
 A handler runs only between bytecodes: while the main thread is inside one long call into C++ (XLA compiling
@@ -19,6 +20,7 @@ Only the standard library is imported here: the CLI installs the handlers before
 """
 from __future__ import annotations
 
+import _thread
 import signal
 import sys
 import threading
@@ -54,11 +56,32 @@ def _handler(signum, frame):
 
 def _unraisable(hook):
     def quiet(info):
-        if isinstance(info.exc_value, Stopped):  # swallowed by a callback: check() raises it again
+        if isinstance(info.exc_value, Stopped):  # swallowed by a callback: raised again once it has returned
+            _again(info.exc_value.signum)
             return
         hook(info)
     quiet.sweep_quiet = True
     return quiet
+
+
+AGAIN_S = 0.005  # a lost Stopped is delivered again this much later (the collector's callback has returned)
+
+
+def _again(signum: int) -> None:
+    """The handler's Stopped was lost (a garbage-collector callback ran the handler and swallowed what it
+    raised): deliver the signal to the main thread once more, so that the handler raises at the next bytecode
+    after the callback, instead of at the next safe point, which may be seconds of figures away."""
+    if threading.current_thread() is not threading.main_thread() or _state["done"] or not _state["installed"]:
+        return
+
+    def deliver():  # from another thread, a moment later: the main thread is out of the collector by then
+        if not _state["done"] and _state["installed"]:
+            _state["handling"] = False  # nothing is handling the lost one
+            _thread.interrupt_main(signum)
+
+    timer = threading.Timer(AGAIN_S, deliver)
+    timer.daemon = True
+    timer.start()
 
 
 def install() -> bool:

@@ -198,8 +198,10 @@ def finish(out: Path, manifest: dict, study: Study, spec: TuneSpec, search: Sear
                                           "model": study.model.name, "objective": spec.objective,
                                           "channels": list(spec.channels), **manifest["result"],
                                           "timing": manifest["timing"], "finished_at": manifest["finished_at"]})
+    signals.check()  # safe points between the long steps of the end: a swallowed signal stops here at the latest
     if figures:
         manifest["figures"] = tune_figures(out / "figures", manifest, hist, output.read_traces(out, manifest))
+        signals.check()
     if spec.objective == "steady":
         from .designs import steady_outputs
 
@@ -209,6 +211,7 @@ def finish(out: Path, manifest: dict, study: Study, spec: TuneSpec, search: Sear
         manifest["figures"] = [*manifest["figures"], *(["steady.png"] if (out / "figures" / "steady.png").is_file()
                                                        else [])]
     output.write_manifest(out, manifest)
+    signals.check()
     if report:
         from .report import write_tune_report
 
