@@ -338,3 +338,19 @@ def test_a_stop_swallowed_by_a_gc_callback_is_raised_right_after_it(handlers):
     finally:
         gc.callbacks.remove(callback)
     assert len(fired) == 2 and time.monotonic() - fired[1] < 0.2
+
+
+def test_a_stop_swallowed_by_a_broad_except_is_raised_again(handlers):
+    """A library that catches BaseException and goes on (no callback, no unraisable report): the stop no one
+    took up is delivered again WATCH_S later."""
+    _signal_later(0.1)
+    t = time.monotonic()
+    with pytest.raises(handlers.Stopped):
+        try:
+            time.sleep(1.0)
+        except BaseException:  # noqa: B036  the library's
+            pass
+        swallowed = time.monotonic()
+        while time.monotonic() - t < 3.0:
+            sum(range(1000))
+    assert swallowed - t < 0.5 and time.monotonic() - swallowed < handlers.WATCH_S + 0.2

@@ -5,8 +5,10 @@ inside a garbage-collector callback (JAX registers one, `_xla_gc_callback`), the
 raises is "ignored" by the collector: printed as an unraisable exception and gone, and the run would go on.
 So the handler here both raises `Stopped` and records the signal; the unraisable hook, quiet about a
 swallowed `Stopped`, delivers the signal to the main thread again (the handler raises once the callback has
-returned), and `check()` at the engine's safe points (after a chunk, between the run's steps, before a
-command returns) raises it again if it was swallowed all the same. A signal that arrives while the first one is
+returned); a `Stopped` no one has taken up (`stopped_by`, `handling`) WATCH_S after it was raised was
+swallowed elsewhere (a library's broad except) and is delivered again the same way; and `check()` at the
+engine's safe points (after a chunk, between the run's steps, before a command returns) raises it again if
+it was swallowed all the same. A signal that arrives while the first one is
 being handled (the cleanup that saves the manifest) is recorded, not raised into the cleanup.
 
 A handler runs only between bytecodes: while the main thread is inside one long call into C++ (XLA compiling
@@ -40,8 +42,38 @@ class Stopped(KeyboardInterrupt):
 
 
 _received: list[int] = []
-_state = {"handling": False, "installed": 0, "done": False, "deferred": 0, "pending": False}
+_state = {"handling": False, "installed": 0, "done": False, "deferred": 0, "pending": False, "taken": True,
+          "epoch": 0}
 _saved: dict = {}
+
+
+WATCH_S = 0.4  # a Stopped raised and not taken up by the command (stopped_by) this long after is raised again
+
+
+def _raise(signum: int):
+    """Raise Stopped(signum), watched: if no one takes it up within WATCH_S (something swallowed it: a
+    callback, a library's broad except), the signal is delivered to the main thread again."""
+    _state["handling"] = True
+    _state["taken"] = False
+
+    _later(WATCH_S, signum)
+    raise Stopped(signum)
+
+
+def _later(delay_s: float, signum: int) -> None:
+    """Deliver signum to the main thread again after delay_s (from a timer thread), unless by then the stop
+    was taken up, the command is done, or its handlers were given back (`epoch`: a later command's are not
+    this one's)."""
+    epoch = _state["epoch"]
+
+    def deliver():
+        if _state["epoch"] == epoch and _state["installed"] and not _state["taken"] and not _state["done"]:
+            _state["handling"] = False  # nothing is handling the lost one
+            _thread.interrupt_main(signum)
+
+    timer = threading.Timer(delay_s, deliver)
+    timer.daemon = True
+    timer.start()
 
 
 def _handler(signum, frame):
@@ -50,8 +82,7 @@ def _handler(signum, frame):
         _state["pending"] = True
         return
     if not _state["handling"] and not _state["done"]:
-        _state["handling"] = True
-        raise Stopped(signum)
+        _raise(signum)
 
 
 def _unraisable(hook):
@@ -69,19 +100,11 @@ AGAIN_S = 0.005  # a lost Stopped is delivered again this much later (the collec
 
 def _again(signum: int) -> None:
     """The handler's Stopped was lost (a garbage-collector callback ran the handler and swallowed what it
-    raised): deliver the signal to the main thread once more, so that the handler raises at the next bytecode
-    after the callback, instead of at the next safe point, which may be seconds of figures away."""
-    if threading.current_thread() is not threading.main_thread() or _state["done"] or not _state["installed"]:
-        return
-
-    def deliver():  # from another thread, a moment later: the main thread is out of the collector by then
-        if not _state["done"] and _state["installed"]:
-            _state["handling"] = False  # nothing is handling the lost one
-            _thread.interrupt_main(signum)
-
-    timer = threading.Timer(AGAIN_S, deliver)
-    timer.daemon = True
-    timer.start()
+    raised): deliver the signal to the main thread once more, a moment later, when the main thread is out of
+    the collector, so that the handler raises there instead of at the next safe point (seconds of figures
+    away)."""
+    if threading.current_thread() is threading.main_thread():
+        _later(AGAIN_S, signum)
 
 
 def install() -> bool:
@@ -91,6 +114,8 @@ def install() -> bool:
     if _state["installed"] == 0:
         _received.clear()
         _state["handling"] = _state["done"] = _state["pending"] = False
+        _state["taken"] = True
+        _state["epoch"] += 1
         _saved["int"] = signal.signal(signal.SIGINT, _handler)
         _saved["term"] = signal.signal(signal.SIGTERM, _handler)
         _saved["unraisable"] = sys.unraisablehook
@@ -120,18 +145,19 @@ def received() -> Stopped | None:
 def check() -> None:
     """A safe point: raise the signal received (and perhaps swallowed by a callback) as Stopped."""
     if _received and not _state["done"]:
-        _state["handling"] = True
-        raise Stopped(_received[0])
+        _raise(_received[0])
 
 
 def done() -> None:
     """The command's work is complete and its line printed: a signal from here on changes nothing."""
     _state["done"] = True
+    _state["taken"] = True
 
 
 def handling() -> None:
     """From here on a further signal is only recorded (the cleanup after the first one must finish)."""
     _state["handling"] = True
+    _state["taken"] = True
 
 
 def stopped_by(e: KeyboardInterrupt) -> Stopped:
@@ -164,8 +190,7 @@ def deferred():
     if not _state["deferred"] and _state["pending"]:
         _state["pending"] = False
         if _received and not _state["handling"] and not _state["done"]:
-            _state["handling"] = True
-            raise Stopped(_received[0])
+            _raise(_received[0])
 
 
 # A wait of the main thread wakes this often: a signal the OS delivers to another thread (a computation's)
