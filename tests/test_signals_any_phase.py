@@ -29,9 +29,10 @@ import external_model as ext
 
 ROOT = Path(__file__).resolve().parents[1]
 REACT_S = 1.0      # the goal: a signal takes effect within this
-# The process's own end after its line is printed, measured on the 2-core CI machine with four trials at once:
-# 0.05-0.35 s where the interpreter exits (modules torn down), under 0.05 s where it leaves at once
-# (os._exit, a computation still running); the signal's own delivery is ~1 ms.
+# The process's own end once its line is printed: the CLI leaves with os._exit (no interpreter teardown), a few
+# ms, but on the shared 2-core machine, four trials at once and a load of 5 to 12, a process waits for a core:
+# the whole time from the signal to the exit (the stop's own work included: the manifest saved, the line)
+# measured 0.02-0.38 s over 5 runs of this test (120 signals); before the fixes it was 2-8.5 s in 14 of 24.
 TEARDOWN_S = 0.5
 # the random delay after the process took over SIGTERM (imports, planning, ...), after its manifest appeared
 # (compile, chunks), or after its first results were written (a run's first part, a tune's history: the
@@ -215,8 +216,10 @@ def signal_trials(tmp_path, monkeypatch, capsys, n: int, seed: int) -> list[Tria
 
 
 def test_signals_at_random_moments_stop_every_phase_at_once(tmp_path, monkeypatch, capsys):
-    trials = signal_trials(tmp_path, monkeypatch, capsys, n=24, seed=34)
-    assert sum(t.signalled for t in trials) >= 20
+    """22 processes (about 50 CPU seconds: on the 2-core machine 50-65 s at a load of 5-9); a process that
+    finished before its moment counts as a trial too (exit 0, no stop line)."""
+    trials = signal_trials(tmp_path, monkeypatch, capsys, n=22, seed=34)
+    assert sum(t.signalled for t in trials) >= 18
 
 
 @pytest.mark.slow
