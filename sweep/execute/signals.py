@@ -43,7 +43,7 @@ class Stopped(KeyboardInterrupt):
 
 _received: list[int] = []
 _state = {"handling": False, "installed": 0, "done": False, "deferred": 0, "pending": False, "taken": True,
-          "epoch": 0}
+          "epoch": 0, "in_hook": False}
 _saved: dict = {}
 
 
@@ -78,6 +78,8 @@ def _later(delay_s: float, signum: int) -> None:
 
 def _handler(signum, frame):
     _received.append(signum)
+    if _state["in_hook"]:  # the unraisable hook is arranging the delivery again
+        return
     if _state["deferred"]:
         _state["pending"] = True
         return
@@ -88,7 +90,11 @@ def _handler(signum, frame):
 def _unraisable(hook):
     def quiet(info):
         if isinstance(info.exc_value, Stopped):  # swallowed by a callback: raised again once it has returned
-            _again(info.exc_value.signum)
+            _state["in_hook"] = True  # a delivery meanwhile only records: a raise in the hook would be lost
+            try:
+                _again(info.exc_value.signum)
+            finally:
+                _state["in_hook"] = False
             return
         hook(info)
     quiet.sweep_quiet = True
