@@ -30,6 +30,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from ..execute import signals
 from ..model import Output
 
 MIN_ROWS_PADDED = 64  # evaluate_rows pads small calls to this many rows: one executable serves them all
@@ -123,9 +124,14 @@ class Launched:
 
     def wait(self, timeout_s: float | None = None) -> Output | None:
         """The outputs once ready (an error of the computation is raised here); None if they are not ready
-        within timeout_s."""
-        if not self._done.wait(timeout_s):
-            return None
+        within timeout_s. The wait wakes every signals.POLL_S: a signal the OS gave another thread (the
+        computation's) interrupts no wait of the main thread, Python runs its handler there only when it wakes."""
+        end = None if timeout_s is None else time.monotonic() + timeout_s
+        while not self._done.wait(signals.POLL_S if end is None else max(0.0, min(signals.POLL_S,
+                                                                                   end - time.monotonic()))):
+            signals.check()
+            if end is not None and time.monotonic() >= end:
+                return None
         if "error" in self._result:
             raise self._result["error"]
         return self._result["out"]
@@ -186,12 +192,20 @@ class BatchedProgram:
 
     def _compile(self, key, args, shardings):
         if key not in self._compiled:
-            t0 = time.perf_counter()
-            lowered = self._lower(args, shardings)
-            t1 = time.perf_counter()
-            self._compiled[key] = lowered.compile()
-            self.trace_s += t1 - t0
-            self.compile_s += time.perf_counter() - t0
+            def lower_and_compile():
+                t0 = time.perf_counter()
+                lowered = self._lower(args, shardings)
+                t1 = time.perf_counter()
+                return lowered.compile(), t1 - t0, time.perf_counter() - t0
+
+            # Tracing, lowering (long stretches of C++ for a large model) and XLA's compile (one long call into
+            # C++) cannot be cut short by a signal: they run in a thread of their own, and a signal stops the
+            # caller's wait at once (the compile is left behind). The model's own JAX settings apply there too:
+            # it sets them inside its evaluate (the tether's matmul precision), as it traces.
+            compiled, trace_s, total_s = signals.in_thread(lower_and_compile, "compile")
+            self._compiled[key] = compiled
+            self.trace_s += trace_s
+            self.compile_s += total_s
         return self._compiled[key]
 
     def _lower(self, args, shardings):

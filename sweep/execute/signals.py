@@ -3,18 +3,30 @@
 Python runs a signal handler between two bytecodes of the main thread, wherever they are. When that is
 inside a garbage-collector callback (JAX registers one, `_xla_gc_callback`), the exception the handler
 raises is "ignored" by the collector: printed as an unraisable exception and gone, and the run would go on.
-So the handler here both raises `Stopped` and records the signal; `check()` at the engine's safe points
-(after a chunk, between the run's steps, before a command returns) raises it again if it was swallowed, and
-the unraisable hook stays quiet about a swallowed `Stopped`. A signal that arrives while the first one is
+So the handler here both raises `Stopped` and records the signal; the unraisable hook, quiet about a
+swallowed `Stopped`, delivers the signal to the main thread again (the handler raises once the callback has
+returned); a `Stopped` no one has taken up (`stopped_by`, `handling`) WATCH_S after it was raised was
+swallowed elsewhere (a library's broad except) and is delivered again the same way; and `check()` at the
+engine's safe points (after a chunk, between the run's steps, before a command returns) raises it again if
+it was swallowed all the same. A signal that arrives while the first one is
 being handled (the cleanup that saves the manifest) is recorded, not raised into the cleanup.
+
+A handler runs only between bytecodes: while the main thread is inside one long call into C++ (XLA compiling
+a program, a computation on the CPU) a signal waits for that call to return, seconds or minutes. Such calls
+run in a daemon thread of their own (`in_thread`) while the main thread waits on it, a wait a signal cuts
+short: the command stops at once and leaves the call behind (the CLI then ends the process without waiting
+for it, sweep/cli.py `leave_now`). `deferred()` holds a signal back over a few lines that must
+not be cut in two (a file descriptor redirected and restored).
 
 Only the standard library is imported here: the CLI installs the handlers before it imports anything heavy.
 """
 from __future__ import annotations
 
+import _thread
 import signal
 import sys
 import threading
+from contextlib import contextmanager
 
 NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
 
@@ -30,24 +42,75 @@ class Stopped(KeyboardInterrupt):
 
 
 _received: list[int] = []
-_state = {"handling": False, "installed": 0, "done": False}
+_state = {"handling": False, "installed": 0, "done": False, "deferred": 0, "pending": False, "taken": True,
+          "epoch": 0, "in_hook": False}
 _saved: dict = {}
+
+
+WATCH_S = 0.4  # a Stopped raised and not taken up by the command (stopped_by) this long after is raised again
+
+
+def _raise(signum: int):
+    """Raise Stopped(signum), watched: if no one takes it up within WATCH_S (something swallowed it: a
+    callback, a library's broad except), the signal is delivered to the main thread again."""
+    _state["handling"] = True
+    _state["taken"] = False
+
+    _later(WATCH_S, signum)
+    raise Stopped(signum)
+
+
+def _later(delay_s: float, signum: int) -> None:
+    """Deliver signum to the main thread again after delay_s (from a timer thread), unless by then the stop
+    was taken up, the command is done, or its handlers were given back (`epoch`: a later command's are not
+    this one's)."""
+    epoch = _state["epoch"]
+
+    def deliver():
+        if _state["epoch"] == epoch and _state["installed"] and not _state["taken"] and not _state["done"]:
+            _state["handling"] = False  # nothing is handling the lost one
+            _thread.interrupt_main(signum)
+
+    timer = threading.Timer(delay_s, deliver)
+    timer.daemon = True
+    timer.start()
 
 
 def _handler(signum, frame):
     _received.append(signum)
+    if _state["in_hook"]:  # the unraisable hook is arranging the delivery again
+        return
+    if _state["deferred"]:
+        _state["pending"] = True
+        return
     if not _state["handling"] and not _state["done"]:
-        _state["handling"] = True
-        raise Stopped(signum)
+        _raise(signum)
 
 
 def _unraisable(hook):
     def quiet(info):
-        if isinstance(info.exc_value, Stopped):  # swallowed by a callback: check() raises it again
+        if isinstance(info.exc_value, Stopped):  # swallowed by a callback: raised again once it has returned
+            _state["in_hook"] = True  # a delivery meanwhile only records: a raise in the hook would be lost
+            try:
+                _again(info.exc_value.signum)
+            finally:
+                _state["in_hook"] = False
             return
         hook(info)
     quiet.sweep_quiet = True
     return quiet
+
+
+AGAIN_S = 0.005  # a lost Stopped is delivered again this much later (the collector's callback has returned)
+
+
+def _again(signum: int) -> None:
+    """The handler's Stopped was lost (a garbage-collector callback ran the handler and swallowed what it
+    raised): deliver the signal to the main thread once more, a moment later, when the main thread is out of
+    the collector, so that the handler raises there instead of at the next safe point (seconds of figures
+    away)."""
+    if threading.current_thread() is threading.main_thread():
+        _later(AGAIN_S, signum)
 
 
 def install() -> bool:
@@ -56,7 +119,9 @@ def install() -> bool:
         return False
     if _state["installed"] == 0:
         _received.clear()
-        _state["handling"] = _state["done"] = False
+        _state["handling"] = _state["done"] = _state["pending"] = False
+        _state["taken"] = True
+        _state["epoch"] += 1
         _saved["int"] = signal.signal(signal.SIGINT, _handler)
         _saved["term"] = signal.signal(signal.SIGTERM, _handler)
         _saved["unraisable"] = sys.unraisablehook
@@ -86,18 +151,19 @@ def received() -> Stopped | None:
 def check() -> None:
     """A safe point: raise the signal received (and perhaps swallowed by a callback) as Stopped."""
     if _received and not _state["done"]:
-        _state["handling"] = True
-        raise Stopped(_received[0])
+        _raise(_received[0])
 
 
 def done() -> None:
     """The command's work is complete and its line printed: a signal from here on changes nothing."""
     _state["done"] = True
+    _state["taken"] = True
 
 
 def handling() -> None:
     """From here on a further signal is only recorded (the cleanup after the first one must finish)."""
     _state["handling"] = True
+    _state["taken"] = True
 
 
 def stopped_by(e: KeyboardInterrupt) -> Stopped:
@@ -112,3 +178,51 @@ def ignore_until_exit() -> None:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+@contextmanager
+def deferred():
+    """A block a signal must not cut in two: a signal arriving inside it is recorded, and raised as Stopped
+    when the block has ended (unless the command is already stopping or done). Only the main thread's blocks
+    (the handler runs there); elsewhere it changes nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _state["deferred"] += 1
+    try:
+        yield
+    finally:
+        _state["deferred"] -= 1
+    if not _state["deferred"] and _state["pending"]:
+        _state["pending"] = False
+        if _received and not _state["handling"] and not _state["done"]:
+            _raise(_received[0])
+
+
+# A wait of the main thread wakes this often: a signal the OS delivers to another thread (a computation's)
+# does not interrupt it, and Python runs the handler only once the main thread runs again; check() then also
+# raises a signal a callback swallowed meanwhile.
+POLL_S = 0.2
+
+
+def in_thread(call, name: str):
+    """call() in a daemon thread while the caller waits: its value, or its exception raised here. A signal
+    ends the wait at once (Stopped) and leaves the call running in its thread, which holds nothing the
+    command still needs; the process does not wait for it at its exit."""
+    done = threading.Event()
+    box: dict = {}
+
+    def work():
+        try:
+            box["value"] = call()
+        except BaseException as e:  # handed to the waiting caller
+            box["error"] = e
+        finally:
+            done.set()
+
+    threading.Thread(target=work, daemon=True, name=name).start()
+    while not done.wait(POLL_S):
+        check()
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
