@@ -197,7 +197,7 @@ def test_a_tune_refuses_a_folder_of_files_it_did_not_write(capsys, write_study, 
     (out / "best.json").write_text("{}")
     (out / "history.parquet").write_text("mine")
     assert main(["tune", str(write_study(CLI_TUNE)), "--out", str(out), "--no-progress"]) == 2
-    assert "not a tune output" in capsys.readouterr().err
+    assert "holds no manifest.json of a tune" in capsys.readouterr().err
     assert (out / "best.json").read_text() == "{}" and (out / "history.parquet").read_text() == "mine"
 
 
