@@ -32,6 +32,7 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
+from ..figstyle import save
 from ..store.files import atomic_write_bytes
 from ..store.parts import atomic_write_parquet
 from ..input.study import Study
@@ -122,8 +123,7 @@ def design_figure(path: Path, nominal_traces: Mapping[str, dict], channel: str, 
     ax_v.legend(fontsize=8, ncol=3)
     ax_v.set_title("designs at the batch's nominal condition (middle of every range)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(fig, path, dpi=120)  # never through a link or over a file it did not draw
 
 
 def condition_label(i: int) -> str:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..figstyle import axis_label
+from ..figstyle import axis_label, save
 
 
 def _has_unit(unit) -> bool:
@@ -50,8 +50,7 @@ def loss_figure(path: Path, hist: pd.DataFrame, manifest: dict) -> None:
     ax.set_title(f"{manifest['tune']['objective']}: loss over steps{note}", fontsize=10)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, dpi=110)  # never through a link or over a file it did not draw
 
 
 def path_figure(path: Path, hist: pd.DataFrame, manifest: dict) -> None:
@@ -76,8 +75,7 @@ def path_figure(path: Path, hist: pd.DataFrame, manifest: dict) -> None:
     axes[-1, 0].set_xlabel("step")
     axes[0, 0].set_title("parameter path (dotted: the bounds)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, dpi=110)  # never through a link or over a file it did not draw
 
 
 def fit_figure(path: Path, traces: dict, manifest: dict) -> None:
@@ -101,8 +99,7 @@ def fit_figure(path: Path, traces: dict, manifest: dict) -> None:
         ax.legend(fontsize=8)
     axes[-1, 0].set_xlabel(axis_label(time, u) if time else "sample")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, dpi=110)  # never through a link or over a file it did not draw
 
 
 def tune_figures(fig_dir: Path, manifest: dict, hist: pd.DataFrame, traces: dict) -> list[str]:
