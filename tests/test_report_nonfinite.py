@@ -137,6 +137,9 @@ class FakeStore:
     def damaged_chunks(self):
         return {}
 
+    def kept_line(self):
+        return ""
+
 
 def run_manifest(n: int) -> dict:
     return {**MANIFEST, "n_rows": n, "chunks": {"c0": {"state": "done", "rows": n}}, "device": {},
