@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from html import escape as html_escape
 import re
 from pathlib import Path
 
@@ -167,6 +168,29 @@ def test_show_and_compare_count_and_explain_non_finite_values(monkeypatch):
     row = next(line for line in cmp.splitlines() if line.strip().startswith("depth_mm"))
     # the same inf, -inf or NaN in both runs is no difference: 2 rows differ, one of them non-finite
     assert row.split()[-2:] == ["2", "1"], cmp
+
+
+def test_compare_takes_its_differences_over_the_rows_ok_in_both_runs(monkeypatch, tmp_path):
+    """A row that diverged in b holds no result: its value (1e6 here) enters no difference; the rows left
+    out are counted by their pair of statuses, in the text and on the page."""
+    import sweep.report.summary
+    from sweep.report.compare_page import build_compare_html
+    from sweep.report.summary import compare, pair
+
+    a = grid_table()
+    b = a.copy()
+    b.loc[20, ["status", "other_mm"]] = ["diverged", 1e6]
+    b.loc[12, "other_mm"] += 0.5
+    runs = {"a": FakeStore(a, run_manifest(len(a))), "b": FakeStore(b, run_manifest(len(b)))}
+    monkeypatch.setattr(sweep.report.summary, "open_run", lambda out: runs[str(out)])
+    cmp = compare("a", "b")
+    said = ("differences over the 38 shared rows ok in both runs; 2 shared rows not ok in a or b left out "
+            "(ok -> diverged 1, unreachable -> unreachable 1)")
+    assert said in cmp, cmp
+    row = next(line for line in cmp.splitlines() if line.strip().startswith("other_mm"))
+    assert "1e+06" not in row and row.split()[2] == "0.5", cmp
+    html = build_compare_html(pair(Path("a"), Path("b")))
+    assert html_escape(said) in html and "over the shared rows ok in both runs" in html
 
 
 def test_parquet_tables_keep_non_finite_values(tmp_path):

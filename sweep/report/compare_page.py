@@ -91,8 +91,9 @@ def build_compare_html(p: Pair) -> str:
     body, scripts = [], [s1]
     if len(p.shared):
         summary.append(f"<p>status differs in {p.status_differs():,} shared rows</p>")
-        summary += ["<h3>Differences b - a over the shared rows</h3>",
-                    table_html(difference_table(p.shared, p.names, units(p.sa.manifest)), "differences",
+        summary += [f"<p>{_e(p.ok_line())}</p>" if p.ok_line() else "",
+                    "<h3>Differences b - a over the shared rows ok in both runs</h3>",
+                    table_html(difference_table(p.ok_shared(), p.names, units(p.sa.manifest)), "differences",
                                ("metric", "unit"))]
     body.append(f"<div class='top'><section id='summary'>{''.join(summary)}</section>{el1}</div>")
     if len(p.shared) and p.names:

@@ -195,6 +195,25 @@ class Pair:
     def status_differs(self) -> int:
         return int((self.shared["status_a"] != self.shared["status_b"]).sum())
 
+    def ok_shared(self) -> pd.DataFrame:
+        """The shared rows ok in both runs: the only ones whose values are results to compare (a diverged
+        or otherwise not-ok row holds no result)."""
+        sh = self.shared
+        if "status_a" not in sh or "status_b" not in sh:
+            return sh
+        return sh[(sh["status_a"].astype(str) == "ok") & (sh["status_b"].astype(str) == "ok")]
+
+    def ok_line(self) -> str:
+        """What the differences are taken over, and the shared rows left out by status ('' when none is)."""
+        ok = self.ok_shared()
+        left = len(self.shared) - len(ok)
+        if not left:
+            return ""
+        sh = self.shared.drop(ok.index)
+        pairs = (sh["status_a"].astype(str) + " -> " + sh["status_b"].astype(str)).value_counts()
+        return (f"differences over the {len(ok):,} shared rows ok in both runs; {left:,} shared rows not ok in "
+                f"a or b left out (" + ", ".join(f"{k} {n:,}" for k, n in sorted(pairs.items(), key=lambda kv: (-kv[1], kv[0]))) + ")")
+
 
 def pair(a: Path, b: Path, metrics: str | None = None) -> Pair:
     sa, sb = open_run(a), open_run(b)
@@ -225,7 +244,8 @@ def compare(a: Path, b: Path, metrics: str | None = None) -> str:
     if not len(p.shared):
         return "\n".join(lines)
     lines.append(f"status differs in {p.status_differs():,} shared rows")
-    lines.append(table_text(difference_table(p.shared, p.names, units(p.sa.manifest))))
+    lines += [p.ok_line()] if p.ok_line() else []
+    lines.append(table_text(difference_table(p.ok_shared(), p.names, units(p.sa.manifest))))
     return "\n".join(lines)
 
 
