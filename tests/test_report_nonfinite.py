@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from browser import attributes, body_attributes, chromium, render_dom
+from fake_store import FakeStore
 from sweep.report.page import build_html
 from sweep.store.folder import Store
 
@@ -124,22 +125,6 @@ def test_every_figure_kind_draws_the_finite_points_and_counts_the_rest(tmp_path)
             assert view["data-drawn"] == len(df) - 6 - 1 and "Not drawn (no finite position): 6 rows" in note
             assert "Left out (status not ok, no result): 1 row (unreachable 1)" in note, note
     assert "inf: stable up to the search limit (no finite value in the cell)" in dom  # the all-inf cell marked
-
-
-class FakeStore:
-    """What show / compare read of a run: the manifest, the table, no damage."""
-
-    def __init__(self, df, manifest):
-        self.manifest, self.df = manifest, df
-
-    def load_metrics(self):
-        return self.df
-
-    def damaged_chunks(self):
-        return {}
-
-    def kept_line(self):
-        return ""
 
 
 def run_manifest(n: int) -> dict:

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from browser import attributes, body_attributes, chromium, render_dom
+from fake_store import FakeStore
 from sweep.report.data import best_rows, dataset
 from sweep.report.page import build_html, page, view_html
 from sweep.store.folder import Store
@@ -88,20 +89,6 @@ def test_best_rows_follow_the_declared_direction_and_rank_inf_where_it_belongs(t
     store = Store(tmp_path)
     store.manifest = none
     assert "id='no-best'" in build_html(store, df) and "<table id='best'>" not in build_html(store, df)
-
-
-class FakeStore:
-    def __init__(self, df, manifest):
-        self.manifest, self.df = manifest, df
-
-    def load_metrics(self):
-        return self.df
-
-    def damaged_chunks(self):
-        return {}
-
-    def kept_line(self):
-        return ""
 
 
 def test_show_leaves_not_ok_rows_out_and_ranks_inf_first(monkeypatch):
