@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import inspect
 import json
-import threading
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -102,39 +101,21 @@ class Launched:
 
     compile_s: float
     started: float   # time.perf_counter() when the device got it
-    _done: threading.Event = field(default_factory=threading.Event)
-    _result: dict = field(default_factory=dict)
+    _job: signals.Job | None = None
 
     @classmethod
     def start(cls, call, compile_s: float) -> "Launched":
         import jax
 
-        job = cls(compile_s, time.perf_counter())
-
-        def work():
-            try:
-                job._result["out"] = jax.block_until_ready(call())
-            except BaseException as e:  # handed to the waiting caller
-                job._result["error"] = e
-            finally:
-                job._done.set()
-
-        threading.Thread(target=work, daemon=True, name="chunk").start()
-        return job
+        launched = cls(compile_s, time.perf_counter())
+        launched._job = signals.Job(lambda: jax.block_until_ready(call()), "chunk")
+        return launched
 
     def wait(self, timeout_s: float | None = None) -> Output | None:
         """The outputs once ready (an error of the computation is raised here); None if they are not ready
         within timeout_s. The wait wakes every signals.POLL_S: a signal the OS gave another thread (the
         computation's) interrupts no wait of the main thread, Python runs its handler there only when it wakes."""
-        end = None if timeout_s is None else time.monotonic() + timeout_s
-        while not self._done.wait(signals.POLL_S if end is None else max(0.0, min(signals.POLL_S,
-                                                                                   end - time.monotonic()))):
-            signals.check()
-            if end is not None and time.monotonic() >= end:
-                return None
-        if "error" in self._result:
-            raise self._result["error"]
-        return self._result["out"]
+        return self._job.wait(timeout_s)
 
 
 @dataclass

@@ -26,6 +26,7 @@ import _thread
 import signal
 import sys
 import threading
+import time
 from contextlib import contextmanager
 
 NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
@@ -205,24 +206,38 @@ def deferred():
 POLL_S = 0.2
 
 
+class Job:
+    """call() started in a daemon thread of its own; wait() gives its value (its exception raised there). The
+    wait wakes every POLL_S and takes signals meanwhile: a signal ends it at once (Stopped) and leaves the
+    call running in its thread, which holds nothing the command still needs (the process does not wait for
+    it at its exit)."""
+
+    def __init__(self, call, name: str):
+        self._done = threading.Event()
+        self._box: dict = {}
+
+        def work():
+            try:
+                self._box["value"] = call()
+            except BaseException as e:  # handed to the waiting caller
+                self._box["error"] = e
+            finally:
+                self._done.set()
+
+        threading.Thread(target=work, daemon=True, name=name).start()
+
+    def wait(self, timeout_s: float | None = None):
+        """The call's value once it has returned; None if it has not within timeout_s."""
+        end = None if timeout_s is None else time.monotonic() + timeout_s
+        while not self._done.wait(POLL_S if end is None else max(0.0, min(POLL_S, end - time.monotonic()))):
+            check()
+            if end is not None and time.monotonic() >= end:
+                return None
+        if "error" in self._box:
+            raise self._box["error"]
+        return self._box["value"]
+
+
 def in_thread(call, name: str):
-    """call() in a daemon thread while the caller waits: its value, or its exception raised here. A signal
-    ends the wait at once (Stopped) and leaves the call running in its thread, which holds nothing the
-    command still needs; the process does not wait for it at its exit."""
-    done = threading.Event()
-    box: dict = {}
-
-    def work():
-        try:
-            box["value"] = call()
-        except BaseException as e:  # handed to the waiting caller
-            box["error"] = e
-        finally:
-            done.set()
-
-    threading.Thread(target=work, daemon=True, name=name).start()
-    while not done.wait(POLL_S):
-        check()
-    if "error" in box:
-        raise box["error"]
-    return box["value"]
+    """call() in a daemon thread while the caller waits (a Job waited for without a bound)."""
+    return Job(call, name).wait()
