@@ -236,6 +236,7 @@ def _main(argv) -> int:
         args.overrides = [*args.overrides, *extra]
     warnings.filterwarnings("ignore", message="Failed to import warp")
     try:
+        signals.in_thread(lambda: import_for(args), "imports")
         rc = _dispatch(args)
         signals.check()  # a signal a callback swallowed still ends the command as stopped
         return rc
@@ -259,6 +260,29 @@ def _main(argv) -> int:
         print(f"Error: {e.strerror or e.__class__.__name__}{where}. The results already written are kept; "
               f"fix the cause and rerun the same command.", file=sys.stderr)
         return 2
+
+
+# What each command imports (the engine's modules and through them JAX, pandas, ...): imported first in a thread
+# of their own while the main thread waits, so that a signal meanwhile stops the command at once (a signal is
+# never raised into an import, sweep/execute/signals.py; seconds of imports would hold it back)
+COMMAND_MODULES = {
+    "run": (".api", ".execute.runlog", ".tune.output", "matplotlib.pyplot"),
+    "plan": (".execute.plan",),
+    "tune": (".tune", ".tune.output", ".execute.runlog", "matplotlib.pyplot"),
+    "show": (".report.summary", ".tune.output", ".tune.summary"),
+    "ls": (".report.summary",),
+    "compare": (".report.summary", ".tune.output", ".tune.summary"),
+    "report": (".report.page", ".store.reading", ".tune.output", ".tune.report", "matplotlib.pyplot"),
+    "export": (".report.export",),
+    "info": (".report.model_info", ".registry", ".compute.devices", "jax"),
+}
+
+
+def import_for(args) -> None:
+    import importlib
+
+    for name in COMMAND_MODULES.get(args.cmd, ()):
+        importlib.import_module(name, __package__)
 
 
 def _dispatch(args) -> int:

@@ -2,6 +2,7 @@
 (`name = "package.module:MODEL"`), so a model outside this repository installs and runs with no edit here."""
 from __future__ import annotations
 
+import sys
 from importlib.metadata import entry_points
 
 from .model import ParamError, missing_members
@@ -18,12 +19,23 @@ def available() -> list[str]:
     return sorted(_entry_points())
 
 
+def _load(ep):
+    """The entry point's object; a module not yet imported is imported in a thread while the caller waits (a
+    model's module imports MuJoCo, JAX, ...: a signal meanwhile stops the command at once, never inside an
+    import, sweep/execute/signals.py)."""
+    if ep.module in sys.modules:
+        return ep.load()
+    from .execute.signals import in_thread
+
+    return in_thread(ep.load, "import-model")
+
+
 def get_model(name: str):
     """The MODEL object registered under `name`; a ParamError listing the registered models otherwise."""
     eps = _entry_points()
     if not isinstance(name, str) or name not in eps:
         raise ParamError("model", name, f"model must be one of {sorted(eps)}")
-    model = eps[name].load()
+    model = _load(eps[name])
     missing = missing_members(model)
     if missing:
         raise TypeError(f"model {name!r} ({eps[name].value}) lacks {missing} of the model interface "

@@ -18,6 +18,13 @@ short: the command stops at once and leaves the call behind (the CLI then ends t
 for it, sweep/cli.py `leave_now`). `deferred()` holds a signal back over a few lines that must
 not be cut in two (a file descriptor redirected and restored).
 
+Nor is anything raised into an import: a compiled extension module's initialisation runs Python code (jaxlib's
+MLIR bindings build their enums at import), and an exception raised there unwinds C++ that does not expect
+one, which aborts the process (exit -6, a traceback from inside the import). A signal that comes while the
+main thread imports is delivered to it again every IMPORT_RETRY_S until the import is over; the CLI imports
+what a command needs in a thread of its own while the main thread waits (`in_thread`), so that the wait, not
+the import, is where a signal lands.
+
 Only the standard library is imported here: the CLI installs the handlers before it imports anything heavy.
 """
 from __future__ import annotations
@@ -77,6 +84,32 @@ def _later(delay_s: float, signum: int) -> None:
     timer.start()
 
 
+IMPORT_RETRY_S = 0.02  # a signal that came during an import is delivered again this often until it is over
+
+
+def _inside_import(frame) -> bool:
+    """Whether the main thread is importing a module (frame: where the handler interrupted it)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _after_import(signum: int) -> None:
+    """Deliver signum to the main thread again IMPORT_RETRY_S later (the handler raises once it is out of the
+    import), unless the stop was raised meanwhile, the command is done or its handlers were given back."""
+    epoch = _state["epoch"]
+
+    def deliver():
+        if _state["epoch"] == epoch and _state["installed"] and not _state["handling"] and not _state["done"]:
+            _thread.interrupt_main(signum)
+
+    timer = threading.Timer(IMPORT_RETRY_S, deliver)
+    timer.daemon = True
+    timer.start()
+
+
 def _handler(signum, frame):
     _received.append(signum)
     if _state["in_hook"]:  # the unraisable hook is arranging the delivery again
@@ -84,8 +117,12 @@ def _handler(signum, frame):
     if _state["deferred"]:
         _state["pending"] = True
         return
-    if not _state["handling"] and not _state["done"]:
-        _raise(signum)
+    if _state["handling"] or _state["done"]:
+        return
+    if _inside_import(frame):
+        _after_import(signum)
+        return
+    _raise(signum)
 
 
 def _unraisable(hook):
@@ -150,8 +187,9 @@ def received() -> Stopped | None:
 
 
 def check() -> None:
-    """A safe point: raise the signal received (and perhaps swallowed by a callback) as Stopped."""
-    if _received and not _state["done"]:
+    """A safe point: raise the signal received (and perhaps swallowed by a callback) as Stopped (not into an
+    import: it is delivered again once that is over)."""
+    if _received and not _state["done"] and not _inside_import(sys._getframe(1)):
         _raise(_received[0])
 
 
