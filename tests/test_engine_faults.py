@@ -7,6 +7,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -550,6 +551,11 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+def _state(pid: int) -> str:
+    """The process's state letter (/proc/PID/stat: R running, S sleeping, T stopped, ...)."""
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+
+
 @pytest.mark.parametrize("sig", list(SIGNALS))
 def test_a_signal_during_the_imports_ends_with_one_line(reference, tmp_path, sig):
     """The CLI takes over the signals before its heavy imports: a process held at its first `import numpy`
@@ -558,6 +564,8 @@ def test_a_signal_during_the_imports_ends_with_one_line(reference, tmp_path, sig
     p = subprocess.Popen([sys.executable, "-c", PAUSE_AT_IMPORT, "run", str(path), "--out", str(out),
                           "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "importing"
+    while _state(p.pid) != "T":  # it has stopped itself (a SIGCONT before that would be lost)
+        time.sleep(0.005)
     p.send_signal(sig)
     p.send_signal(signal.SIGCONT)
     _, err = p.communicate(timeout=120)
@@ -578,7 +586,6 @@ def test_signals_at_random_moments_of_a_real_run(reference, tmp_path, sig):
     path.write_text(FIG_STUDY)
     code, _ = SIGNALS[sig]
     cmd = [sys.executable, "-m", "sweep.cli", "run", str(path), "--chunk", "2", "--no-progress"]
-    import time
 
     t0 = time.perf_counter()
     subprocess.run(cmd + ["--out", str(tmp_path / "timing")], cwd=ROOT, capture_output=True, check=True)

@@ -244,10 +244,6 @@ def _signal_later(delay_s: float, sig: int = signal.SIGINT, thread_id: int | Non
     threading.Timer(delay_s, send).start()
 
 
-# The unit tests below send real signals to the test process itself; under pytest-xdist a late one was seen to
-# reach the worker after its test (a KeyboardInterrupt that ends the worker, not yet explained): they run with
-# `-m slow`, one process at a time, and the default suite keeps the end-to-end test of real processes above.
-IN_PROCESS = pytest.mark.slow
 
 
 @pytest.fixture
@@ -259,7 +255,6 @@ def handlers():
     signals.uninstall()
 
 
-@IN_PROCESS
 @pytest.mark.parametrize("to_worker", [False, True])
 def test_a_signal_ends_the_wait_for_a_long_call_at_once(handlers, to_worker):
     """in_thread: the call (a stand-in for XLA's compile: seconds without returning to Python in its thread)
@@ -284,7 +279,6 @@ def test_a_signal_ends_the_wait_for_a_long_call_at_once(handlers, to_worker):
     assert time.monotonic() - t < 0.2 + handlers.POLL_S + 0.3
 
 
-@IN_PROCESS
 def test_a_launched_chunk_wait_takes_a_signal_given_to_the_computations_thread(handlers):
     """A chunk's wait (bounded by --stall-after, an hour by default) wakes for a signal the OS gave the
     computation's thread, not only when the chunk ends."""
@@ -304,7 +298,6 @@ def test_a_launched_chunk_wait_takes_a_signal_given_to_the_computations_thread(h
     assert time.monotonic() - t < 0.2 + handlers.POLL_S + 0.3
 
 
-@IN_PROCESS
 def test_stderr_comes_back_when_a_signal_lands_as_xla_messages_are_redirected(handlers, monkeypatch):
     """The signal arrives right as file descriptor 2 is sent to the capture file: the stop must still find
     stderr on the terminal (a SIGTERM once ended a tune with exit 143 and no line)."""
@@ -326,7 +319,6 @@ def test_stderr_comes_back_when_a_signal_lands_as_xla_messages_are_redirected(ha
     assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
 
 
-@IN_PROCESS
 def test_a_stop_swallowed_by_a_gc_callback_is_raised_right_after_it(handlers):
     """The handler ran inside a garbage-collector callback (JAX registers one), which swallowed its Stopped: it
     is raised again as soon as the callback has returned, not only at the next safe point (a tune's figures
@@ -353,7 +345,6 @@ def test_a_stop_swallowed_by_a_gc_callback_is_raised_right_after_it(handlers):
     assert len(fired) == 2 and time.monotonic() - fired[1] < 0.2
 
 
-@IN_PROCESS
 def test_a_stop_swallowed_by_a_broad_except_is_raised_again(handlers):
     """A library that catches BaseException and goes on (no callback, no unraisable report): the stop no one
     took up is delivered again WATCH_S later."""
@@ -368,3 +359,20 @@ def test_a_stop_swallowed_by_a_broad_except_is_raised_again(handlers):
         while time.monotonic() - t < 3.0:
             sum(range(1000))
     assert swallowed - t < 0.5 and time.monotonic() - swallowed < handlers.WATCH_S + 0.2
+
+
+def test_a_signal_of_a_finished_command_does_not_stop_later_code():
+    """After a command stopped by a signal has given its handlers back, a safe point of other code (a Job's
+    wait, check()) must not raise that old signal: under pytest-xdist it ended the worker of the next test
+    (a KeyboardInterrupt in a test that sent no signal)."""
+    from sweep.execute import signals
+
+    assert signals.install()
+    try:
+        with pytest.raises(signals.Stopped):
+            signal.raise_signal(signal.SIGINT)
+            sum(range(1000))
+    finally:
+        signals.uninstall()
+    signals.check()
+    assert signals.Job(lambda: 7, "after the command").wait() == 7

@@ -131,3 +131,4 @@ def test_a_signal_inside_an_import_of_the_main_thread_is_raised_once_the_import_
     p = subprocess.run([sys.executable, "-c", GUARD], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr[-2000:]
     assert p.stdout.strip() == "stopped by SIGTERM after the import: True", (p.stdout, p.stderr[-1000:])
+

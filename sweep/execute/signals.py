@@ -51,7 +51,7 @@ class Stopped(KeyboardInterrupt):
 
 _received: list[int] = []
 _state = {"handling": False, "installed": 0, "done": False, "deferred": 0, "pending": False, "taken": True,
-          "epoch": 0, "in_hook": False}
+          "epoch": 0, "in_hook": False, "watching": None, "releasing": False}
 _saved: dict = {}
 
 
@@ -68,20 +68,17 @@ def _raise(signum: int):
     raise Stopped(signum)
 
 
+# Deliveries due later, read by one watcher thread per install (`_watch`): the handler only appends to this
+# list. It never starts a thread or takes a lock: it runs between two bytecodes of the main thread, which may
+# hold that very lock (threading's own, inside Thread.start), and it may run nested in itself.
+_due: list[tuple[float, int, str, int]] = []  # (monotonic time, signum, "lost" | "import", epoch)
+WATCHER_TICK_S = 0.005
+
+
 def _later(delay_s: float, signum: int) -> None:
-    """Deliver signum to the main thread again after delay_s (from a timer thread), unless by then the stop
-    was taken up, the command is done, or its handlers were given back (`epoch`: a later command's are not
-    this one's)."""
-    epoch = _state["epoch"]
-
-    def deliver():
-        if _state["epoch"] == epoch and _state["installed"] and not _state["taken"] and not _state["done"]:
-            _state["handling"] = False  # nothing is handling the lost one
-            _thread.interrupt_main(signum)
-
-    timer = threading.Timer(delay_s, deliver)
-    timer.daemon = True
-    timer.start()
+    """Deliver signum to the main thread again after delay_s, unless by then the stop was taken up, the
+    command is done, or its handlers were given back (`epoch`: a later command's are not this one's)."""
+    _due.append((time.monotonic() + delay_s, signum, "lost", _state["epoch"]))
 
 
 IMPORT_RETRY_S = 0.02  # a signal that came during an import is delivered again this often until it is over
@@ -99,21 +96,33 @@ def _inside_import(frame) -> bool:
 def _after_import(signum: int) -> None:
     """Deliver signum to the main thread again IMPORT_RETRY_S later (the handler raises once it is out of the
     import), unless the stop was raised meanwhile, the command is done or its handlers were given back."""
-    epoch = _state["epoch"]
+    _due.append((time.monotonic() + IMPORT_RETRY_S, signum, "import", _state["epoch"]))
 
-    def deliver():
-        if _state["epoch"] == epoch and _state["installed"] and not _state["handling"] and not _state["done"]:
-            _thread.interrupt_main(signum)
 
-    timer = threading.Timer(IMPORT_RETRY_S, deliver)
-    timer.daemon = True
-    timer.start()
+def _deliver(signum: int, kind: str, epoch: int) -> None:
+    if _state["epoch"] != epoch or not _state["installed"] or _state["done"]:
+        return
+    if kind == "lost" and not _state["taken"]:
+        _state["handling"] = False  # nothing is handling the lost one
+        _thread.interrupt_main(signum)
+    elif kind == "import" and not _state["handling"]:
+        _thread.interrupt_main(signum)
+
+
+def _watch(epoch: int) -> None:
+    """The deliveries that have come due, until this install's handlers are given back."""
+    while _state["watching"] == epoch:
+        time.sleep(WATCHER_TICK_S)
+        now = time.monotonic()
+        for item in [d for d in _due if d[0] <= now]:
+            _due.remove(item)
+            _deliver(*item[1:])
 
 
 def _handler(signum, frame):
     _received.append(signum)
-    if _state["in_hook"]:  # the unraisable hook is arranging the delivery again
-        return
+    if _state["in_hook"] or _state["releasing"]:  # the unraisable hook is arranging the delivery again; the
+        return                                    # handlers are being given back
     if _state["deferred"]:
         _state["pending"] = True
         return
@@ -160,6 +169,12 @@ def install() -> bool:
         _state["handling"] = _state["done"] = _state["pending"] = False
         _state["taken"] = True
         _state["epoch"] += 1
+        _due.clear()
+        _state["watching"] = _state["epoch"]
+        _state["releasing"] = False
+        _saved["watcher"] = threading.Thread(target=_watch, args=(_state["epoch"],), daemon=True,
+                                             name="signal deliveries")
+        _saved["watcher"].start()
         _saved["int"] = signal.signal(signal.SIGINT, _handler)
         _saved["term"] = signal.signal(signal.SIGTERM, _handler)
         _saved["unraisable"] = sys.unraisablehook
@@ -170,12 +185,18 @@ def install() -> bool:
 
 
 def uninstall() -> None:
-    """Undo one install(); the last one gives the handlers back (a signal received meanwhile and not yet
-    raised is raised now, as Stopped)."""
+    """Undo one install(); the last one gives the handlers back (a signal that comes while it does is only
+    recorded: received())."""
     if _state["installed"] == 0:
         return
     _state["installed"] -= 1
     if _state["installed"] == 0:
+        # no delivery after the handlers are given back (it would reach the caller's handler: a KeyboardInterrupt
+        # in whatever runs next): the watcher ends first, and one it has just made is only recorded
+        _state["releasing"] = True
+        _state["watching"] = None
+        _saved.pop("watcher").join()
+        sum(range(10))  # bytecodes: a delivery already made runs the handler here
         signal.signal(signal.SIGINT, _saved.pop("int"))
         signal.signal(signal.SIGTERM, _saved.pop("term"))
         sys.unraisablehook = _saved.pop("unraisable")
@@ -188,8 +209,9 @@ def received() -> Stopped | None:
 
 def check() -> None:
     """A safe point: raise the signal received (and perhaps swallowed by a callback) as Stopped (not into an
-    import: it is delivered again once that is over)."""
-    if _received and not _state["done"] and not _inside_import(sys._getframe(1)):
+    import: it is delivered again once that is over). Outside install() .. uninstall() it does nothing: a
+    signal of an earlier command is not this caller's."""
+    if _state["installed"] and _received and not _state["done"] and not _inside_import(sys._getframe(1)):
         _raise(_received[0])
 
 
