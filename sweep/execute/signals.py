@@ -30,6 +30,8 @@ Only the standard library is imported here: the CLI installs the handlers before
 from __future__ import annotations
 
 import _thread
+import os
+import select
 import signal
 import sys
 import threading
@@ -68,17 +70,28 @@ def _raise(signum: int):
     raise Stopped(signum)
 
 
-# Deliveries due later, read by one watcher thread per install (`_watch`): the handler only appends to this
-# list. It never starts a thread or takes a lock: it runs between two bytecodes of the main thread, which may
-# hold that very lock (threading's own, inside Thread.start), and it may run nested in itself.
+# Deliveries due later, made by one watcher thread per install (`_watch`): the handler only appends to this
+# list and writes a byte to the watcher's pipe. It never starts a thread or takes a lock: it runs between two
+# bytecodes of the main thread, which may hold a lock the handler would wait for, and it may run nested in
+# itself. The watcher sleeps in select() until the next delivery is due or the handler wakes it (a thread
+# polling every few ms would take the GIL from the main thread as often, for the whole command).
 _due: list[tuple[float, int, str, int]] = []  # (monotonic time, signum, "lost" | "import", epoch)
-WATCHER_TICK_S = 0.005
+
+
+def _wake() -> None:
+    pipe = _saved.get("wake")  # taken out before its ends are closed: a number reused by another file is not it
+    if pipe is not None:
+        try:
+            os.write(pipe[1], b"\0")
+        except OSError:  # the pipe is full: the watcher is awake anyway
+            pass
 
 
 def _later(delay_s: float, signum: int) -> None:
     """Deliver signum to the main thread again after delay_s, unless by then the stop was taken up, the
     command is done, or its handlers were given back (`epoch`: a later command's are not this one's)."""
     _due.append((time.monotonic() + delay_s, signum, "lost", _state["epoch"]))
+    _wake()
 
 
 IMPORT_RETRY_S = 0.02  # a signal that came during an import is delivered again this often until it is over
@@ -97,6 +110,7 @@ def _after_import(signum: int) -> None:
     """Deliver signum to the main thread again IMPORT_RETRY_S later (the handler raises once it is out of the
     import), unless the stop was raised meanwhile, the command is done or its handlers were given back."""
     _due.append((time.monotonic() + IMPORT_RETRY_S, signum, "import", _state["epoch"]))
+    _wake()
 
 
 def _deliver(signum: int, kind: str, epoch: int) -> None:
@@ -109,14 +123,16 @@ def _deliver(signum: int, kind: str, epoch: int) -> None:
         _thread.interrupt_main(signum)
 
 
-def _watch(epoch: int) -> None:
-    """The deliveries that have come due, until this install's handlers are given back."""
+def _watch(epoch: int, wake_fd: int) -> None:
+    """The deliveries that come due, until this install's handlers are given back."""
     while _state["watching"] == epoch:
-        time.sleep(WATCHER_TICK_S)
         now = time.monotonic()
         for item in [d for d in _due if d[0] <= now]:
             _due.remove(item)
             _deliver(*item[1:])
+        due = [d[0] for d in _due]
+        if select.select([wake_fd], [], [], max(0.0, min(due) - now) if due else None)[0]:
+            os.read(wake_fd, 4096)
 
 
 def _handler(signum, frame):
@@ -172,8 +188,10 @@ def install() -> bool:
         _due.clear()
         _state["watching"] = _state["epoch"]
         _state["releasing"] = False
-        _saved["watcher"] = threading.Thread(target=_watch, args=(_state["epoch"],), daemon=True,
-                                             name="signal deliveries")
+        _saved["wake"] = os.pipe()
+        os.set_blocking(_saved["wake"][1], False)
+        _saved["watcher"] = threading.Thread(target=_watch, args=(_state["epoch"], _saved["wake"][0]),
+                                             daemon=True, name="signal deliveries")
         _saved["watcher"].start()
         _saved["int"] = signal.signal(signal.SIGINT, _handler)
         _saved["term"] = signal.signal(signal.SIGTERM, _handler)
@@ -195,7 +213,10 @@ def uninstall() -> None:
         # in whatever runs next): the watcher ends first, and one it has just made is only recorded
         _state["releasing"] = True
         _state["watching"] = None
+        _wake()
         _saved.pop("watcher").join()
+        for fd in _saved.pop("wake"):
+            os.close(fd)
         sum(range(10))  # bytecodes: a delivery already made runs the handler here
         signal.signal(signal.SIGINT, _saved.pop("int"))
         signal.signal(signal.SIGTERM, _saved.pop("term"))
