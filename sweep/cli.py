@@ -266,9 +266,9 @@ def _main(argv) -> int:
 # of their own while the main thread waits, so that a signal meanwhile stops the command at once (a signal is
 # never raised into an import, sweep/execute/signals.py; seconds of imports would hold it back)
 COMMAND_MODULES = {
-    "run": (".api", ".execute.runlog", ".tune.output", "matplotlib.pyplot"),
+    "run": (".api", ".execute.runlog"),
     "plan": (".execute.plan",),
-    "tune": (".tune", ".tune.output", ".execute.runlog", "matplotlib.pyplot"),
+    "tune": (".tune", ".tune.output", ".execute.runlog"),
     "show": (".report.summary", ".tune.output", ".tune.summary"),
     "ls": (".report.summary",),
     "compare": (".report.summary", ".tune.output", ".tune.summary"),
@@ -281,7 +281,9 @@ COMMAND_MODULES = {
 def import_for(args) -> None:
     import importlib
 
-    for name in COMMAND_MODULES.get(args.cmd, ()):
+    draws = args.cmd in ("run", "tune") and not (args.no_figures and args.no_report) and not (
+        args.cmd == "run" and args.dry_run)
+    for name in (*COMMAND_MODULES.get(args.cmd, ()), *(("matplotlib.pyplot",) if draws else ())):
         importlib.import_module(name, __package__)
 
 

@@ -87,10 +87,11 @@ def _wake() -> None:
             pass
 
 
-def _later(delay_s: float, signum: int) -> None:
-    """Deliver signum to the main thread again after delay_s, unless by then the stop was taken up, the
-    command is done, or its handlers were given back (`epoch`: a later command's are not this one's)."""
-    _due.append((time.monotonic() + delay_s, signum, "lost", _state["epoch"]))
+def _later(delay_s: float, signum: int, kind: str = "lost") -> None:
+    """Deliver signum to the main thread again after delay_s, unless by then the command is done or its
+    handlers were given back (`epoch`: a later command's are not this one's), or, for a lost stop, it was
+    taken up (`kind` "lost"), for one that came during an import, it was raised meanwhile ("import")."""
+    _due.append((time.monotonic() + delay_s, signum, kind, _state["epoch"]))
     _wake()
 
 
@@ -104,13 +105,6 @@ def _inside_import(frame) -> bool:
             return True
         frame = frame.f_back
     return False
-
-
-def _after_import(signum: int) -> None:
-    """Deliver signum to the main thread again IMPORT_RETRY_S later (the handler raises once it is out of the
-    import), unless the stop was raised meanwhile, the command is done or its handlers were given back."""
-    _due.append((time.monotonic() + IMPORT_RETRY_S, signum, "import", _state["epoch"]))
-    _wake()
 
 
 def _deliver(signum: int, kind: str, epoch: int) -> None:
@@ -145,7 +139,7 @@ def _handler(signum, frame):
     if _state["handling"] or _state["done"]:
         return
     if _inside_import(frame):
-        _after_import(signum)
+        _later(IMPORT_RETRY_S, signum, "import")  # raised once the main thread is out of the import
         return
     _raise(signum)
 
